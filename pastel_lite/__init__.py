@@ -1,0 +1,1 @@
+"""pastel_lite: PASTEL, preference-aligned decision-tree policies, small enough to read."""

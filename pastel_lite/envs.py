@@ -1,0 +1,61 @@
+"""The two environments' names, observation and action names, and depth caps, in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+CARTPOLE = "CartPole-v1"
+POTHOLE = "PotholeWorld-v0"
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """What the rest of the library needs to know about an environment id."""
+
+    env_id: str
+    obs_names: tuple[str, ...]
+    """Names of the observation variables, in index order."""
+    action_names: tuple[str, ...]
+    """Names of the discrete actions, in index order."""
+    max_depth: int
+    """Default depth cap for tree policies in this env."""
+
+    @property
+    def obs_dim(self) -> int:
+        """Number of observation variables."""
+        return len(self.obs_names)
+
+    @property
+    def n_actions(self) -> int:
+        """Number of discrete actions."""
+        return len(self.action_names)
+
+
+ENVS: dict[str, EnvInfo] = {
+    CARTPOLE: EnvInfo(
+        CARTPOLE,
+        ("x", "x_dot", "theta", "theta_dot"),
+        ("left", "right"),
+        max_depth=6,
+    ),
+    POTHOLE: EnvInfo(
+        POTHOLE,
+        ("x",),
+        ("lane 0", "lane 1", "lane 2"),
+        max_depth=6,
+    ),
+}
+ENV_IDS: tuple[str, ...] = tuple(ENVS)
+OBS_NAMES: dict[str, tuple[str, ...]] = {k: v.obs_names for k, v in ENVS.items()}
+ACTION_NAMES: dict[str, tuple[str, ...]] = {k: v.action_names for k, v in ENVS.items()}
+MAX_DEPTH: dict[str, int] = {k: v.max_depth for k, v in ENVS.items()}
+
+
+def env_info(env_id: str) -> EnvInfo:
+    """Return the `EnvInfo` of `env_id`, or raise a `ValueError` naming the known ids."""
+    try:
+        return ENVS[env_id]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown env id {env_id!r}; pastel_lite knows {', '.join(ENV_IDS)}"
+        ) from None

@@ -1,0 +1,282 @@
+"""Decision-tree policies: immutable values, vectorised acting, structure queries, validation.
+
+A tree is a `Leaf(action)` or a `Split(feature, threshold, left, right)`; an observation goes
+left when `obs[feature] <= threshold`. A *path* names a node by the turns from the root:
+a tuple of 0 (left) and 1 (right), `()` being the root. Conversions to and from JSON,
+scikit-learn, text, Python and DOT live in `tree_formats` and are re-exported here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Iterator, Sequence, Union
+
+import numpy as np
+
+from pastel_lite.envs import env_info
+
+Path = tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Leaf:
+    """A leaf that always takes `action`."""
+
+    action: int
+
+    def __repr__(self) -> str:
+        return f"Leaf({self.action})"
+
+    def _repr_svg_(self) -> str:
+        from pastel_lite.render import tree_svg
+
+        return tree_svg(self)
+
+
+@dataclass(frozen=True, slots=True)
+class Split:
+    """An axis-aligned split: `obs[feature] <= threshold` goes `left`, otherwise `right`."""
+
+    feature: int
+    threshold: float
+    left: "Tree"
+    right: "Tree"
+
+    def __repr__(self) -> str:
+        return f"Split({self.feature}, {self.threshold:.6g}, {self.left!r}, {self.right!r})"
+
+    def _repr_svg_(self) -> str:
+        from pastel_lite.render import tree_svg
+
+        return tree_svg(self)
+
+
+Tree = Union[Leaf, Split]
+
+
+# --- structure -------------------------------------------------------------------------------
+
+
+def depth(tree: Tree) -> int:
+    """Return the number of splits on the longest root-to-leaf path (a leaf has depth 0)."""
+    if isinstance(tree, Leaf):
+        return 0
+    return 1 + max(depth(tree.left), depth(tree.right))
+
+
+def n_leaves(tree: Tree) -> int:
+    """Return the number of leaves."""
+    if isinstance(tree, Leaf):
+        return 1
+    return n_leaves(tree.left) + n_leaves(tree.right)
+
+
+def n_splits(tree: Tree) -> int:
+    """Return the number of internal (split) nodes."""
+    return n_leaves(tree) - 1
+
+
+def features_used(tree: Tree) -> frozenset[int]:
+    """Return the set of observation indices the tree splits on."""
+    if isinstance(tree, Leaf):
+        return frozenset()
+    return frozenset({tree.feature}) | features_used(tree.left) | features_used(tree.right)
+
+
+def split_features(tree: Tree) -> list[int]:
+    """Return the feature index of every split, in preorder (with repeats)."""
+    if isinstance(tree, Leaf):
+        return []
+    return [tree.feature, *split_features(tree.left), *split_features(tree.right)]
+
+
+def leaf_actions(tree: Tree) -> list[int]:
+    """Return the action of every leaf, left to right."""
+    if isinstance(tree, Leaf):
+        return [tree.action]
+    return leaf_actions(tree.left) + leaf_actions(tree.right)
+
+
+def nodes(tree: Tree, path: Path = ()) -> Iterator[tuple[Path, Tree]]:
+    """Yield `(path, subtree)` for every node, in preorder."""
+    yield path, tree
+    if isinstance(tree, Split):
+        yield from nodes(tree.left, path + (0,))
+        yield from nodes(tree.right, path + (1,))
+
+
+def subtree_at(tree: Tree, path: Path) -> Tree:
+    """Return the subtree at `path`."""
+    for turn in path:
+        if not isinstance(tree, Split):
+            raise ValueError(f"path {path} runs past a leaf")
+        tree = tree.left if turn == 0 else tree.right
+    return tree
+
+
+def replace_at(tree: Tree, path: Path, new: Tree) -> Tree:
+    """Return a copy of `tree` with the subtree at `path` replaced by `new`."""
+    if not path:
+        return new
+    if not isinstance(tree, Split):
+        raise ValueError(f"path {path} runs past a leaf")
+    if path[0] == 0:
+        return Split(tree.feature, tree.threshold, replace_at(tree.left, path[1:], new), tree.right)
+    return Split(tree.feature, tree.threshold, tree.left, replace_at(tree.right, path[1:], new))
+
+
+def path_conditions(tree: Tree, path: Path) -> list[tuple[int, float, bool]]:
+    """Return the tests on the way to `path` as `(feature, threshold, goes_left)` triples."""
+    out = []
+    for turn in path:
+        if not isinstance(tree, Split):
+            raise ValueError(f"path {path} runs past a leaf")
+        out.append((tree.feature, tree.threshold, turn == 0))
+        tree = tree.left if turn == 0 else tree.right
+    return out
+
+
+def reaches(tree: Tree, path: Path, obs: np.ndarray) -> np.ndarray:
+    """Return a `(n,)` bool mask of the rows of `obs` (shape `(n, obs_dim)`) that reach `path`."""
+    obs = np.asarray(obs, dtype=float)
+    mask = np.ones(len(obs), dtype=bool)
+    for feature, threshold, goes_left in path_conditions(tree, path):
+        below = obs[:, feature] <= threshold
+        mask &= below if goes_left else ~below
+    return mask
+
+
+def simplify(tree: Tree) -> Tree:
+    """Return the tree with every split whose two children are the same leaf collapsed."""
+    if isinstance(tree, Leaf):
+        return tree
+    left, right = simplify(tree.left), simplify(tree.right)
+    if isinstance(left, Leaf) and left == right:
+        return left
+    return Split(tree.feature, tree.threshold, left, right)
+
+
+# --- acting ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TreeTable:
+    """Many trees flattened into one node table, for acting with all of them at once.
+
+    Node `i` is a split when `feature[i] >= 0`; a leaf points `left` and `right` at itself, so
+    descending a fixed `max_depth` levels is safe for every row.
+    """
+
+    feature: np.ndarray  # (n_nodes,) int, -1 at leaves
+    threshold: np.ndarray  # (n_nodes,) float
+    left: np.ndarray  # (n_nodes,) int
+    right: np.ndarray  # (n_nodes,) int
+    action: np.ndarray  # (n_nodes,) int, -1 at splits
+    roots: np.ndarray  # (n_trees,) int, node index of each tree's root
+    max_depth: int
+
+    def act(self, tree_index: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`."""
+        node = self.roots[np.asarray(tree_index)]
+        obs = np.asarray(obs, dtype=float)
+        rows = np.arange(len(node))
+        for _ in range(self.max_depth):
+            feature = self.feature[node]
+            goes_left = obs[rows, np.maximum(feature, 0)] <= self.threshold[node]
+            node = np.where(goes_left, self.left[node], self.right[node])
+        return self.action[node]
+
+
+def compile_trees(trees: Sequence[Tree]) -> TreeTable:
+    """Flatten `trees` into one `TreeTable` (tree `k` is row `k` of `roots`)."""
+    feature: list[int] = []
+    threshold: list[float] = []
+    left: list[int] = []
+    right: list[int] = []
+    action: list[int] = []
+
+    def add(node: Tree) -> int:
+        i = len(feature)
+        feature.append(-1)
+        threshold.append(0.0)
+        left.append(i)
+        right.append(i)
+        if isinstance(node, Leaf):
+            action.append(node.action)
+            return i
+        action.append(-1)
+        feature[i], threshold[i] = node.feature, node.threshold
+        left[i] = add(node.left)
+        right[i] = add(node.right)
+        return i
+
+    roots = [add(t) for t in trees]
+    return TreeTable(
+        feature=np.array(feature, dtype=np.int64),
+        threshold=np.array(threshold, dtype=float),
+        left=np.array(left, dtype=np.int64),
+        right=np.array(right, dtype=np.int64),
+        action=np.array(action, dtype=np.int64),
+        roots=np.array(roots, dtype=np.int64),
+        max_depth=max((depth(t) for t in trees), default=0),
+    )
+
+
+@lru_cache(maxsize=4096)
+def _compiled(tree: Tree) -> TreeTable:
+    return compile_trees([tree])
+
+
+def act(tree: Tree, obs: np.ndarray) -> np.ndarray:
+    """Return the `(n,)` int actions `tree` takes on `obs` of shape `(n, obs_dim)`."""
+    obs = np.asarray(obs, dtype=float)
+    if obs.ndim != 2:
+        raise ValueError(f"obs must have shape (n, obs_dim), got shape {obs.shape}")
+    table = _compiled(tree)
+    used = features_used(tree)
+    if used and max(used) >= obs.shape[1]:
+        raise ValueError(
+            f"tree splits on feature {max(used)} but obs has only {obs.shape[1]} columns"
+        )
+    return table.act(np.zeros(len(obs), dtype=np.int64), obs)
+
+
+# --- validation ------------------------------------------------------------------------------
+
+
+def validate(tree: Tree, env_id: str, max_depth: int | None = None) -> Tree:
+    """Return `tree` unchanged if it is a valid policy for `env_id`, else raise `ValueError`.
+
+    Checks node types, feature indices, finite thresholds, actions in range, and depth at most
+    `max_depth` (default: the env's cap).
+    """
+    info = env_info(env_id)
+    cap = info.max_depth if max_depth is None else max_depth
+    for path, node in nodes(tree):
+        where = f"node at path {path}" if path else "the root"
+        if isinstance(node, Leaf):
+            if isinstance(node.action, bool) or not isinstance(node.action, (int, np.integer)):
+                raise ValueError(f"{where}: action must be an int, got {node.action!r}")
+            if not 0 <= node.action < info.n_actions:
+                raise ValueError(
+                    f"{where}: action {node.action} is out of range; {env_id} has "
+                    f"{info.n_actions} actions ({', '.join(info.action_names)})"
+                )
+        elif isinstance(node, Split):
+            if isinstance(node.feature, bool) or not isinstance(node.feature, (int, np.integer)):
+                raise ValueError(f"{where}: feature must be an int, got {node.feature!r}")
+            if not 0 <= node.feature < info.obs_dim:
+                raise ValueError(
+                    f"{where}: tree uses feature {node.feature} but {env_id} observations have "
+                    f"{info.obs_dim} ({', '.join(info.obs_names)})"
+                )
+            if not math.isfinite(node.threshold):
+                raise ValueError(f"{where}: threshold must be finite, got {node.threshold!r}")
+        else:
+            raise ValueError(f"{where}: expected Leaf or Split, got {type(node).__name__}")
+    d = depth(tree)
+    if d > cap:
+        raise ValueError(f"tree has depth {d}, above the cap of {cap} for {env_id}")
+    return tree
