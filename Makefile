@@ -1,0 +1,37 @@
+# Two commands do all the set-up: `make lab` and `make test` (each sets up when needed).
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+# .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
+export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
+
+.PHONY: setup lab test test-unit test-notebooks test-browser bench reproduce clean-notebooks
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt pyproject.toml scripts/setup.sh
+	bash scripts/setup.sh
+
+lab: setup  ## open JupyterLab on the first notebook (localhost only, with a token)
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 notebooks/00_start_here.ipynb
+
+test: setup test-unit test-notebooks  ## unit tests, doctests, every notebook in quick mode
+
+# pytest exits 5 when it collected no test: that is a failure here like any other non-zero exit.
+test-unit: setup
+	$(PY) -m pytest tests pastel_lite
+
+test-notebooks: setup
+	PASTEL_QUICK=1 $(PY) -m pytest --nbmake -p no:randomly notebooks -o addopts="" -q
+
+test-browser: setup  ## click the real labelling widget in headless Chromium
+	bash scripts/test_browser.sh
+
+bench: setup
+	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode
+	$(PY) -m pastel_lite.experiments all --jobs 2
+
+clean-notebooks: setup  ## strip outputs before committing
+	$(VENV)/bin/jupyter nbconvert --clear-output --inplace notebooks/*.ipynb

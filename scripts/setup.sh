@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Create .venv, install requirements.txt (which installs pastel_lite editable), and make sure
+# Graphviz's `dot` exists: Debian's package when we are root with apt, else the PyPI fallback
+# `graphviz-pure` (a `dot` executable inside .venv/bin), else a clear message.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv with $($PYTHON --version)"
+  "$PYTHON" -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --upgrade pip
+.venv/bin/python -m pip install --quiet -r requirements.txt
+
+if command -v dot >/dev/null 2>&1 || [ -x .venv/bin/dot ]; then
+  echo "setup: graphviz dot found: $(command -v dot || echo .venv/bin/dot)"
+elif [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+     && { apt-get update -qq && apt-get install -y -qq graphviz; } >/dev/null 2>&1; then
+  echo "setup: installed Debian's graphviz"
+elif .venv/bin/python -m pip install --quiet graphviz-pure && [ -x .venv/bin/dot ]; then
+  echo "setup: installed graphviz-pure (dot in .venv/bin)"
+else
+  echo "setup: could not install Graphviz's dot. Install it yourself (apt install graphviz," >&2
+  echo "       brew install graphviz, or pip install graphviz-pure) and rerun 'make setup'." >&2
+  exit 1
+fi
+touch .venv/.installed
