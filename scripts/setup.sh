@@ -18,8 +18,10 @@ if command -v dot >/dev/null 2>&1 || [ -x .venv/bin/dot ]; then
 elif [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
      && { apt-get update -qq && apt-get install -y -qq graphviz; } >/dev/null 2>&1; then
   echo "setup: installed Debian's graphviz"
-elif .venv/bin/python -m pip install --quiet graphviz-pure && [ -x .venv/bin/dot ]; then
-  echo "setup: installed graphviz-pure (dot in .venv/bin)"
+elif .venv/bin/python -m pip install --quiet graphviz-pure && [ -x .venv/bin/graphviz-pure ]; then
+  # graphviz-pure installs `graphviz-pure`, not `dot`; the graphviz package runs `dot` by name.
+  ln -sf graphviz-pure .venv/bin/dot
+  echo "setup: installed graphviz-pure, linked as .venv/bin/dot"
 else
   echo "setup: could not install Graphviz's dot. Install it yourself (apt install graphviz," >&2
   echo "       brew install graphviz, or pip install graphviz-pure) and rerun 'make setup'." >&2
