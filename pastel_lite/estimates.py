@@ -1,0 +1,161 @@
+"""The ensemble of preference estimates: init, update (paper Eq. 8), query selection (Eq. 7), vote.
+
+`estimates` is an (N, d) array, one estimate `theta_j` per row. Every estimate sees the same
+answers; they differ by their Xavier initialisation, which is what makes the ensemble diverse.
+Cosine similarity with a zero vector is defined as 0 (as in scikit-learn's `cosine_similarity`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pastel_lite.users import as_finite, sigmoid
+
+ANSWERS = (0.0, 0.5, 1.0)
+"""Allowed answers `o`: 1 = `a` preferred, 0 = `b` preferred, 0.5 = "about the same"."""
+
+_CHUNK = 1 << 20  # pair x estimate x feature entries scored at once in `select_pair` (bounds memory)
+
+
+def _estimates(estimates: ArrayLike) -> np.ndarray:
+    return as_finite(estimates, "estimates", "(n, d)", ndim=2)
+
+
+def _features(F: ArrayLike, name: str, d: int, ndim: int = 2) -> np.ndarray:
+    shape = f"(m, {d})" if ndim == 2 else f"({d},)"
+    F = as_finite(F, name, shape, ndim=ndim)
+    if F.shape[-1] != d:
+        raise ValueError(f"{name} must have shape {shape} to match estimates (n, {d}), got {F.shape}")
+    return F
+
+
+def _positive(x: float, name: str) -> float:
+    if not (math.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {x}")
+    return float(x)
+
+
+def init_estimates(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """Return (n, d) Xavier-uniform estimates: every entry `U(-r, r)` with `r = sqrt(6 / d)`."""
+    if n < 1 or d < 1:
+        raise ValueError(f"need n >= 1 estimates and d >= 1 features, got n={n}, d={d}")
+    r = math.sqrt(6.0 / d)
+    return rng.uniform(-r, r, size=(n, d))
+
+
+def update(
+    estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float
+) -> np.ndarray:
+    """Return new (n, d) estimates after answer `o` on pair (a, b) (paper Eq. 8).
+
+    `theta += alpha * (o - sigmoid(theta @ (f_a - f_b))) * (f_a - f_b)`: one gradient-ascent step
+    on the Bradley–Terry log-likelihood of the answer. `o` in {0, 0.5, 1} (see `ANSWERS`).
+    """
+    E = _estimates(estimates)
+    diff = _features(f_a, "f_a", E.shape[1], ndim=1) - _features(f_b, "f_b", E.shape[1], ndim=1)
+    if o not in ANSWERS:
+        raise ValueError(f"o must be 1 (a preferred), 0 (b preferred) or 0.5 (about the same), got {o}")
+    alpha = _positive(alpha, "alpha")
+    return E + alpha * (o - sigmoid(E @ diff))[:, None] * diff
+
+
+def _pair_cosines(E: np.ndarray, diff: np.ndarray, eta: float) -> np.ndarray:
+    """Mean over estimates (n, d) of cos(theta^(a), theta^(b)) per difference row: (P, d) -> (P,)."""
+    s = sigmoid(diff @ E.T)[:, :, None]  # (P, n, 1): each estimate's P(a wins)
+    step = diff[:, None, :]  # (P, 1, d)
+    theta_a = E + eta * (1.0 - s) * step  # Eq. 8 with o = 1
+    theta_b = E + eta * (0.0 - s) * step  # Eq. 8 with o = 0
+    dot = np.sum(theta_a * theta_b, axis=2)
+    norms = np.linalg.norm(theta_a, axis=2) * np.linalg.norm(theta_b, axis=2)
+    cos = np.divide(dot, norms, out=np.zeros_like(dot), where=norms > 0)
+    return np.clip(cos, -1.0, 1.0).mean(axis=1)
+
+
+def pair_scores(estimates: ArrayLike, F: ArrayLike, eta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the pairs `(P, 2)` (i < k, lexicographic) of rows of `F` (m, d) and their Eq. 7 score.
+
+    The score (P,) is the mean cosine similarity between the two hypothetical updates; lower
+    means the answer would move the estimates further apart. Cost O(m^2 n d) time; memory is
+    bounded by scoring ~1e6 pair x estimate x feature entries at a time.
+    """
+    E = _estimates(estimates)
+    F = _features(F, "F", E.shape[1])
+    eta = _positive(eta, "eta")
+    pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
+    step = max(1, _CHUNK // E.size)
+    scores = np.empty(len(pairs))
+    for lo in range(0, len(pairs), step):
+        chunk = pairs[lo : lo + step]
+        scores[lo : lo + step] = _pair_cosines(E, F[chunk[:, 0]] - F[chunk[:, 1]], eta)
+    return pairs, scores
+
+
+def select_pair(
+    estimates: ArrayLike, F: ArrayLike, eta: float, asked: Iterable[tuple[int, int]] = ()
+) -> tuple[int, int]:
+    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) to ask about next (paper Eq. 7).
+
+    The pair with the lowest mean cosine similarity between `theta^(a)` (a wins) and
+    `theta^(b)` (b wins), each one Eq. 8 step of size `eta`. Pairs in `asked` (unordered) come
+    only after every fresh pair, and pairs of identical rows (no information) come last.
+    Ties go to the lexicographically smallest pair.
+    """
+    F = np.asarray(F, dtype=float)
+    if F.ndim != 2 or F.shape[0] < 2:
+        raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
+    pairs, scores = pair_scores(estimates, F, eta)
+    m = F.shape[0]
+    tier = np.zeros(len(pairs), dtype=int)  # 0 fresh, 1 asked before, 2 identical rows
+    asked_keys = []
+    for pair in asked:
+        i, k = sorted(int(x) for x in pair)
+        if i == k or not 0 <= i < m or not 0 <= k < m:
+            raise ValueError(f"asked pair {tuple(pair)} must hold two different row indices of F (0..{m - 1})")
+        asked_keys.append(i * m + k)
+    tier[np.isin(pairs[:, 0] * m + pairs[:, 1], asked_keys)] = 1
+    tier[np.all(F[pairs[:, 0]] == F[pairs[:, 1]], axis=1)] = 2
+    best = np.where(tier == tier.min(), scores, np.inf)
+    i, k = pairs[int(np.argmin(best))]
+    return int(i), int(k)
+
+
+def recommend(estimates: ArrayLike, F: ArrayLike, rng: np.random.Generator) -> int:
+    """Return the row of `F` (m, d) with most votes; each estimate votes for its argmax row.
+
+    Vote ties are broken uniformly at random with `rng`.
+    """
+    E = _estimates(estimates)
+    F = _features(F, "F", E.shape[1])
+    if F.shape[0] == 0:
+        raise ValueError("F must have at least one row to recommend from, got shape (0, d)")
+    votes = np.bincount(np.argmax(F @ E.T, axis=0), minlength=F.shape[0])
+    return int(rng.choice(np.flatnonzero(votes == votes.max())))
+
+
+def mean_estimate(estimates: ArrayLike) -> np.ndarray:
+    """Return the (d,) mean of the (n, d) estimates."""
+    return _estimates(estimates).mean(axis=0)
+
+
+def estimate_spread(estimates: ArrayLike) -> np.ndarray:
+    """Return the (d,) per-feature standard deviation of the (n, d) estimates."""
+    return _estimates(estimates).std(axis=0)
+
+
+def cosine_to(estimates: ArrayLike, theta: ArrayLike) -> np.ndarray | float:
+    """Return the cosine similarity of each estimate (n, d) -> (n,), or of one (d,) -> (), to `theta`.
+
+    A zero vector has cosine 0 to everything.
+    """
+    E = as_finite(estimates, "estimates", "(n, d) or (d,)")
+    theta = as_finite(theta, "theta", "(d,)", ndim=1)
+    if E.ndim not in (1, 2) or E.shape[-1] != theta.size:
+        raise ValueError(f"estimates must have shape (n, {theta.size}) or ({theta.size},), got {E.shape}")
+    norms = np.linalg.norm(E, axis=-1) * np.linalg.norm(theta)
+    dots = E @ theta
+    cos = np.divide(dots, norms, out=np.zeros_like(dots, dtype=float), where=norms > 0)
+    return cos if E.ndim == 2 else float(cos)

@@ -1,0 +1,196 @@
+"""Estimate ensemble: Xavier init, Eq. 8 update, Eq. 7 query selection, vote, diagnostics."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from sklearn.linear_model import LogisticRegression
+
+from pastel_lite.estimates import (
+    cosine_to,
+    estimate_spread,
+    init_estimates,
+    mean_estimate,
+    pair_scores,
+    recommend,
+    select_pair,
+    update,
+)
+from pastel_lite.users import SimulatedUser
+
+
+def log_likelihood(theta, diff, o):
+    """Bradley–Terry log-likelihood of answer `o` (with o = 0.5 the half-half mixture)."""
+    z = theta @ diff
+    return o * -np.logaddexp(0, -z) + (1 - o) * -np.logaddexp(0, z)
+
+
+def test_init_is_xavier_uniform_and_seeded():
+    E = init_estimates(4000, 6, np.random.default_rng(0))
+    r = math.sqrt(6 / 6)
+    assert E.shape == (4000, 6)
+    assert E.min() >= -r and E.max() <= r
+    assert E.std() == pytest.approx(r / math.sqrt(3), rel=0.02)  # std of U(-r, r)
+    np.testing.assert_array_equal(init_estimates(3, 4, np.random.default_rng(5)),
+                                  init_estimates(3, 4, np.random.default_rng(5)))
+
+
+@pytest.mark.parametrize("o", [0.0, 0.5, 1.0])
+def test_update_is_one_gradient_ascent_step_on_the_log_likelihood(o):
+    rng = np.random.default_rng(1)
+    E = init_estimates(3, 4, rng)
+    f_a, f_b = rng.random(4), rng.random(4)
+    alpha, h = 0.3, 1e-6
+    for theta, new in zip(E, update(E, f_a, f_b, o, alpha)):
+        grad = np.array([
+            (log_likelihood(theta + h * e, f_a - f_b, o) - log_likelihood(theta - h * e, f_a - f_b, o)) / (2 * h)
+            for e in np.eye(4)
+        ])
+        np.testing.assert_allclose(new, theta + alpha * grad, atol=1e-8)
+
+
+def test_update_returns_a_new_array_and_moves_towards_the_winner():
+    E = np.zeros((2, 2))
+    new = update(E, [1.0, 0.0], [0.0, 1.0], 1, alpha=1.0)
+    assert np.all(E == 0)
+    np.testing.assert_allclose(new, [[0.5, -0.5], [0.5, -0.5]])
+    np.testing.assert_allclose(update(new, [1.0, 0.0], [0.0, 1.0], 0.5, 1.0)[0, 0] < 0.5, True)
+
+
+def test_many_answers_agree_with_sklearn_logistic_regression():
+    rng = np.random.default_rng(0)
+    user = SimulatedUser(rng.dirichlet(np.ones(4)), beta=10.0, rng=rng)
+    A, B = rng.random((1000, 4)), rng.random((1000, 4))
+    o = np.array([user.answer(a, b) for a, b in zip(A, B)])
+    w = LogisticRegression(fit_intercept=False, C=1e6).fit(A - B, o).coef_[0]
+    E = init_estimates(4, 4, rng)
+    for _ in range(2):
+        for a, b, y in zip(A, B, o):
+            E = update(E, a, b, y, alpha=0.1)
+    assert np.all(cosine_to(E, w) >= 0.99)
+    assert cosine_to(mean_estimate(E), w) >= 0.99
+
+
+def brute_force_scores(E, F, eta):
+    """Eq. 7 by a double loop: the mean cosine of the two hypothetical updates, per pair."""
+    scores = {}
+    for i in range(len(F)):
+        for k in range(i + 1, len(F)):
+            cosines = []
+            for theta in E:
+                a = update(theta[None], F[i], F[k], 1, eta)[0]
+                b = update(theta[None], F[i], F[k], 0, eta)[0]
+                na, nb = np.linalg.norm(a), np.linalg.norm(b)
+                cosines.append(a @ b / (na * nb) if na * nb > 0 else 0.0)
+            scores[i, k] = np.mean(cosines)
+    return scores
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(2, 7).flatmap(lambda m: hnp.arrays(float, (m, 3), elements=st.floats(0, 1))),
+    hnp.arrays(float, (3, 3), elements=st.floats(-2, 2)),
+    st.sampled_from([0.1, 1.0, 10.0]),
+    st.data(),
+)
+def test_select_pair_matches_a_brute_force_double_loop(F, E, eta, data):
+    m = len(F)
+    all_pairs = [(i, k) for i in range(m) for k in range(i + 1, m)]
+    asked = data.draw(st.lists(st.sampled_from(all_pairs), max_size=len(all_pairs)))
+    scores = brute_force_scores(E, F, eta)
+    pairs, fast = pair_scores(E, F, eta)
+    np.testing.assert_allclose(fast, [scores[tuple(p)] for p in pairs], atol=1e-9)
+
+    def rank(p):  # fresh before asked before identical rows, then lower score
+        identical = bool(np.all(F[p[0]] == F[p[1]]))
+        return (2 if identical else int(p in asked or p[::-1] in asked), scores[p])
+
+    chosen = select_pair(E, F, eta, asked=[p[::-1] for p in asked])  # order within a pair is free
+    best = min(all_pairs, key=rank)
+    assert rank(chosen)[0] == rank(best)[0]
+    assert rank(chosen)[1] <= rank(best)[1] + 1e-9
+
+
+def test_select_pair_prefers_pairs_that_turn_the_estimate_and_breaks_ties_by_index():
+    E = np.array([[1.0, 0.0]])
+    F = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
+    pairs, scores = pair_scores(E, F, eta=1.0)
+    score = dict(zip(map(tuple, pairs.tolist()), scores))
+    # (0, 1) differs only along theta: either answer only rescales it, cosine 1.
+    assert score[0, 1] == pytest.approx(1.0)
+    assert score[1, 2] == score[1, 3] < score[0, 2] < 1.0
+    assert select_pair(E, F, eta=1.0) == (1, 2)  # (1, 3) scores the same: lowest index wins
+    assert select_pair(E, F, eta=1.0, asked=[(2, 1)]) == (1, 3)
+
+
+def test_select_pair_falls_back_to_asked_then_identical_pairs():
+    E = np.array([[1.0, 0.0]])
+    F = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
+    assert select_pair(E, F, 1.0, asked=[(0, 1), (0, 2)]) == (0, 1)
+    assert select_pair(E, [[0.5, 0.5], [0.5, 0.5]], 1.0) == (0, 1)
+
+
+def test_select_pair_with_zero_estimates_has_no_nan():
+    F = np.random.default_rng(0).random((6, 4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, scores = pair_scores(np.zeros((3, 4)), F, eta=1.0)
+        i, k = select_pair(np.zeros((3, 4)), F, eta=1.0)
+    # From theta = 0 the two updates point in opposite directions: cosine exactly -1.
+    np.testing.assert_allclose(scores, -1.0)
+    assert (i, k) == (0, 1)
+    # theta = (40, 0), diff = (40, 0): sigmoid(1600) == 1.0, so theta^(b) = theta - diff = 0;
+    # a zero vector has cosine 0 by convention.
+    _, one = pair_scores(np.array([[40.0, 0.0]]), [[40.0, 0.0], [0.0, 0.0]], eta=1.0)
+    np.testing.assert_array_equal(one, [0.0])
+
+
+def test_select_pair_is_deterministic():
+    rng = np.random.default_rng(2)
+    E, F = init_estimates(8, 4, rng), rng.random((200, 4))
+    assert select_pair(E, F, 1.0) == select_pair(E.copy(), F.copy(), 1.0)
+
+
+def test_recommend_counts_votes_and_breaks_ties_at_random():
+    F = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
+    E = np.array([[1.0, 0.0], [1.0, 0.1], [0.0, 1.0]])
+    assert recommend(E, F, np.random.default_rng(0)) == 0
+    tied = np.array([[1.0, 0.0], [0.0, 1.0]])
+    picks = {recommend(tied, F, np.random.default_rng(s)) for s in range(40)}
+    assert picks == {0, 1}
+    assert recommend(tied, F, np.random.default_rng(7)) == recommend(tied, F, np.random.default_rng(7))
+
+
+def test_diagnostics():
+    E = np.array([[1.0, 0.0], [3.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(mean_estimate(E), [4 / 3, 0.0])
+    np.testing.assert_allclose(estimate_spread(E), [np.std([1.0, 3.0, 0.0]), 0.0])
+    np.testing.assert_allclose(cosine_to(E, [1.0, 1.0]), [1 / math.sqrt(2)] * 2 + [0.0])
+    assert cosine_to([2.0, 0.0], [-1.0, 0.0]) == pytest.approx(-1.0)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: update(np.zeros((2, 4)), np.ones(3), np.zeros(3), 1, 0.1), r"f_a must have shape \(4,\)"),
+        (lambda: update(np.zeros((2, 4)), np.ones(4), np.zeros(4), 1, 0.0), "alpha must be a finite number > 0"),
+        (lambda: update(np.zeros((2, 4)), np.ones(4), np.zeros(4), 2, 0.1), "o must be 1"),
+        (lambda: update(np.zeros(4), np.ones(4), np.zeros(4), 1, 0.1), r"estimates must have shape \(n, d\)"),
+        (lambda: update(np.zeros((2, 4)), np.ones(4), [0, np.nan, 0, 0], 1, 0.1), "f_b must be finite"),
+        (lambda: select_pair(np.zeros((2, 4)), np.ones((1, 4)), 1.0), "m >= 2 rows"),
+        (lambda: select_pair(np.zeros((2, 4)), np.ones((5, 3)), 1.0), r"F must have shape \(m, 4\)"),
+        (lambda: select_pair(np.zeros((2, 4)), np.full((3, 4), np.inf), 1.0), "F must be finite"),
+        (lambda: select_pair(np.zeros((2, 4)), np.eye(4), -1.0), "eta must be"),
+        (lambda: select_pair(np.zeros((2, 4)), np.eye(4), 1.0, asked=[(1, 4)]), "two different row indices"),
+        (lambda: recommend(np.zeros((2, 4)), np.ones((3, 2)), np.random.default_rng(0)), r"shape \(m, 4\)"),
+        (lambda: init_estimates(0, 4, np.random.default_rng(0)), "n >= 1"),
+        (lambda: cosine_to(np.zeros((2, 3)), np.ones(4)), r"shape \(n, 4\)"),
+    ],
+)
+def test_bad_input_is_explained(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
