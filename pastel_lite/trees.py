@@ -29,10 +29,10 @@ class Leaf:
     def __repr__(self) -> str:
         return f"Leaf({self.action})"
 
-    def _repr_svg_(self) -> str:
-        from pastel_lite.render import tree_svg
+    def _repr_svg_(self) -> str | None:
+        from pastel_lite.render import svg_or_none
 
-        return tree_svg(self)
+        return svg_or_none(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,10 +47,10 @@ class Split:
     def __repr__(self) -> str:
         return f"Split({self.feature}, {self.threshold:.6g}, {self.left!r}, {self.right!r})"
 
-    def _repr_svg_(self) -> str:
-        from pastel_lite.render import tree_svg
+    def _repr_svg_(self) -> str | None:
+        from pastel_lite.render import svg_or_none
 
-        return tree_svg(self)
+        return svg_or_none(self)
 
 
 Tree = Union[Leaf, Split]
@@ -149,10 +149,25 @@ def reaches(tree: Tree, path: Path, obs: np.ndarray) -> np.ndarray:
 
 
 def simplify(tree: Tree) -> Tree:
-    """Return the tree with every split whose two children are the same leaf collapsed."""
+    """Return an equivalent tree: unreachable branches dropped, same-leaf splits collapsed.
+
+    A split is unreachable on one side when an ancestor on the same feature already decides
+    its test (e.g. `x <= 1` under `x <= 0`). `act` gives the same actions before and after.
+    """
+    return _simplify(tree, {})
+
+
+def _simplify(tree: Tree, bounds: dict[int, tuple[float, float]]) -> Tree:
+    # bounds[f] = (lo, hi): every observation reaching this node has lo < obs[f] <= hi.
     if isinstance(tree, Leaf):
         return tree
-    left, right = simplify(tree.left), simplify(tree.right)
+    lo, hi = bounds.get(tree.feature, (-math.inf, math.inf))
+    if hi <= tree.threshold:
+        return _simplify(tree.left, bounds)
+    if lo >= tree.threshold:
+        return _simplify(tree.right, bounds)
+    left = _simplify(tree.left, {**bounds, tree.feature: (lo, tree.threshold)})
+    right = _simplify(tree.right, {**bounds, tree.feature: (tree.threshold, hi)})
     if isinstance(left, Leaf) and left == right:
         return left
     return Split(tree.feature, tree.threshold, left, right)
@@ -179,7 +194,7 @@ class TreeTable:
 
     def act(self, tree_index: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`."""
-        node = self.roots[np.asarray(tree_index)]
+        node = self.roots[np.asarray(tree_index, dtype=np.int64)]
         obs = np.asarray(obs, dtype=float)
         rows = np.arange(len(node))
         for _ in range(self.max_depth):
@@ -225,8 +240,8 @@ def compile_trees(trees: Sequence[Tree]) -> TreeTable:
 
 
 @lru_cache(maxsize=4096)
-def _compiled(tree: Tree) -> TreeTable:
-    return compile_trees([tree])
+def _compiled(tree: Tree) -> tuple[TreeTable, int]:
+    return compile_trees([tree]), max(features_used(tree), default=-1) + 1
 
 
 def act(tree: Tree, obs: np.ndarray) -> np.ndarray:
@@ -234,12 +249,9 @@ def act(tree: Tree, obs: np.ndarray) -> np.ndarray:
     obs = np.asarray(obs, dtype=float)
     if obs.ndim != 2:
         raise ValueError(f"obs must have shape (n, obs_dim), got shape {obs.shape}")
-    table = _compiled(tree)
-    used = features_used(tree)
-    if used and max(used) >= obs.shape[1]:
-        raise ValueError(
-            f"tree splits on feature {max(used)} but obs has only {obs.shape[1]} columns"
-        )
+    table, needed = _compiled(tree)
+    if needed > obs.shape[1]:
+        raise ValueError(f"tree splits on feature {needed - 1} but obs has only {obs.shape[1]} columns")
     return table.act(np.zeros(len(obs), dtype=np.int64), obs)
 
 
@@ -272,6 +284,10 @@ def validate(tree: Tree, env_id: str, max_depth: int | None = None) -> Tree:
                     f"{where}: tree uses feature {node.feature} but {env_id} observations have "
                     f"{info.obs_dim} ({', '.join(info.obs_names)})"
                 )
+            if isinstance(node.threshold, bool) or not isinstance(
+                node.threshold, (int, float, np.integer, np.floating)
+            ):
+                raise ValueError(f"{where}: threshold must be a number, got {node.threshold!r}")
             if not math.isfinite(node.threshold):
                 raise ValueError(f"{where}: threshold must be finite, got {node.threshold!r}")
         else:
@@ -280,3 +296,19 @@ def validate(tree: Tree, env_id: str, max_depth: int | None = None) -> Tree:
     if d > cap:
         raise ValueError(f"tree has depth {d}, above the cap of {cap} for {env_id}")
     return tree
+
+
+# --- conversions (tree_formats imports this module, so they are re-exported lazily) ----------
+
+_FORMATS = (
+    "to_dict", "from_dict", "to_json", "from_json", "trees_to_json", "trees_from_json",
+    "from_sklearn", "to_text", "to_python", "to_dot",
+)
+
+
+def __getattr__(name: str) -> object:
+    if name in _FORMATS:
+        from pastel_lite import tree_formats
+
+        return getattr(tree_formats, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
