@@ -13,21 +13,7 @@ from pastel_lite.evolve import (
     mutate_remove,
 )
 from pastel_lite.trees import Leaf, Split, depth, from_sklearn, n_leaves, nodes, replace_at, validate
-
-
-@st.composite
-def trees(draw, env_id: str, max_depth: int):
-    """Random valid trees of `env_id` with depth <= `max_depth`."""
-    info = env_info(env_id)
-
-    def grow(budget: int):
-        if budget == 0 or draw(st.booleans()):
-            return Leaf(draw(st.integers(0, info.n_actions - 1)))
-        feature = draw(st.integers(0, info.obs_dim - 1))
-        threshold = draw(st.floats(-2, 50, allow_nan=False))
-        return Split(feature, threshold, grow(budget - 1), grow(budget - 1))
-
-    return grow(max_depth)
+from tests.strategies import random_trees
 
 
 def oracle_data(env_id: str, n: int = 200, seed: int = 0) -> SimpleNamespace:
@@ -47,7 +33,7 @@ ENV = st.sampled_from([CARTPOLE, POTHOLE])
 @settings(max_examples=60, deadline=None)
 @given(data=st.data(), env_id=ENV, cap=st.integers(1, 4), seed=st.integers(0, 2**16))
 def test_operators_keep_trees_valid_and_within_the_cap(data, env_id, cap, seed):
-    a, b = data.draw(trees(env_id, cap)), data.draw(trees(env_id, cap))
+    a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
     rng = np.random.default_rng(seed)
     ds = DATA[env_id]
     outputs = [
