@@ -142,6 +142,8 @@ def _load(text: str | bytes, schema: str, body: str, optional: tuple[str, ...] =
         doc = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"malformed JSON: the bytes are not UTF-8 text ({e.reason} at byte {e.start})") from None
     if not isinstance(doc, dict) or doc.get("schema") not in (SCHEMA, TREES_SCHEMA):
         raise ValueError(f'not a pastel_lite tree document: expected an object with "schema": "{schema}"')
     if doc["schema"] != schema:

@@ -1,0 +1,188 @@
+"""Tree values, structure queries, acting against a per-sample reference, validation."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pastel_lite import trees
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.trees import (
+    Leaf, Split, act, compile_trees, depth, features_used, leaf_actions, n_leaves, n_splits,
+    nodes, path_conditions, reaches, replace_at, simplify, split_features, subtree_at, validate,
+)
+from tests.strategies import observations, random_trees
+
+# theta <= 0.05 ? (theta_dot <= -0.5 ? left : right) : right
+TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
+
+
+def reference_act(tree, row):
+    """Walk one observation down the tree, the obvious way."""
+    while isinstance(tree, Split):
+        tree = tree.left if row[tree.feature] <= tree.threshold else tree.right
+    return tree.action
+
+
+# --- values ------------------------------------------------------------------------------------
+
+
+def test_trees_are_values_equal_by_structure_and_deduplicate_in_sets():
+    same = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
+    assert same == TINY and hash(same) == hash(TINY) and same is not TINY
+    assert len({TINY, same, Leaf(1), Leaf(1), Split(2, 0.06, Leaf(0), Leaf(1))}) == 3
+    assert TINY != Split(2, 0.05, Split(3, -0.5, Leaf(1), Leaf(0)), Leaf(1))
+
+
+def test_trees_are_immutable():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TINY.threshold = 1.0  # type: ignore[misc]
+
+
+def test_repr_is_readable_and_evaluates_back():
+    assert repr(TINY) == "Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))"
+    assert eval(repr(TINY)) == TINY
+
+
+# --- structure ---------------------------------------------------------------------------------
+
+
+def test_structure_queries_on_tiny_tree():
+    assert (depth(TINY), n_leaves(TINY), n_splits(TINY)) == (2, 3, 2)
+    assert features_used(TINY) == {2, 3} and split_features(TINY) == [2, 3]
+    assert leaf_actions(TINY) == [0, 1, 1]
+    assert [p for p, _ in nodes(TINY)] == [(), (0,), (0, 0), (0, 1), (1,)]
+    assert (depth(Leaf(0)), n_leaves(Leaf(0)), features_used(Leaf(0))) == (0, 1, frozenset())
+
+
+def test_subtree_replace_and_path_conditions():
+    assert subtree_at(TINY, (0, 1)) == Leaf(1)
+    assert replace_at(TINY, (0, 1), Leaf(0)) == Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(0)), Leaf(1))
+    assert replace_at(TINY, (), Leaf(1)) == Leaf(1)
+    assert path_conditions(TINY, (0, 1)) == [(2, 0.05, True), (3, -0.5, False)]
+    with pytest.raises(ValueError, match=r"path \(1, 0\) runs past a leaf"):
+        subtree_at(TINY, (1, 0))
+    with pytest.raises(ValueError, match="runs past a leaf"):
+        replace_at(TINY, (1, 0), Leaf(0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_reaches_partitions_rows_among_leaves_and_matches_act(data):
+    tree = data.draw(random_trees(CARTPOLE, max_depth=4))
+    obs = data.draw(observations(CARTPOLE, tree))
+    leaf_paths = [(p, node) for p, node in nodes(tree) if isinstance(node, Leaf)]
+    masks = np.array([reaches(tree, p, obs) for p, _ in leaf_paths])
+    assert (masks.sum(axis=0) == 1).all()  # every row reaches exactly one leaf
+    leaf_of_row = np.array([leaf_paths[k][1].action for k in masks.argmax(axis=0)])
+    np.testing.assert_array_equal(leaf_of_row, act(tree, obs))
+
+
+def test_simplify_collapses_same_leaf_splits_and_unreachable_branches():
+    assert simplify(Split(0, 1.0, Leaf(2), Leaf(2))) == Leaf(2)
+    # x <= 2 is always true under x <= 1, and always false under x > 3.
+    inner = Split(0, 2.0, Leaf(0), Leaf(1))
+    assert simplify(Split(0, 1.0, inner, Leaf(2))) == Split(0, 1.0, Leaf(0), Leaf(2))
+    assert simplify(Split(0, 3.0, Leaf(2), inner)) == Split(0, 3.0, Leaf(2), Leaf(1))
+    # a split on another feature or inside the interval stays
+    keep = Split(0, 1.0, Split(1, 2.0, Leaf(0), Leaf(1)), Split(0, 2.0, Leaf(0), Leaf(1)))
+    assert simplify(keep) == keep
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_simplify_keeps_behaviour_and_never_grows(data):
+    tree = data.draw(random_trees(POTHOLE))
+    obs = data.draw(observations(POTHOLE, tree))
+    small = simplify(tree)
+    np.testing.assert_array_equal(act(small, obs), act(tree, obs))
+    assert n_leaves(small) <= n_leaves(tree) and simplify(small) == small
+
+
+# --- acting ------------------------------------------------------------------------------------
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.data())
+def test_act_matches_per_sample_reference(data):
+    env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))
+    tree = data.draw(random_trees(env_id))
+    obs = data.draw(observations(env_id, tree))
+    expected = [reference_act(tree, row) for row in obs]
+    got = act(tree, obs)
+    assert got.shape == (len(obs),) and got.dtype.kind == "i"
+    np.testing.assert_array_equal(got, expected)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_tree_table_acts_with_a_different_tree_per_row(data):
+    forest = data.draw(st.lists(random_trees(CARTPOLE, max_depth=5), min_size=1, max_size=8))
+    obs = data.draw(observations(CARTPOLE, max_rows=48))
+    which = np.array(data.draw(st.lists(st.integers(0, len(forest) - 1), min_size=len(obs), max_size=len(obs))))
+    table = compile_trees(forest)
+    expected = [reference_act(forest[k], row) for k, row in zip(which, obs)]
+    np.testing.assert_array_equal(table.act(which, obs), expected)
+
+
+def test_act_handles_leaf_and_empty_batches_and_rejects_bad_shapes():
+    np.testing.assert_array_equal(act(Leaf(2), np.zeros((3, 1))), [2, 2, 2])
+    assert act(TINY, np.zeros((0, 4))).shape == (0,)
+    assert compile_trees([TINY]).act([], np.zeros((0, 4))).shape == (0,)
+    with pytest.raises(ValueError, match=r"shape \(n, obs_dim\), got shape \(4,\)"):
+        act(TINY, np.zeros(4))
+    with pytest.raises(ValueError, match="splits on feature 3 but obs has only 1 columns"):
+        act(TINY, np.zeros((2, 1)))
+
+
+# --- validation --------------------------------------------------------------------------------
+
+
+@settings(max_examples=50, deadline=None)
+@given(random_trees(CARTPOLE))
+def test_random_valid_trees_validate(tree):
+    assert validate(tree, CARTPOLE) is tree
+
+
+@pytest.mark.parametrize(
+    "tree, env_id, message",
+    [
+        (Split(7, 0.0, Leaf(0), Leaf(1)), CARTPOLE,
+         r"the root: tree uses feature 7 but CartPole-v1 observations have 4 \(x, x_dot, theta, theta_dot\)"),
+        (Split(0, 1.0, Leaf(0), Leaf(3)), POTHOLE,
+         r"path \(1,\): action 3 is out of range; PotholeWorld-v0 has 3 actions \(lane 0, lane 1, lane 2\)"),
+        (Split(0, math.nan, Leaf(0), Leaf(1)), POTHOLE, "threshold must be finite, got nan"),
+        (Split(0, math.inf, Leaf(0), Leaf(1)), POTHOLE, "threshold must be finite, got inf"),
+        (Split(0, "1", Leaf(0), Leaf(1)), POTHOLE, "threshold must be a number, got '1'"),
+        (Leaf(-1), POTHOLE, "action -1 is out of range"),
+        (Leaf(1.0), POTHOLE, "action must be an int, got 1.0"),
+        (Split(0, 1.0, Leaf(0), "lane 2"), POTHOLE, r"path \(1,\): expected Leaf or Split, got str"),
+    ],
+)
+def test_validate_names_the_problem(tree, env_id, message):
+    with pytest.raises(ValueError, match=message):
+        validate(tree, env_id)
+
+
+def test_validate_enforces_depth_cap():
+    deep = Leaf(0)
+    for k in range(7):
+        deep = Split(0, float(k), deep, Leaf(1))
+    with pytest.raises(ValueError, match="depth 7, above the cap of 6 for PotholeWorld-v0"):
+        validate(deep, POTHOLE)
+    assert validate(deep, POTHOLE, max_depth=7) is deep
+    with pytest.raises(ValueError, match="depth 2, above the cap of 1"):
+        validate(TINY, CARTPOLE, max_depth=1)
+    with pytest.raises(ValueError, match="unknown env id 'Nope-v0'"):
+        validate(TINY, "Nope-v0")
+
+
+def test_conversions_are_reexported_from_trees():
+    from pastel_lite import tree_formats
+
+    assert trees.to_json is tree_formats.to_json and trees.from_sklearn is tree_formats.from_sklearn
+    with pytest.raises(AttributeError, match="no attribute 'to_yaml'"):
+        trees.to_yaml  # noqa: B018
