@@ -42,11 +42,10 @@ class Oracle(Protocol):
         ...
 
 
-def cartpole_lqr_gains(state_cost: tuple[float, ...] = (1, 1, 1, 1), action_cost: float = 1.0) -> np.ndarray:
-    """Return LQR gains `k` `(4,)`, scaled so `k[2] = 1`, for pushing right when `k . s > 0`.
+def cartpole_linearisation() -> tuple[np.ndarray, np.ndarray]:
+    """Return `(A (4, 4), B (4, 1))`: gymnasium's cart-pole Euler step linearised about upright.
 
-    Linearises gymnasium's cart-pole about upright, discretises with its Euler step and solves
-    the discrete Riccati equation for the quadratic costs `diag(state_cost)` and `action_cost`.
+    `s' ~= A s + B f` for a force `f` in newtons (actions push with `f = -10` or `+10`).
     """
     g, m_cart, m_pole, half_length, tau = 9.8, 1.0, 0.1, 0.5, 0.02
     total = m_cart + m_pole
@@ -58,7 +57,16 @@ def cartpole_lqr_gains(state_cost: tuple[float, ...] = (1, 1, 1, 1), action_cost
     a[1, 2] = -m_pole * half_length * a[3, 2] / total
     b[3, 0] = -1 / (total * den)
     b[1, 0] = 1 / total + m_pole * half_length / (total * total * den)
-    ad, bd = np.eye(4) + tau * a, tau * b
+    return np.eye(4) + tau * a, tau * b
+
+
+def cartpole_lqr_gains(state_cost: tuple[float, ...] = (1, 1, 1, 1), action_cost: float = 1.0) -> np.ndarray:
+    """Return LQR gains `k` `(4,)`, scaled so `k[2] = 1`, for pushing right when `k . s > 0`.
+
+    Solves the discrete Riccati equation of `cartpole_linearisation()` for the quadratic costs
+    `diag(state_cost)` and `action_cost`; the bang-bang controller keeps the sign of `-K s`.
+    """
+    ad, bd = cartpole_linearisation()
     q, r = np.diag(np.asarray(state_cost, float)), np.array([[action_cost]])
     p = scipy.linalg.solve_discrete_are(ad, bd, q, r)
     k = -np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad).ravel()
@@ -118,11 +126,14 @@ class PotholeOracle:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Return the `(n,)` int lanes for positions `obs` `(n, 1)`."""
-        return np.asarray(self.solution.act(np.asarray(obs, float)), dtype=np.int64)
+        return self.q_values(obs).argmax(axis=1)
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Return the `(n, 3)` optimal Q-values for positions `obs` `(n, 1)`."""
-        return np.asarray(self.solution.q_at(np.asarray(obs, float)), dtype=float)
+        obs = np.asarray(obs, float).reshape(-1, 1)
+        if len(obs) == 0:
+            return np.zeros((0, 3))
+        return np.asarray(self.solution.q_at(obs), dtype=float)
 
 
 @lru_cache(maxsize=None)
