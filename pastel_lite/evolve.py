@@ -8,25 +8,16 @@ visible loop over `generation` for one `theta`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
-
 from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.trees import Leaf, Path, Split, Tree, depth, nodes, reaches, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
+from pastel_lite.viper import Dataset, fit_tree
 
 if TYPE_CHECKING:
     from pastel_lite.evaluate import Evaluator
-
-
-class OracleData(Protocol):
-    """What the operators need from `viper.Dataset`: states, oracle actions, state weights."""
-
-    obs: np.ndarray  # (n, obs_dim)
-    actions: np.ndarray  # (n,) int, the oracle's action in each state
-    weights: np.ndarray  # (n,) float >= 0
 
 
 # --- operators -------------------------------------------------------------------------------
@@ -74,7 +65,7 @@ def crossover(
 
 
 def mutate_random(
-    tree: Tree, rng: np.random.Generator, env_id: str, dataset: OracleData, max_depth: int
+    tree: Tree, rng: np.random.Generator, env_id: str, dataset: Dataset, max_depth: int
 ) -> Tree:
     """Redraw a random node: a split gets a random feature and threshold, a leaf a new action.
 
@@ -107,7 +98,7 @@ def mutate_random(
 
 def mutate_rebuild(
     tree: Tree,
-    dataset: OracleData,
+    dataset: Dataset,
     rng: np.random.Generator,
     max_depth: int,
     oracle_actions: np.ndarray | None = None,
@@ -118,8 +109,6 @@ def mutate_rebuild(
     the remaining depth budget `max_depth - level`; with no budget left it is the weighted
     majority leaf, and with no data reaching the node it is the majority leaf of all data.
     """
-    from pastel_lite.trees import from_sklearn
-
     _check_cap(max_depth, tree)
     labels = np.asarray(dataset.actions if oracle_actions is None else oracle_actions)
     weights = np.asarray(dataset.weights, dtype=float)
@@ -131,13 +120,12 @@ def mutate_rebuild(
     elif budget == 0 or len(np.unique(labels[mask])) == 1:
         new = Leaf(_majority(labels[mask], weights[mask]))
     else:
-        w = weights[mask] if weights[mask].sum() > 0 else None
-        clf = DecisionTreeClassifier(max_depth=budget, random_state=int(rng.integers(2**31)))
-        new = from_sklearn(clf.fit(dataset.obs[mask], labels[mask], sample_weight=w))
+        local = Dataset(dataset.obs[mask], labels[mask], weights[mask])
+        new = fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
     return simplify(replace_at(tree, path, new))
 
 
-def mutate_remove(tree: Tree, dataset: OracleData, rng: np.random.Generator) -> Tree:
+def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tree:
     """Replace a random split's subtree by a leaf of its states' weighted majority oracle action.
 
     A leaf input is relabelled with the majority of all data. Without data reaching the chosen
@@ -228,7 +216,7 @@ def init_populations(
 
 def _offspring(
     parents: EAPopulation, fitness: np.ndarray, n: int, rng: np.random.Generator,
-    env_id: str, dataset: OracleData, config: EvolveConfig, cap: int,
+    env_id: str, dataset: Dataset, config: EvolveConfig, cap: int,
 ) -> list[Tree]:
     def tournament() -> Tree:
         drawn = rng.integers(len(parents), size=config.tournament)
@@ -257,7 +245,7 @@ def generation(
     thetas: np.ndarray,
     populations: Sequence[EAPopulation],
     evaluator: "Evaluator",
-    dataset: OracleData,
+    dataset: Dataset,
     rng: np.random.Generator,
     config: EvolveConfig | None = None,
 ) -> tuple[list[EAPopulation], list[Tree]]:
@@ -301,7 +289,7 @@ def evolve(
     rng: np.random.Generator,
     config: EvolveConfig | None = None,
     evaluator: "Evaluator | None" = None,
-    dataset: OracleData | None = None,
+    dataset: Dataset | None = None,
 ) -> Tree:
     """Return the best tree under `theta` (d,) after `config.generations` generations.
 
