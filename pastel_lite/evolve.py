@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+
 from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.trees import Leaf, Path, Split, Tree, depth, nodes, reaches, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
