@@ -1,0 +1,131 @@
+"""VIPER (Bastani et al. 2018): extract decision trees from an oracle by Q-weighted DAgger.
+
+Order of one run: iteration 1 rolls out the oracle, every later iteration the tree of the one
+before; visited states are labelled with the oracle's action and weighted by `max_a Q - min_a Q`
+(how much the choice matters there); the aggregated data is refit by weighted CART each time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier
+
+from pastel_lite.envs import env_info
+from pastel_lite.oracles import Oracle, get_oracle
+from pastel_lite.rollout import rollout_policy, rollout_trees
+from pastel_lite.tree_formats import from_sklearn
+from pastel_lite.trees import Tree, compile_trees
+
+_SEED_BOUND = 2**31 - 1
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Oracle-labelled states: `obs` `(n, obs_dim)`, `actions` `(n,)` int, `weights` `(n,)` >= 0."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    weights: np.ndarray
+
+    def __post_init__(self) -> None:
+        obs, actions, weights = (np.asarray(a) for a in (self.obs, self.actions, self.weights))
+        if obs.ndim != 2 or actions.shape != (len(obs),) or weights.shape != (len(obs),):
+            raise ValueError(
+                f"need obs (n, obs_dim), actions (n,) and weights (n,), got shapes "
+                f"{obs.shape}, {actions.shape} and {weights.shape}"
+            )
+        if len(weights) and (not np.all(np.isfinite(weights)) or weights.min() < 0):
+            raise ValueError("weights must be finite and non-negative")
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    def __repr__(self) -> str:
+        w = np.asarray(self.weights)
+        mean = f", mean weight {w.mean():.3g}" if len(w) else ""
+        return f"Dataset({len(self)} states of dim {np.shape(self.obs)[1]}{mean})"
+
+    def concat(self, other: "Dataset") -> "Dataset":
+        """Return the rows of `self` followed by the rows of `other`."""
+        return Dataset(
+            np.concatenate([self.obs, other.obs]),
+            np.concatenate([self.actions, other.actions]),
+            np.concatenate([self.weights, other.weights]),
+        )
+
+    def subsample(self, size: int, rng: np.random.Generator) -> "Dataset":
+        """Return at most `size` rows drawn without replacement (kept in their original order)."""
+        if len(self) <= size:
+            return self
+        keep = np.sort(rng.choice(len(self), size=size, replace=False))
+        return Dataset(self.obs[keep], self.actions[keep], self.weights[keep])
+
+
+def label(obs: np.ndarray, oracle: Oracle) -> Dataset:
+    """Return `obs` `(n, obs_dim)` labelled with the oracle's actions and `max_a Q - min_a Q`."""
+    obs = np.asarray(obs)
+    q = oracle.q_values(obs)
+    return Dataset(obs, oracle.act(obs), q.max(axis=1) - q.min(axis=1))
+
+
+def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
+    """Return the weighted CART tree of depth <= `max_depth` fit to the oracle's actions."""
+    weights = np.asarray(dataset.weights, float)
+    if weights.sum() <= 0:  # no state where the choice matters: every state counts the same
+        weights = np.ones_like(weights)
+    clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
+    return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
+
+
+@dataclass(frozen=True, eq=False)
+class ViperResult:
+    """The tree of every VIPER iteration, in order, and the aggregated labelled states."""
+
+    trees: list[Tree]
+    dataset: Dataset
+
+    def __repr__(self) -> str:
+        return f"ViperResult({len(self.trees)} trees, {self.dataset!r})"
+
+
+def viper(
+    env_id: str, max_depth: int, rng: np.random.Generator, iterations: int = 10, episodes: int = 10
+) -> ViperResult:
+    """Return the `iterations` trees (depth <= `max_depth`) of one VIPER run and its dataset.
+
+    Each iteration rolls out `episodes` episodes; the rollout seeds and CART's `random_state` are
+    drawn from `rng`, so the run is a pure function of `rng`'s state.
+    """
+    info = env_info(env_id)
+    if not 1 <= max_depth <= info.max_depth:
+        raise ValueError(f"max_depth must be in 1..{info.max_depth} for {env_id}, got {max_depth}")
+    if iterations < 1 or episodes < 1:
+        raise ValueError(f"need iterations >= 1 and episodes >= 1, got {iterations} and {episodes}")
+    oracle = get_oracle(env_id)
+    policy, trees, dataset = oracle.act, [], None
+    for _ in range(iterations):
+        seed, random_state = (int(s) for s in rng.integers(_SEED_BOUND, size=2))
+        _, states = rollout_policy(policy, env_id, episodes, seed=seed, record_states=True)
+        new = label(states, oracle)
+        dataset = new if dataset is None else dataset.concat(new)
+        tree = fit_tree(dataset, max_depth, random_state)
+        trees.append(tree)
+        policy = _tree_policy(tree)
+    return ViperResult(trees, dataset)
+
+
+def _tree_policy(tree: Tree):
+    table = compile_trees([tree])  # compiled once: acting then costs a few array ops per step
+    return lambda obs: table.act(np.zeros(len(obs), dtype=np.int64), obs)
+
+
+def best_by_return(trees: list[Tree], env_id: str, n_episodes: int = 100, seed: int = 0) -> Tree:
+    """Return the tree with the highest mean return over `n_episodes` common-seed episodes.
+
+    This is the VIPER baseline's answer; ties go to the earliest tree.
+    """
+    if not trees:
+        raise ValueError("best_by_return needs at least one tree, got an empty list")
+    returns = rollout_trees(list(trees), env_id, n_episodes, seed=seed).returns
+    return trees[int(np.argmax(returns.mean(axis=1)))]

@@ -1,0 +1,96 @@
+"""VIPER: the labelled dataset, Q-DAgger's order, determinism, and the best-by-return answer."""
+
+import numpy as np
+import pytest
+
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.oracles import get_oracle
+from pastel_lite.rollout import episode_returns, rollout_policy
+from pastel_lite.trees import Leaf, Split, depth, validate
+from pastel_lite.viper import Dataset, best_by_return, label, viper
+
+
+def _dataset(n: int, value: float = 0.0) -> Dataset:
+    return Dataset(np.full((n, 1), value), np.zeros(n, dtype=np.int64), np.ones(n))
+
+
+def test_dataset_checks_shapes_and_weights():
+    with pytest.raises(ValueError, match=r"need obs \(n, obs_dim\).*\(3, 1\), \(2,\) and \(3,\)"):
+        Dataset(np.zeros((3, 1)), np.zeros(2), np.ones(3))
+    with pytest.raises(ValueError, match="non-negative"):
+        Dataset(np.zeros((2, 1)), np.zeros(2), np.array([1.0, -0.5]))
+
+
+def test_dataset_concat_and_subsample():
+    both = _dataset(3, 1.0).concat(_dataset(2, 2.0))
+    assert len(both) == 5 and both.obs[:, 0].tolist() == [1, 1, 1, 2, 2]
+    rng = np.random.default_rng(0)
+    assert both.subsample(10, rng) is both
+    small = both.subsample(3, rng)
+    assert len(small) == 3 and np.all(np.diff(small.obs[:, 0]) >= 0)  # rows keep their order
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_viper_labels_with_oracle_actions_and_q_gap_weights(env_id):
+    result = viper(env_id, 2, np.random.default_rng(0), iterations=3, episodes=2)
+    oracle, data = get_oracle(env_id), result.dataset
+    q = oracle.q_values(data.obs)
+    np.testing.assert_allclose(data.weights, q.max(axis=1) - q.min(axis=1))
+    np.testing.assert_array_equal(data.actions, oracle.act(data.obs))
+    assert len(result.trees) == 3
+    assert all(validate(t, env_id, max_depth=2) is t for t in result.trees)
+
+
+def test_viper_first_iteration_rolls_out_the_oracle():
+    rng = np.random.default_rng(5)
+    first_seed = int(np.random.default_rng(5).integers(2**31 - 1, size=2)[0])
+    result = viper(POTHOLE, 1, rng, iterations=2, episodes=3)
+    _, states = rollout_policy(get_oracle(POTHOLE).act, POTHOLE, 3, seed=first_seed, record_states=True)
+    np.testing.assert_array_equal(result.dataset.obs[: len(states)], states)
+    assert len(result.dataset) > len(states)  # iteration 2 added the tree's own states
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_viper_is_deterministic_given_the_rng(env_id):
+    runs = [viper(env_id, 3, np.random.default_rng(7), iterations=3, episodes=2) for _ in range(2)]
+    assert runs[0].trees == runs[1].trees
+    np.testing.assert_array_equal(runs[0].dataset.obs, runs[1].dataset.obs)
+    other = viper(env_id, 3, np.random.default_rng(8), iterations=3, episodes=2)
+    assert not np.array_equal(other.dataset.obs[:50], runs[0].dataset.obs[:50])
+
+
+def test_viper_rejects_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="max_depth must be in 1..6"):
+        viper(CARTPOLE, 7, rng)
+    with pytest.raises(ValueError, match="iterations >= 1"):
+        viper(CARTPOLE, 2, rng, iterations=0)
+    with pytest.raises(ValueError, match="unknown env id"):
+        viper("Pong-v5", 2, rng)
+
+
+def test_best_by_return_picks_the_highest_mean_return():
+    balancer = Split(3, 0.0, Leaf(0), Leaf(1))  # push toward the pole's angular velocity
+    trees = [Leaf(0), balancer, Leaf(1)]
+    assert best_by_return(trees, CARTPOLE, n_episodes=5) == balancer
+    means = [episode_returns(t, CARTPOLE, 5).mean() for t in trees]
+    assert int(np.argmax(means)) == 1
+    assert best_by_return([Leaf(0), Leaf(0)], CARTPOLE, n_episodes=2) == Leaf(0)
+    with pytest.raises(ValueError, match="at least one tree"):
+        best_by_return([], CARTPOLE)
+
+
+def test_viper_reaches_the_targets_on_fresh_episodes():
+    rng = np.random.default_rng(0)
+    cart = [t for d in (1, 2, 3) for t in viper(CARTPOLE, d, rng).trees]  # depth 4 adds 0.6 s
+    best = best_by_return(cart, CARTPOLE, n_episodes=100)
+    assert depth(best) <= 4 and episode_returns(best, CARTPOLE, 100, seed=10_000).mean() >= 475
+    pothole = [t for d in (2, 4) for t in viper(POTHOLE, d, rng).trees]
+    best = best_by_return(pothole, POTHOLE, n_episodes=50)
+    oracle = rollout_policy(get_oracle(POTHOLE).act, POTHOLE, 50, seed=10_000)[0].returns.mean()
+    assert episode_returns(best, POTHOLE, 50, seed=10_000).mean() >= 0.9 * oracle
+
+
+def test_label_of_no_states_is_empty():
+    data = label(np.zeros((0, 1)), get_oracle(POTHOLE))
+    assert len(data) == 0 and data.weights.shape == (0,)
