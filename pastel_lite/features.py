@@ -47,8 +47,10 @@ def simplicity(tree: Tree, env_id: str) -> float:
     """Return `1 - (leaves - 1) / (2**max_depth - 1)`: 1 for a leaf, 0 for a full tree at the cap.
 
     >>> from pastel_lite.trees import Leaf, Split
-    >>> simplicity(Leaf(0), "CartPole-v1"), round(simplicity(Split(0, 0.0, Leaf(0), Leaf(1)), "CartPole-v1"), 4)
-    (1.0, 0.9841)
+    >>> simplicity(Leaf(0), "CartPole-v1")
+    1.0
+    >>> round(simplicity(Split(0, 0.0, Leaf(0), Leaf(1)), "CartPole-v1"), 4)  # 1 - 1/63
+    0.9841
     """
     return 1.0 - (n_leaves(tree) - 1) / (2 ** MAX_DEPTH[env_info(env_id).env_id] - 1)
 
@@ -90,12 +92,17 @@ def features_from_means(
     mean_lane_changes: np.ndarray | None = None,
     slow_share: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Return `(m, 4)` features from per-tree means `(m,)` (PotholeWorld also needs the other two)."""
+    """Return `(m, 4)` features from per-tree means, each `(m,)`.
+
+    PotholeWorld also needs `mean_lane_changes` (per episode) and `slow_share` (in [0, 1]).
+    """
     info = env_info(env_id)
     m = len(trees)
     mean_return = np.asarray(mean_return, dtype=float)
     if mean_return.shape != (m,):
-        raise ValueError(f"mean_return must have shape ({m},) for {m} trees, got {mean_return.shape}")
+        raise ValueError(
+            f"mean_return must have shape ({m},) for {m} trees, got {mean_return.shape}"
+        )
     structure = np.array([simplicity(t, env_id) for t in trees])
     if info.env_id == CARTPOLE:
         explain = [[cart_focus(t), coverage(t, info.obs_dim)] for t in trees]
@@ -116,7 +123,8 @@ def features_from_means(
 def features_from_rollouts(trees: Sequence[Tree], rollouts: Rollouts, env_id: str) -> np.ndarray:
     """Return `(m, 4)` features of `trees` from their `rollouts` (row `k` belongs to tree `k`)."""
     if rollouts.returns.shape[0] != len(trees):
-        raise ValueError(f"rollouts hold {rollouts.returns.shape[0]} policies for {len(trees)} trees")
+        m = rollouts.returns.shape[0]
+        raise ValueError(f"rollouts hold {m} policies for {len(trees)} trees")
     mean_return = rollouts.returns.mean(axis=1)
     if env_info(env_id).env_id == CARTPOLE:
         return features_from_means(trees, env_id, mean_return)

@@ -8,6 +8,7 @@ the known dynamics on a fine grid of `x`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Callable, Sequence
 
 import gymnasium
@@ -102,6 +103,7 @@ def _backward(
     weights /= weights.sum()
     v = np.zeros((batch, size + k_hi))  # x >= LENGTH is terminal: value 0
     q = np.tile(immediate, (batch, 1, 1))
+    q[:, -1] = 0.0  # x = LENGTH is terminal
     for end in range(size - 1, 0, -k_lo):
         block = slice(max(0, end - k_lo), end)
         ahead = v[:, block.start + k_lo : end - 1 + k_hi + 1]
@@ -269,7 +271,8 @@ class PotholeWorldEnv(gymnasium.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.lam, self.pothole_penalty, self.max_episode_steps = lam, pothole_penalty, max_episode_steps
+        self.lam, self.pothole_penalty = lam, pothole_penalty
+        self.max_episode_steps = max_episode_steps
         self.holes = _pothole_arrays(potholes)
         self.observation_space = spaces.Box(0.0, LENGTH, shape=(1,), dtype=np.float32)
         self.action_space = spaces.Discrete(3)
@@ -298,6 +301,14 @@ class PotholeWorldEnv(gymnasium.Env):
         return render_road(self._x, self._lane, self.holes)
 
 
+@lru_cache(maxsize=4096)
+def _seeded_moves(seed: int, n_steps: int) -> np.ndarray:
+    """Return the `(n_steps,)` moves `PotholeWorldEnv` makes after `reset(seed=seed)` (cached)."""
+    moves = np.random.default_rng(seed).uniform(U_LOW, U_HIGH, n_steps)
+    moves.setflags(write=False)
+    return moves
+
+
 class PotholeWorldVectorEnv(VectorEnv):
     """`num_envs` PotholeWorlds stepped together by `pothole_step`, with next-step autoreset.
 
@@ -318,7 +329,8 @@ class PotholeWorldVectorEnv(VectorEnv):
         render_mode: str | None = None,
     ):
         self.num_envs, self.render_mode = num_envs, render_mode
-        self.lam, self.pothole_penalty, self.max_episode_steps = lam, pothole_penalty, max_episode_steps
+        self.lam, self.pothole_penalty = lam, pothole_penalty
+        self.max_episode_steps = max_episode_steps
         self.holes = _pothole_arrays(potholes)
         self.single_observation_space = spaces.Box(0.0, LENGTH, shape=(1,), dtype=np.float32)
         self.single_action_space = spaces.Discrete(3)
@@ -327,28 +339,27 @@ class PotholeWorldVectorEnv(VectorEnv):
         self._x = np.zeros(num_envs)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._prev_done = np.zeros(num_envs, dtype=bool)
-        self._moves = np.zeros((num_envs, max_episode_steps))
-
-    def _draw_moves(self, rows: np.ndarray) -> None:
-        self._moves[rows] = self.np_random.uniform(U_LOW, U_HIGH, (len(rows), self.max_episode_steps))
+        self._seeded = np.zeros(num_envs, dtype=bool)
+        self._moves = np.zeros((num_envs, 0))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._x[:], self._steps[:], self._prev_done[:] = 0.0, 0, False
-        self._draw_moves(np.arange(self.num_envs))
         seeds = (options or {}).get("seeds")
+        self._seeded = np.full(self.num_envs, seeds is not None)
         if seeds is not None:
             seeds = np.asarray(seeds, dtype=np.int64)
             if seeds.shape != (self.num_envs,):
                 raise ValueError(f"options['seeds'] needs {self.num_envs} seeds, got {seeds.shape}")
-            for s in np.unique(seeds):
-                moves = np.random.default_rng(int(s)).uniform(U_LOW, U_HIGH, self.max_episode_steps)
-                self._moves[seeds == s] = moves
+            unique, inverse = np.unique(seeds, return_inverse=True)
+            moves = [_seeded_moves(int(s), self.max_episode_steps) for s in unique]
+            self._moves = np.stack(moves)[inverse]
         return self._x[:, None].astype(np.float32), {}
 
     def step(self, actions: np.ndarray):
-        rows = np.arange(self.num_envs)
-        u = self._moves[rows, np.minimum(self._steps, self.max_episode_steps - 1)]
+        u = self.np_random.uniform(U_LOW, U_HIGH, self.num_envs)
+        seeded = np.flatnonzero(self._seeded)
+        u[seeded] = self._moves[seeded, np.minimum(self._steps[seeded], self.max_episode_steps - 1)]
         x, reward, terminated = pothole_step(
             self._x, actions, u, self.lam, self.pothole_penalty, self.holes
         )
@@ -357,8 +368,7 @@ class PotholeWorldVectorEnv(VectorEnv):
         restart = np.flatnonzero(self._prev_done)  # rows that ended last step start over now
         x[restart], reward[restart] = 0.0, 0.0
         terminated[restart], truncated[restart] = False, False
-        self._steps[restart] = 0
-        self._draw_moves(restart)
+        self._steps[restart], self._seeded[restart] = 0, False
         self._x, self._prev_done = x, terminated | truncated
         return x[:, None].astype(np.float32), reward, terminated, truncated, {}
 

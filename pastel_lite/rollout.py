@@ -104,7 +104,8 @@ def _rollout(
 
 def _check_episodes(env_id: str, n_episodes: int) -> None:
     env_info(env_id)
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
+    is_int = isinstance(n_episodes, (int, np.integer)) and not isinstance(n_episodes, bool)
+    if not is_int or n_episodes < 1:
         raise ValueError(f"n_episodes must be a positive int, got {n_episodes!r}")
 
 

@@ -1,0 +1,125 @@
+"""Batched rollouts: determinism, common random numbers, agreement with gymnasium's single env."""
+
+import gymnasium
+import numpy as np
+import pytest
+
+import pastel_lite.rollout as rollout
+from pastel_lite.pothole import LENGTH, RETURN_TOP, oracle_tree, value_iteration
+from pastel_lite.rollout import episode_returns, rollout_policy, rollout_trees
+from pastel_lite.trees import Leaf, Split, act
+
+CART, POT = "CartPole-v1", "PotholeWorld-v0"
+BALANCER = Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1)))
+WOBBLY = Split(3, 0.0, Leaf(0), Leaf(1))  # mean return ~200, lengths vary a lot
+
+
+def gym_loop(tree, env_id, seeds):
+    """Reference: one episode at a time through `gymnasium.make`."""
+    env = gymnasium.make(env_id)
+    returns = []
+    for s in seeds:
+        obs, _ = env.reset(seed=int(s))
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(int(act(tree, obs[None])[0]))
+            total, done = total + reward, terminated or truncated
+        returns.append(total)
+    return np.array(returns)
+
+
+@pytest.mark.parametrize(
+    "env_id, trees", [(CART, [WOBBLY, Leaf(1)]), (POT, [Leaf(0), oracle_tree()])]
+)
+def test_rollouts_are_deterministic_and_shaped(env_id, trees):
+    a, b = rollout_trees(trees, env_id, 6, seed=3), rollout_trees(trees, env_id, 6, seed=3)
+    np.testing.assert_array_equal(a.returns, b.returns)
+    np.testing.assert_array_equal(a.lengths, b.lengths)
+    assert a.returns.shape == a.lengths.shape == (2, 6)
+    assert not np.array_equal(a.returns, rollout_trees(trees, env_id, 6, seed=4).returns)
+
+
+def test_cartpole_episodes_equal_gymnasium_single_env_with_the_same_seeds():
+    seeds = 10 + np.arange(12)
+    reference = gym_loop(WOBBLY, CART, seeds)
+    np.testing.assert_array_equal(episode_returns(WOBBLY, CART, 12, seed=10), reference)
+
+
+def test_cartpole_mean_return_agrees_with_gymnasium_in_distribution():
+    batched = episode_returns(WOBBLY, CART, 200, seed=0)
+    plain = gym_loop(WOBBLY, CART, 50_000 + np.arange(100))  # independent episodes
+    se = np.sqrt(batched.var(ddof=1) / 200 + plain.var(ddof=1) / 100)
+    assert abs(batched.mean() - plain.mean()) < 3 * se
+
+
+def test_pothole_episodes_equal_single_env_with_the_same_seeds():
+    tree = oracle_tree()
+    reference = gym_loop(tree, POT, 5 + np.arange(8))
+    np.testing.assert_allclose(episode_returns(tree, POT, 8, seed=5), reference)
+
+
+def test_common_random_numbers_across_trees():
+    left, right = (lambda obs: np.zeros(len(obs), int)), (lambda obs: np.ones(len(obs), int))
+    _, first = rollout_policy(left, CART, 5, seed=2, record_states=True)
+    _, second = rollout_policy(right, CART, 5, seed=2, record_states=True)
+    np.testing.assert_array_equal(first[:5], second[:5])  # the first 5 states are the starts
+    starts = [gymnasium.make(CART).reset(seed=2 + i)[0] for i in range(5)]
+    np.testing.assert_array_equal(first[:5], np.array(starts))
+    lanes = rollout_trees([Leaf(0), Leaf(2), oracle_tree()], POT, 10, seed=1)
+    assert (lanes.lengths == lanes.lengths[0]).all(), "same moves u in every tree's episode i"
+
+
+def test_first_episode_continues_the_episode_sequence():
+    whole = rollout_trees([WOBBLY, BALANCER], CART, 8, seed=1)
+    tail = rollout_trees([WOBBLY, BALANCER], CART, 3, seed=1, first_episode=5)
+    np.testing.assert_array_equal(tail.returns, whole.returns[:, 5:])
+
+
+@pytest.mark.parametrize(
+    "env_id, trees", [(CART, [WOBBLY, BALANCER, Leaf(0)]), (POT, [Leaf(1), oracle_tree()])]
+)
+def test_chunking_does_not_change_results(env_id, trees, monkeypatch):
+    whole = rollout_trees(trees, env_id, 7)
+    monkeypatch.setattr(rollout, "MAX_ROWS", 4)
+    chunked = rollout_trees(trees, env_id, 7)
+    np.testing.assert_array_equal(whole.returns, chunked.returns)
+    np.testing.assert_array_equal(whole.lengths, chunked.lengths)
+
+
+def test_ended_rows_contribute_nothing():
+    result, states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 16, record_states=True)
+    np.testing.assert_array_equal(result.returns, result.lengths)  # CartPole pays 1 per live step
+    assert len(states) == result.lengths.sum() and result.lengths.min() < result.lengths.max()
+    short = rollout_trees([Leaf(0)], CART, 16)
+    assert short.lengths.max() < 30, "a leaf falls fast; later autoreset steps are not counted"
+
+
+def test_pothole_lane_statistics():
+    result = rollout_trees([Leaf(0), Leaf(2), oracle_tree()], POT, 20)
+    np.testing.assert_allclose(result.lane_distance.sum(axis=-1), LENGTH)
+    np.testing.assert_array_equal(result.lane_changes[:2], 0)
+    np.testing.assert_array_equal(result.lane_changes[2], 10)  # 11 lane runs, each wider than 1.5
+    np.testing.assert_allclose(result.lane_distance[1, :, 2], LENGTH)
+    assert rollout_trees([Leaf(0)], CART, 2).lane_changes is None
+
+
+def test_rollout_policy_of_the_value_iteration_oracle():
+    result, states = rollout_policy(value_iteration().act, POT, 200, seed=0, record_states=True)
+    assert result.returns.shape == (1, 200) and states.shape == (result.lengths.sum(), 1)
+    se = result.returns.std() / np.sqrt(200)
+    assert abs(result.returns.mean() - RETURN_TOP) < 4 * se
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="unknown env id"):
+        rollout_trees([Leaf(0)], "MountainCar-v0", 2)
+    with pytest.raises(ValueError, match="tree 1 is not a valid CartPole-v1 policy.*action 2"):
+        rollout_trees([Leaf(0), Leaf(2)], CART, 2)
+    with pytest.raises(ValueError, match="feature 3"):
+        episode_returns(Split(3, 0.0, Leaf(0), Leaf(1)), POT, 2)
+    with pytest.raises(ValueError, match="n_episodes must be a positive int"):
+        episode_returns(Leaf(0), CART, 0)
+    with pytest.raises(ValueError, match="at least one tree"):
+        rollout_trees([], CART, 2)
+    with pytest.raises(ValueError, match="policy must be callable"):
+        rollout_policy("left", CART, 2)
