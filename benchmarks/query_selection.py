@@ -7,6 +7,7 @@ hidden thetas. Both methods see the same candidates, initial estimates and user 
 
     .venv/bin/python benchmarks/query_selection.py          # the target numbers
     .venv/bin/python benchmarks/query_selection.py --grid   # plus a few alpha / eta values
+    .venv/bin/python benchmarks/query_selection.py --n-theta 200   # the gain beyond the noise
 """
 
 from __future__ import annotations
@@ -43,16 +44,19 @@ def learning_curve(
     return curve
 
 
-def final_cosines(selection: str, alpha: float, eta: float, n_theta: int = 20, **kw) -> np.ndarray:
-    """Return the (n_theta,) final cosines, hidden theta `s` drawn from seed `s`."""
-    return np.array([learning_curve(s, selection, alpha, eta, **kw)[-1] for s in range(n_theta)])
+def curves(selection: str, alpha: float, eta: float, n_theta: int = 20, **kw) -> np.ndarray:
+    """Return (n_theta, queries) learning curves, hidden theta `s` drawn from seed `s`."""
+    return np.array([learning_curve(s, selection, alpha, eta, **kw) for s in range(n_theta)])
 
 
-def report(label: str, cos: np.ndarray, rnd: np.ndarray) -> None:
-    diff = cos - rnd
-    print(f"{label:<34} cosine-selection {cos.mean():.3f}   random {rnd.mean():.3f}   "
-          f"paired diff {diff.mean():+.3f} ± {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} (s.e.)   "
-          f"wins {np.sum(diff > 0)}/{len(diff)}")
+def report(label: str, cos: np.ndarray, rnd: np.ndarray, at: tuple[int, ...] = (40,)) -> None:
+    """Print mean cosines of both methods after `at` queries and their paired difference."""
+    for t in at:
+        c, r = cos[:, t - 1], rnd[:, t - 1]
+        diff = c - r
+        print(f"{label:<26} after {t:>2} queries: cosine-selection {c.mean():.3f}   random {r.mean():.3f}   "
+              f"paired diff {diff.mean():+.3f} ± {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} (s.e.)   "
+              f"wins {np.sum(diff > 0)}/{len(diff)}")
 
 
 def main() -> None:
@@ -63,17 +67,17 @@ def main() -> None:
     parser.add_argument("--grid", action="store_true", help="also try a few alpha and eta values")
     args = parser.parse_args()
     start = time.perf_counter()
-    rnd = final_cosines("random", args.alpha, args.eta, args.n_theta)
-    cos = final_cosines("cosine", args.alpha, args.eta, args.n_theta)
-    print(f"mean estimate's cosine to theta after 40 queries, {args.n_theta} hidden thetas")
-    report(f"alpha={args.alpha:g} eta={args.eta:g}", cos, rnd)
+    rnd = curves("random", args.alpha, args.eta, args.n_theta)
+    cos = curves("cosine", args.alpha, args.eta, args.n_theta)
+    print(f"mean estimate's cosine to theta, {args.n_theta} hidden thetas")
+    report(f"alpha={args.alpha:g} eta={args.eta:g}", cos, rnd, at=(5, 10, 20, 40))
     if args.grid:
         for alpha in (0.3, 1.0, 3.0):
-            rnd = final_cosines("random", alpha, 1.0, args.n_theta)
+            rnd = curves("random", alpha, 1.0, args.n_theta)
             for eta in (0.01, 0.1, 1.0, 10.0):
-                report(f"alpha={alpha:g} eta={eta:g}", final_cosines("cosine", alpha, eta, args.n_theta), rnd)
-        rnd = final_cosines("random", args.alpha, args.eta, args.n_theta)
-        no_skip = final_cosines("cosine", args.alpha, args.eta, args.n_theta, skip_asked=False)
+                report(f"alpha={alpha:g} eta={eta:g}", curves("cosine", alpha, eta, args.n_theta), rnd)
+        rnd = curves("random", args.alpha, args.eta, args.n_theta)
+        no_skip = curves("cosine", args.alpha, args.eta, args.n_theta, skip_asked=False)
         report("asked pairs NOT skipped", no_skip, rnd)
     print(f"({time.perf_counter() - start:.1f} s)")
 
