@@ -103,25 +103,30 @@ def mutate_rebuild(
     rng: np.random.Generator,
     max_depth: int,
     oracle_actions: np.ndarray | None = None,
+    max_states: int = 1000,
 ) -> Tree:
     """Refit the subtree at a random node by weighted CART on the oracle data reaching it.
 
     Labels are `oracle_actions` (default `dataset.actions`, already the oracle's). The fit gets
-    the remaining depth budget `max_depth - level`; with no budget left it is the weighted
-    majority leaf, and with no data reaching the node it is the majority leaf of all data.
+    the remaining depth budget `max_depth - level` and at most `max_states` of the reaching
+    states, drawn uniformly (CART on all 20,000 aggregated states costs ~30 ms, on 1,000 ~1-2 ms).
+    With no budget left it is the weighted majority leaf; with no data reaching the node, the
+    majority leaf of all data.
     """
     _check_cap(max_depth, tree)
     labels = np.asarray(dataset.actions if oracle_actions is None else oracle_actions)
     weights = np.asarray(dataset.weights, dtype=float)
     path = _random_node(tree, rng)
-    mask = reaches(tree, path, dataset.obs)
+    rows = np.flatnonzero(reaches(tree, path, dataset.obs))
     budget = max_depth - len(path)
-    if not mask.any():
+    if len(rows) == 0:
         new: Tree = Leaf(_majority(labels, weights))
-    elif budget == 0 or len(np.unique(labels[mask])) == 1:
-        new = Leaf(_majority(labels[mask], weights[mask]))
+    elif budget == 0 or (labels[rows] == labels[rows[0]]).all():
+        new = Leaf(_majority(labels[rows], weights[rows]))
     else:
-        local = Dataset(dataset.obs[mask], labels[mask], weights[mask])
+        if len(rows) > max_states:
+            rows = np.sort(rng.choice(rows, size=max_states, replace=False))
+        local = Dataset(dataset.obs[rows], labels[rows], weights[rows])
         new = fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
     return simplify(replace_at(tree, path, new))
 

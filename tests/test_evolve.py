@@ -195,3 +195,16 @@ def test_evolve_rejects_bad_inputs():
         evolve(np.ones(4), [], CARTPOLE, rng, evaluator=ev, dataset=ds)
     with pytest.raises(ValueError, match="evaluator is for"):
         evolve(np.ones(4), [Leaf(0)], POTHOLE, rng, evaluator=ev, dataset=ds)
+
+
+def test_evolve_in_potholeworld_keeps_the_best_seed_and_simplicity_gives_a_leaf():
+    from pastel_lite.evaluate import Evaluator
+    from pastel_lite.population import load_population
+
+    pop, ev = load_population(POTHOLE), Evaluator(POTHOLE)
+    best_seed = ev.features(pop.trees)[:, 0].max()
+    config = EvolveConfig.quick()
+    best = evolve(np.array([1, 0, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset)
+    assert ev.features([best])[0, 0] >= best_seed
+    leaf = evolve(np.array([0, 1, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset)
+    assert isinstance(leaf, Leaf)

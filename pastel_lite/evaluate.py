@@ -1,0 +1,164 @@
+"""Feature evaluation of many trees at once: batched rollouts, a per-tree cache, adaptive stopping.
+
+Adaptive evaluation (paper Eq. 9-10) rolls out every unfinished tree together in rounds of
+`batch` episodes and stops a tree once the UCB bonus on its [0, 1]-scaled mean return is small
+enough; good trees get more episodes than bad ones. Round `r` plays episodes `r*batch ...` for
+every tree, so comparisons use common random numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from pastel_lite.envs import env_info
+from pastel_lite.features import features_from_rollouts, return_score
+from pastel_lite.rollout import Rollouts, rollout_trees
+from pastel_lite.trees import Tree
+
+
+@dataclass(frozen=True)
+class AdaptiveConfig:
+    """Constants of the adaptive stopping rule (SPEC §8 defaults, c and batch tuned)."""
+
+    c: float = 0.6
+    """Width of the UCB bonus `c sqrt(ln n / n)`. Tuned from 1: with c = 1 no tree of the shipped
+    populations stops before rho (0-0.3% saved); 0.6 saves ~30% env-steps, Spearman >= 0.99."""
+    eps_base: float = 0.5
+    """Tolerance on the bonus for a tree with scaled return 0."""
+    eps_scale: float = 1.0
+    """How much the tolerance shrinks as the optimistic return grows: `eps_base / (1 + eps_scale R~)`."""
+    n_min: int = 4
+    """Fewest episodes per tree (>= 3: with n = 1, ln n = 0 would stop at once)."""
+    rho: int = 32
+    """Most episodes per tree."""
+    batch: int = 8
+    """Episodes per round for every unfinished tree. Tuned from 4: each round is a sequential
+    rollout (up to 500 CartPole steps), so 8 halves the rounds for nearly the same saving."""
+
+    def __post_init__(self) -> None:
+        if not 3 <= self.n_min <= self.rho:
+            raise ValueError(f"need 3 <= n_min <= rho, got n_min={self.n_min}, rho={self.rho}")
+        if self.batch < 1 or self.c < 0 or self.eps_base <= 0 or self.eps_scale < 0:
+            raise ValueError("need batch >= 1, c >= 0, eps_base > 0 and eps_scale >= 0")
+
+
+def should_stop(scaled_mean: np.ndarray, n: np.ndarray, config: AdaptiveConfig) -> np.ndarray:
+    """Return `(m,)` bool: stop rolling out trees with mean scaled return `(m,)` after `n` episodes.
+
+    >>> should_stop(np.array([0.0, 1.0]), np.array([16, 16]), AdaptiveConfig(c=0.6, rho=64)).tolist()
+    [True, False]
+    """
+    n = np.asarray(n, dtype=float)
+    bonus = config.c * np.sqrt(np.log(n) / n)
+    optimistic = np.asarray(scaled_mean, dtype=float) + bonus
+    settled = bonus <= config.eps_base / (1 + config.eps_scale * optimistic)
+    return (settled & (n >= config.n_min)) | (n >= config.rho)
+
+
+def _take(rollouts: Rollouts, rows: np.ndarray, n: int) -> Rollouts:
+    """The first `n` episodes of rows `rows` of every per-episode array in `rollouts`."""
+    return dataclasses.replace(rollouts, **{
+        f.name: None if getattr(rollouts, f.name) is None else getattr(rollouts, f.name)[rows, :n]
+        for f in dataclasses.fields(rollouts)
+    })
+
+
+class Evaluator:
+    """Feature vectors of trees in one env, cached per tree; counts the episodes it spends.
+
+    `adaptive=None` rolls out `n_episodes` for every tree; otherwise the adaptive rule decides
+    (between `n_min` and `rho` episodes per tree).
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        adaptive: AdaptiveConfig | None = AdaptiveConfig(),
+        seed: int = 0,
+        n_episodes: int = 32,
+    ) -> None:
+        env_info(env_id)
+        if n_episodes < 1:
+            raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+        self.env_id, self.adaptive, self.seed, self.n_episodes = env_id, adaptive, seed, n_episodes
+        self._features: dict[Tree, np.ndarray] = {}
+        self._n: dict[Tree, int] = {}
+        self.episodes = 0
+        """Episodes rolled out so far (summed over trees)."""
+        self.env_steps = 0
+        """Environment steps taken so far (summed over trees and episodes)."""
+        self.cache_hits = 0
+        """Requested trees that were already evaluated."""
+        self.rollout_calls = 0
+        """Batched `rollout_trees` calls made."""
+
+    def __repr__(self) -> str:
+        mode = "fixed" if self.adaptive is None else "adaptive"
+        return f"Evaluator({self.env_id!r}, {mode}, {len(self._features)} trees cached)"
+
+    def features(self, trees: Sequence[Tree]) -> np.ndarray:
+        """Return the `(m, 4)` feature matrix of `trees`, rolling out only the uncached ones."""
+        new = list(dict.fromkeys(t for t in trees if t not in self._features))
+        self.cache_hits += sum(t in self._features for t in trees)
+        if new:
+            self._evaluate(new)
+        return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), 4)
+
+    def episodes_of(self, trees: Sequence[Tree]) -> np.ndarray:
+        """Return the `(m,)` number of episodes each (already evaluated) tree was rolled out for."""
+        return np.array([self._n[t] for t in trees], dtype=int)
+
+    def stats(self) -> dict[str, int]:
+        """Return the counters as a dict (trees, episodes, env_steps, cache_hits, rollout_calls)."""
+        return dict(trees=len(self._features), episodes=self.episodes, env_steps=self.env_steps,
+                    cache_hits=self.cache_hits, rollout_calls=self.rollout_calls)
+
+    def _rollout(self, trees: list[Tree], n_episodes: int, first_episode: int) -> Rollouts:
+        out = rollout_trees(trees, self.env_id, n_episodes, seed=self.seed, first_episode=first_episode)
+        self.rollout_calls += 1
+        self.episodes += out.returns.size
+        self.env_steps += int(out.lengths.sum())
+        return out
+
+    def _evaluate(self, trees: list[Tree]) -> None:
+        if self.adaptive is None:
+            n = np.full(len(trees), self.n_episodes)
+            everything = self._rollout(trees, self.n_episodes, 0)
+        else:
+            n, everything = self._adaptive_rollouts(trees, self.adaptive)
+        for count in np.unique(n):
+            rows = np.flatnonzero(n == count)
+            F = features_from_rollouts([trees[i] for i in rows], _take(everything, rows, count), self.env_id)
+            for i, f in zip(rows, F):
+                self._features[trees[i]], self._n[trees[i]] = f, int(count)
+
+    def _adaptive_rollouts(self, trees: list[Tree], cfg: AdaptiveConfig) -> tuple[np.ndarray, Rollouts]:
+        """Roll out in rounds until every tree stops; return episodes per tree and all rollouts.
+
+        The returned arrays have `rho` episode columns; row `i` is filled up to `n[i]`.
+        """
+        n = np.zeros(len(trees), dtype=int)
+        active = np.ones(len(trees), dtype=bool)
+        store: dict[str, np.ndarray | None] = {}
+        while active.any():
+            rows = np.flatnonzero(active)
+            done = int(n[rows[0]])  # every active tree has played the same rounds
+            k = min(cfg.batch, cfg.rho - done)
+            out = self._rollout([trees[i] for i in rows], k, done)
+            for f in dataclasses.fields(out):
+                value = getattr(out, f.name)
+                if value is None:
+                    store[f.name] = None
+                    continue
+                if f.name not in store:
+                    store[f.name] = np.zeros((len(trees), cfg.rho) + value.shape[2:], value.dtype)
+                store[f.name][rows, done : done + k] = value
+            n[rows] += k
+            mean = store["returns"][rows, : done + k].mean(axis=1)
+            scaled = return_score(mean, self.env_id)  # the return feature's own [0, 1] scaling
+            active[rows] = ~should_stop(scaled, n[rows], cfg)
+        return n, dataclasses.replace(out, **store)

@@ -1,0 +1,87 @@
+"""Adaptive evaluation: the stopping rule's bounds, caching, common random numbers, batching."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.evaluate import AdaptiveConfig, Evaluator, should_stop
+from pastel_lite.trees import Leaf, Split
+
+BALANCER = Split(3, 0.0, Leaf(0), Leaf(1))  # push towards the pole's angular velocity
+TREES = {
+    CARTPOLE: [Leaf(0), Split(2, 0.0, Leaf(0), Leaf(1)), BALANCER],
+    POTHOLE: [Leaf(0), Leaf(1), Split(0, 20.0, Leaf(1), Leaf(2))],
+}
+
+
+@settings(max_examples=200, deadline=None)
+@given(mean=st.floats(0, 1), n=st.integers(1, 80), n_min=st.integers(3, 12), rho=st.integers(12, 64),
+       c=st.floats(0, 3))
+def test_rule_never_stops_before_n_min_and_always_at_rho(mean, n, n_min, rho, c):
+    cfg = AdaptiveConfig(c=c, n_min=n_min, rho=rho)
+    stop = bool(should_stop(np.array([mean]), np.array([n]), cfg)[0])
+    if n < n_min:
+        assert not stop
+    if n >= rho:
+        assert stop
+
+
+def test_rule_matches_eq_9_10_by_hand():
+    cfg = AdaptiveConfig(c=0.8, eps_base=0.4, eps_scale=2.0, rho=1000)
+    mean, n = np.linspace(0, 1, 11), np.arange(4, 400, 7)
+    M, Nn = np.meshgrid(mean, n)
+    bonus = 0.8 * np.sqrt(np.log(Nn) / Nn)
+    expected = bonus <= 0.4 / (1 + 2.0 * (M + bonus))
+    assert np.array_equal(should_stop(M.ravel(), Nn.ravel(), cfg), expected.ravel())
+    # a better tree needs more episodes before the rule is satisfied
+    first = [n[np.argmax(expected[:, j])] for j in range(len(mean))]
+    assert np.all(np.diff(first) >= 0) and first[-1] > first[0]
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_adaptive_episodes_stay_between_n_min_and_rho_and_the_cache_is_used(env_id):
+    cfg = AdaptiveConfig(rho=16, batch=4)
+    ev = Evaluator(env_id, cfg)
+    F = ev.features(TREES[env_id])
+    n = ev.episodes_of(TREES[env_id])
+    assert F.shape == (3, 4) and ((0 <= F) & (F <= 1)).all()
+    assert ((cfg.n_min <= n) & (n <= cfg.rho)).all()
+    assert ev.episodes == n.sum() and ev.rollout_calls == n.max() // cfg.batch
+    before = ev.stats()
+    again = ev.features(TREES[env_id][::-1] + TREES[env_id][:1])
+    assert np.array_equal(again, np.vstack([F[::-1], F[:1]]))
+    assert ev.stats() == {**before, "cache_hits": before["cache_hits"] + 4}
+
+
+def test_adaptive_features_equal_fixed_features_over_the_same_episodes():
+    ev = Evaluator(CARTPOLE, AdaptiveConfig(rho=12, batch=4), seed=3)
+    F = ev.features(TREES[CARTPOLE])
+    for tree, f, n in zip(TREES[CARTPOLE], F, ev.episodes_of(TREES[CARTPOLE])):
+        fixed = Evaluator(CARTPOLE, adaptive=None, seed=3, n_episodes=int(n))
+        assert np.allclose(fixed.features([tree])[0], f)
+
+
+def test_bad_trees_stop_earlier_than_good_ones():
+    ev = Evaluator(CARTPOLE)
+    f = ev.features([Leaf(0), BALANCER])
+    n = ev.episodes_of([Leaf(0), BALANCER])
+    assert f[0, 0] < f[1, 0] and n[0] < n[1]
+
+
+def test_fixed_mode_rolls_out_n_episodes_per_tree():
+    ev = Evaluator(POTHOLE, adaptive=None, n_episodes=5)
+    ev.features(TREES[POTHOLE] + TREES[POTHOLE])
+    assert ev.episodes == 15 and ev.rollout_calls == 1 and ev.cache_hits == 0
+    assert ev.features([]).shape == (0, 4)
+
+
+def test_bad_inputs():
+    with pytest.raises(ValueError, match="n_min"):
+        AdaptiveConfig(n_min=2)
+    with pytest.raises(ValueError, match="n_min"):
+        AdaptiveConfig(n_min=8, rho=4)
+    with pytest.raises(ValueError, match="unknown env id"):
+        Evaluator("MountainCar-v0")
+    with pytest.raises(ValueError, match="n_episodes"):
+        Evaluator(CARTPOLE, adaptive=None, n_episodes=0)
