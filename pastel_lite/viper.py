@@ -8,16 +8,21 @@ before; visited states are labelled with the oracle's action and weighted by `ma
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
+from typing import Sequence
 import numpy as np
 from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import env_info
 from pastel_lite.oracles import Oracle, get_oracle
-from pastel_lite.rollout import rollout_policy, rollout_trees
+from pastel_lite.rollout import MAX_ROWS, rollout_policy, rollout_trees
 from pastel_lite.tree_formats import from_sklearn
 from pastel_lite.trees import Tree, compile_trees
 
 _SEED_BOUND = 2**31 - 1
+STATES_PER_ITERATION = 1000
+"""Visited states kept per run and iteration (drawn uniformly). CartPole's 500-step episodes are
+strongly autocorrelated; keeping 1000 of up to 5000 cuts CART's fitting time about fivefold."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,34 +95,66 @@ class ViperResult:
 
 
 def viper(
-    env_id: str, max_depth: int, rng: np.random.Generator, iterations: int = 10, episodes: int = 10
+    env_id: str, max_depth: int, rng: np.random.Generator, iterations: int = 10, episodes: int = 10,
+    states_per_iteration: int = STATES_PER_ITERATION,
 ) -> ViperResult:
     """Return the `iterations` trees (depth <= `max_depth`) of one VIPER run and its dataset.
 
     Each iteration rolls out `episodes` episodes; the rollout seeds and CART's `random_state` are
     drawn from `rng`, so the run is a pure function of `rng`'s state.
     """
+    return viper_depths(env_id, [max_depth], rng, iterations, episodes, states_per_iteration)[0]
+
+
+def viper_depths(
+    env_id: str, depths: Sequence[int], rng: np.random.Generator, iterations: int = 10, episodes: int = 10,
+    states_per_iteration: int = STATES_PER_ITERATION,
+) -> list[ViperResult]:
+    """Return one VIPER run per entry of `depths`, run in lockstep: one batched rollout per iteration.
+
+    The runs share nothing but the rollout: each has its own `episodes` rows and its own data.
+    """
     info = env_info(env_id)
-    if not 1 <= max_depth <= info.max_depth:
-        raise ValueError(f"max_depth must be in 1..{info.max_depth} for {env_id}, got {max_depth}")
+    if not depths or any(not 1 <= d <= info.max_depth for d in depths):
+        raise ValueError(f"max_depth must be in 1..{info.max_depth} for {env_id}, got {list(depths)}")
     if iterations < 1 or episodes < 1:
         raise ValueError(f"need iterations >= 1 and episodes >= 1, got {iterations} and {episodes}")
     oracle = get_oracle(env_id)
-    policy, trees, dataset = oracle.act, [], None
+    run_of_row = np.repeat(np.arange(len(depths)), episodes)
+    policy = oracle.act
+    trees: list[list[Tree]] = [[] for _ in depths]
+    data: list[Dataset | None] = [None] * len(depths)
     for _ in range(iterations):
-        seed, random_state = (int(s) for s in rng.integers(_SEED_BOUND, size=2))
-        _, states = rollout_policy(policy, env_id, episodes, seed=seed, record_states=True)
-        new = label(states, oracle)
-        dataset = new if dataset is None else dataset.concat(new)
-        tree = fit_tree(dataset, max_depth, random_state)
-        trees.append(tree)
-        policy = _tree_policy(tree)
-    return ViperResult(trees, dataset)
+        seed = int(rng.integers(_SEED_BOUND))
+        for j, states in enumerate(_visited_states(policy, env_id, seed, run_of_row)):
+            if len(states) > states_per_iteration:
+                states = states[np.sort(rng.choice(len(states), states_per_iteration, replace=False))]
+            new = label(states, oracle)
+            data[j] = new if data[j] is None else data[j].concat(new)
+            trees[j].append(fit_tree(data[j], depths[j], int(rng.integers(_SEED_BOUND))))
+        table = compile_trees([run[-1] for run in trees])  # acting costs a few array ops per step
+        policy = partial(table.act, run_of_row)
+    return [ViperResult(t, d) for t, d in zip(trees, data)]
 
 
-def _tree_policy(tree: Tree):
-    table = compile_trees([tree])  # compiled once: acting then costs a few array ops per step
-    return lambda obs: table.act(np.zeros(len(obs), dtype=np.int64), obs)
+def _visited_states(policy, env_id: str, seed: int, run_of_row: np.ndarray) -> list[np.ndarray]:
+    """Roll out `policy` on `len(run_of_row)` rows; return each run's visited states, time-major.
+
+    The wrapper records every batch the policy sees; row `r` was live for its first
+    `lengths[r]` steps, so its states are those (the order `rollout_policy` records them in).
+    """
+    if len(run_of_row) > MAX_ROWS:
+        raise ValueError(f"at most {MAX_ROWS} rollout rows per iteration, got {len(run_of_row)}")
+    seen: list[np.ndarray] = []
+
+    def recording(obs: np.ndarray) -> np.ndarray:
+        seen.append(np.array(obs))
+        return policy(obs)
+
+    rollouts, _ = rollout_policy(recording, env_id, len(run_of_row), seed=seed)
+    obs = np.stack(seen)  # (steps, rows, obs_dim)
+    live = np.arange(len(seen))[:, None] < rollouts.lengths[0]  # (steps, rows)
+    return [obs[:, run_of_row == j][live[:, run_of_row == j]] for j in range(run_of_row.max() + 1)]
 
 
 def best_by_return(trees: list[Tree], env_id: str, n_episodes: int = 100, seed: int = 0) -> Tree:

@@ -7,7 +7,7 @@ from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.oracles import get_oracle
 from pastel_lite.rollout import episode_returns, rollout_policy
 from pastel_lite.trees import Leaf, Split, depth, validate
-from pastel_lite.viper import Dataset, best_by_return, label, viper
+from pastel_lite.viper import Dataset, best_by_return, label, viper, viper_depths
 
 
 def _dataset(n: int, value: float = 0.0) -> Dataset:
@@ -43,7 +43,7 @@ def test_viper_labels_with_oracle_actions_and_q_gap_weights(env_id):
 
 def test_viper_first_iteration_rolls_out_the_oracle():
     rng = np.random.default_rng(5)
-    first_seed = int(np.random.default_rng(5).integers(2**31 - 1, size=2)[0])
+    first_seed = int(np.random.default_rng(5).integers(2**31 - 1))
     result = viper(POTHOLE, 1, rng, iterations=2, episodes=3)
     _, states = rollout_policy(get_oracle(POTHOLE).act, POTHOLE, 3, seed=first_seed, record_states=True)
     np.testing.assert_array_equal(result.dataset.obs[: len(states)], states)
@@ -61,7 +61,7 @@ def test_viper_is_deterministic_given_the_rng(env_id):
 
 def test_viper_rejects_bad_arguments():
     rng = np.random.default_rng(0)
-    with pytest.raises(ValueError, match="max_depth must be in 1..6"):
+    with pytest.raises(ValueError, match=r"max_depth must be in 1..6 for CartPole-v1, got \[7\]"):
         viper(CARTPOLE, 7, rng)
     with pytest.raises(ValueError, match="iterations >= 1"):
         viper(CARTPOLE, 2, rng, iterations=0)
@@ -82,13 +82,25 @@ def test_best_by_return_picks_the_highest_mean_return():
 
 def test_viper_reaches_the_targets_on_fresh_episodes():
     rng = np.random.default_rng(0)
-    cart = [t for d in (1, 2, 3) for t in viper(CARTPOLE, d, rng).trees]  # depth 4 adds 0.6 s
+    cart = [t for run in viper_depths(CARTPOLE, [1, 2, 3, 4], rng) for t in run.trees]
     best = best_by_return(cart, CARTPOLE, n_episodes=100)
     assert depth(best) <= 4 and episode_returns(best, CARTPOLE, 100, seed=10_000).mean() >= 475
-    pothole = [t for d in (2, 4) for t in viper(POTHOLE, d, rng).trees]
+    pothole = [t for run in viper_depths(POTHOLE, [2, 4], rng) for t in run.trees]
     best = best_by_return(pothole, POTHOLE, n_episodes=50)
     oracle = rollout_policy(get_oracle(POTHOLE).act, POTHOLE, 50, seed=10_000)[0].returns.mean()
     assert episode_returns(best, POTHOLE, 50, seed=10_000).mean() >= 0.9 * oracle
+
+
+def test_lockstep_runs_keep_their_own_depths_and_episodes():
+    runs = viper_depths(POTHOLE, [1, 3], np.random.default_rng(0), iterations=2, episodes=3)
+    assert [len(r.trees) for r in runs] == [2, 2]
+    assert all(depth(t) <= 1 for t in runs[0].trees) and all(depth(t) <= 3 for t in runs[1].trees)
+    assert not np.array_equal(runs[0].dataset.obs[:20], runs[1].dataset.obs[:20])  # own episodes
+
+
+def test_states_per_iteration_caps_the_new_states():
+    result = viper(CARTPOLE, 2, np.random.default_rng(0), iterations=2, episodes=2, states_per_iteration=50)
+    assert len(result.dataset) == 100
 
 
 def test_label_of_no_states_is_empty():
