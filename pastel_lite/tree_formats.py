@@ -49,15 +49,21 @@ def to_dict(tree: Tree, where: str = "tree") -> dict[str, Any]:
     }
 
 
-def from_dict(node: Any, env_id: str | None = None, where: str = "tree", _level: int = 0) -> Tree:
-    """Return the tree encoded by `to_dict`; with `env_id`, also check feature and action ranges."""
-    info = env_info(env_id) if env_id is not None else None
-    if _level > _MAX_NESTING:
+def from_dict(node: Any, env_id: str | None = None, where: str = "tree") -> Tree:
+    """Return the tree encoded by `to_dict`; with `env_id`, also check feature and action ranges.
+
+    `where` names the root in error messages. The depth cap is not checked: `validate` does that.
+    """
+    return _decode(node, env_info(env_id) if env_id is not None else None, where, 0)
+
+
+def _decode(node: Any, info: EnvInfo | None, where: str, level: int) -> Tree:
+    if level > _MAX_NESTING:
         raise ValueError(f"{where}: nodes are nested more than {_MAX_NESTING} levels deep")
     if not isinstance(node, dict):
         raise ValueError(
-            f"{where}: expected an object, {{\"action\"}} for a leaf or {{{', '.join(map(repr, _SPLIT_KEYS))}}}"
-            f" for a split, got {type(node).__name__}"
+            f'{where}: expected an object, {{"action"}} for a leaf or {{"feature", "threshold", "left", '
+            f'"right"}} for a split, got {type(node).__name__}'
         )
     kind, expected = ("leaf", _LEAF_KEYS) if "action" in node else ("split", _SPLIT_KEYS)
     unknown = [k for k in node if k not in expected]
@@ -76,8 +82,8 @@ def from_dict(node: Any, env_id: str | None = None, where: str = "tree", _level:
     return Split(
         feature,
         _threshold(node["threshold"], f"{where}.threshold"),
-        from_dict(node["left"], env_id, f"{where}.left", _level + 1),
-        from_dict(node["right"], env_id, f"{where}.right", _level + 1),
+        _decode(node["left"], info, f"{where}.left", level + 1),
+        _decode(node["right"], info, f"{where}.right", level + 1),
     )
 
 
@@ -91,7 +97,10 @@ def to_json(tree: Tree, env_id: str | None = None, indent: int | None = None) ->
 
 
 def from_json(text: str | bytes, env_id: str | None = None) -> Tree:
-    """Return the tree in a `to_json` document; `env_id` (optional) must match the saved one."""
+    """Return the tree in a `to_json` document; `env_id` (optional) must match the saved one.
+
+    Feature and action ranges are checked against the env; the depth cap is not (`validate`).
+    """
     doc = _load(text, SCHEMA, "tree")
     return from_dict(doc["tree"], _env_of(doc, env_id))
 
@@ -245,7 +254,14 @@ def _namer(names: Sequence[str] | None, kind: str, default: str) -> Any:
 
 def to_text(tree: Tree, obs_names: Sequence[str] | None = None, action_names: Sequence[str] | None = None,
             digits: int = 4) -> str:
-    """Return the tree as indented rules like sklearn's `export_text` (thresholds to `digits` digits)."""
+    """Return the tree as indented rules like sklearn's `export_text` (thresholds to `digits` digits).
+
+    >>> print(to_text(Split(0, 12.5, Leaf(0), Leaf(2)), ["x"], ["lane 0", "lane 1", "lane 2"]), end="")
+    |--- x <= 12.5
+    |   |--- action: lane 0
+    |--- x >  12.5
+    |   |--- action: lane 2
+    """
     to_dict(tree)  # raises on invalid nodes
     obs, action = _namer(obs_names, "feature", "obs[{}]"), _namer(action_names, "action", "{}")
     lines: list[str] = []
