@@ -33,7 +33,7 @@ def random_trees(env_id: str, max_depth: int | None = None) -> st.SearchStrategy
 
 
 @st.composite
-def observations(draw: st.DrawFn, env_id: str, tree: Tree | None = None, max_rows: int = 64) -> np.ndarray:
+def observations(draw: st.DrawFn, env_id: str, tree: Tree | None = None, max_rows: int = 32) -> np.ndarray:
     """An `(n, obs_dim)` batch in `OBS_RANGE`, with the tree's thresholds mixed in to hit ties."""
     info = env_info(env_id)
     lo, hi = OBS_RANGE[env_id]

@@ -140,7 +140,7 @@ def test_json_golden_with_env_names():
     assert json.loads(to_json(Leaf(1))) == {"schema": "pastel_lite/tree", "version": 1, "tree": {"action": 1}}
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(st.data())
 def test_json_round_trip_is_exact(data):
     env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))

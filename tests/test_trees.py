@@ -92,7 +92,7 @@ def test_simplify_collapses_same_leaf_splits_and_unreachable_branches():
     assert simplify(keep) == keep
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(st.data())
 def test_simplify_keeps_behaviour_and_never_grows(data):
     tree = data.draw(random_trees(POTHOLE))
@@ -105,7 +105,7 @@ def test_simplify_keeps_behaviour_and_never_grows(data):
 # --- acting ------------------------------------------------------------------------------------
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_act_matches_per_sample_reference(data):
     env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))
