@@ -1,0 +1,483 @@
+"""The paper's experiments (SPEC §10): true preferences, the normalised score, the run grid, the CLI.
+
+`python -m pastel_lite.experiments {table2,table3,figure2,curves,all} [--quick] [--jobs N]` runs
+three stages, each cached on disk: the VIPER baseline's tree per (env, seed), the reference
+bounds `v_min`/`v_max` per (env, theta) in `data/references/`, and one CSV row per run in
+`data/results/runs.csv`; then writes Markdown tables and plots (`report.py`-free: see `write_report`).
+Every method's chosen tree is scored with the same fixed evaluation (`score_episodes` episodes
+from seed `SCORE_SEED`), never with the adaptive estimates a run saw, so methods compare fairly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import itertools
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from pastel_lite.envs import CARTPOLE, ENV_IDS, POTHOLE
+from pastel_lite.estimates import cosine_to
+from pastel_lite.evaluate import AdaptiveConfig, Evaluator
+from pastel_lite.evolve import EvolveConfig, generation, init_populations
+from pastel_lite.pastel import PastelConfig, run_pastel
+from pastel_lite.trees import Tree, from_json, to_json
+from pastel_lite.users import SimulatedUser, noise_beta
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS, REFERENCES = ROOT / "data" / "results", ROOT / "data" / "references"
+SCORE_SEED = 1_000_000
+"""Base episode seed of the fixed scoring evaluation (disjoint from the runs' episodes 0..)."""
+REFERENCE_SEED = 2_000_000
+"""Base episode seed and stream seed of the reference EAs."""
+
+METHODS: dict[str, dict] = {
+    "PASTEL": {}, "PASTEL-DTEA": {"use_ea": False}, "PASTEL-ITER": {"iterative": False},
+    "PASTEL-PFF": {"pareto": False}, "PASTEL-CSS": {"selection": "random"}, "RDPS": {}, "VIPER": {},
+}
+"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9)."""
+REGIMES: dict[str, tuple[str, float]] = {"beta10": ("beta", 10.0), "eps0.05": ("eps", 0.05),
+                                          "eps0.25": ("eps", 0.25)}
+"""User noise: a fixed beta, or the beta at which Π0's best beats its worst w.p. 1 - eps."""
+PAPER = {
+    ("table2", POTHOLE, "beta10"): {"PASTEL": "0.9772 ± 0.0042", "RDPS": "0.8965 ± 0.0114", "VIPER": "0.7563 ± 0.0328"},
+    ("table2", POTHOLE, "eps0.25"): {"PASTEL": "0.9496 ± 0.0089", "RDPS": "0.8431 ± 0.0160", "VIPER": "0.7563 ± 0.0328"},
+    ("table3", POTHOLE): {"PASTEL": "0.9772 ± 0.0042", "PASTEL-DTEA": "0.9349 ± 0.0043", "PASTEL-ITER": "0.7158 ± 0.0470",
+                          "PASTEL-PFF": "0.9668 ± 0.0054", "PASTEL-CSS": "0.9707 ± 0.0052"},
+    ("table3", CARTPOLE): {"PASTEL": "0.9865 ± 0.0028", "PASTEL-DTEA": "0.8872 ± 0.0204", "PASTEL-ITER": "0.9864 ± 0.0030",
+                           "PASTEL-PFF": "0.9642 ± 0.0081", "PASTEL-CSS": "0.9884 ± 0.0027"},
+}
+"""The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 08)."""
+
+
+def true_preferences(d: int = 4, step: float = 0.25) -> np.ndarray:
+    """Return every non-negative (d,) vector with entries in {0, step, .., 1} summing to 1: (35, 4).
+
+    Rows in lexicographic order of their entries.
+    """
+    k = round(1 / step)
+    if not np.isclose(k * step, 1.0) or d < 1:
+        raise ValueError(f"step must divide 1 (e.g. 0.25) and d >= 1, got step={step}, d={d}")
+    grid = [c for c in itertools.product(range(k + 1), repeat=d) if sum(c) == k]
+    return np.array(grid, dtype=float) / k
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Budgets of the reproduction; `quick()` is the minutes-long preset."""
+
+    pastel: PastelConfig = field(default_factory=PastelConfig)
+    """Config of every PASTEL variant (ablations replace its flags)."""
+    reference: EvolveConfig = field(default_factory=lambda: EvolveConfig(population=32, elitism=4, generations=30))
+    """The reference EA for v_max (theta) and v_min (-theta): a larger budget than a run's."""
+    score_episodes: int = 100
+    """Episodes of the fixed evaluation every chosen tree is scored with."""
+    viper: dict = field(default_factory=lambda: dict(iterations=10, episodes=10))
+    """Arguments of the VIPER baseline (SPEC §8 defaults)."""
+    n_thetas: int | None = None
+    """Use this many true preferences (evenly spaced through the 35), None for all."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+
+    @classmethod
+    def quick(cls) -> "ExperimentConfig":
+        """A few thetas, one seed, small EAs and evaluations."""
+        return cls(pastel=PastelConfig.quick(), reference=EvolveConfig(population=8, elitism=2, generations=4),
+                   score_episodes=20, viper=dict(iterations=2, episodes=2, max_depth=3), n_thetas=3, seeds=(0,))
+
+    def thetas(self) -> list[int]:
+        """Indices into `true_preferences()` this config runs."""
+        n = len(true_preferences())
+        k = n if self.n_thetas is None else min(self.n_thetas, n)
+        return sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
+
+    def settings(self) -> dict:
+        """The fields the cached references depend on (JSON-able)."""
+        return dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes)
+
+
+# --- per-process caches (each joblib worker builds its own) -----------------------------------
+
+_CACHE: dict = {}
+
+
+def _population(env_id: str):
+    from pastel_lite.population import load_population
+
+    return _CACHE.setdefault(("population", env_id), load_population(env_id))
+
+
+def _run_evaluator(env_id: str, adaptive: AdaptiveConfig | None) -> Evaluator:
+    return _CACHE.setdefault(("run", env_id, adaptive), Evaluator(env_id, adaptive=adaptive))
+
+
+def score_features(env_id: str, trees: Sequence[Tree], episodes: int = 100) -> np.ndarray:
+    """Return the (m, 4) features of `trees` under the fixed scoring evaluation (cached)."""
+    key = ("score", env_id, episodes)
+    if key not in _CACHE:
+        _CACHE[key] = Evaluator(env_id, adaptive=None, seed=SCORE_SEED, n_episodes=episodes)
+    return _CACHE[key].features(list(trees))
+
+
+# --- stage 1 and 2: VIPER trees and reference bounds --------------------------------------------
+
+def _viper_entry(env_id: str, seed: int, settings: dict) -> tuple[str, int, str]:
+    from pastel_lite.baselines import viper_baseline
+
+    return env_id, seed, to_json(viper_baseline(env_id, seed=seed, **settings), env_id)
+
+
+def _reference_entry(env_id: str, i: int, config: "ExperimentConfig", known: list[Tree]) -> tuple[int, dict]:
+    return i, reference_bounds(env_id, true_preferences()[i], config, known)
+
+
+def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
+                     known: Sequence[Tree] = ()) -> dict:
+    """Return `{"v_min", "v_max", ...}` for `theta` from reference EAs with `theta` and `-theta`.
+
+    Both EAs start from Π0 plus `known` (e.g. the VIPER trees); the bounds are the max and min
+    of `theta @ f` (fixed scoring evaluation) over those seeds and both EAs' final populations.
+    """
+    theta = np.asarray(theta, dtype=float)
+    seeds = list(dict.fromkeys(list(_population(env_id).trees) + list(known)))
+    evaluator = Evaluator(env_id, seed=REFERENCE_SEED)
+    pool = list(seeds)
+    for sign in (1.0, -1.0):
+        entropy = [REFERENCE_SEED, *np.round(theta * 1e6).astype(int).tolist(), int(sign > 0)]
+        rng = np.random.default_rng(np.random.SeedSequence(entropy))
+        pops = init_populations(sign * theta[None], seeds, evaluator.features(seeds), config.reference.population)
+        for _ in range(config.reference.generations):
+            pops, _best = generation(sign * theta[None], pops, evaluator, _population(env_id).dataset, rng,
+                                     config.reference)
+        pool.extend(pops[0])
+    pool = list(dict.fromkeys(pool))
+    v = score_features(env_id, pool, config.score_episodes) @ theta
+    hi, lo = int(np.argmax(v)), int(np.argmin(v))
+    return dict(theta=theta.tolist(), v_max=float(v[hi]), v_min=float(v[lo]),
+                tree_max=to_json(pool[hi], env_id), tree_min=to_json(pool[lo], env_id))
+
+
+def _theta_key(theta: np.ndarray) -> str:
+    return ",".join(f"{x:g}" for x in theta)
+
+
+def _load_json(path: Path, settings: dict) -> dict:
+    if path.exists():
+        doc = json.loads(path.read_text())
+        if doc.get("settings") == settings:
+            return doc["entries"]
+    return {}
+
+
+def _save_json(path: Path, settings: dict, entries: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
+
+
+# --- stage 3: one run --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Job:
+    """One row of the results: a method on one env, user noise regime, true preference and seed."""
+
+    env_id: str
+    method: str
+    regime: str
+    theta_index: int
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, str, str, str, str]:
+        """The CSV columns that identify this run (as strings)."""
+        return (self.env_id, self.method, self.regime, str(self.theta_index), str(self.seed))
+
+
+def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
+    kind, value = REGIMES[regime]
+    if kind == "beta":
+        return value
+    return noise_beta(theta, _run_evaluator(env_id, AdaptiveConfig()).features(_population(env_id).trees), value)
+
+
+def _score(v: np.ndarray, bounds: dict) -> tuple[np.ndarray, np.ndarray]:
+    raw = (v - bounds["v_min"]) / max(bounds["v_max"] - bounds["v_min"], 1e-12)
+    return np.clip(raw, 0.0, 1.0), raw
+
+
+def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | None = None) -> dict:
+    """Run one job and return its CSV row (score of the chosen tree, curve of scores per query)."""
+    start = time.perf_counter()
+    theta = true_preferences()[job.theta_index]
+    beta = _user_beta(job.env_id, theta, job.regime)
+    user = SimulatedUser(theta, beta, np.random.default_rng(np.random.SeedSequence(job.seed, spawn_key=(7, job.theta_index))))
+    population, cosines = _population(job.env_id), []
+    adaptive = config.pastel.adaptive
+    if job.method == "VIPER":
+        curve_trees = [from_json(viper_json)]
+    elif job.method == "RDPS":
+        from pastel_lite.baselines import rdps
+
+        result = rdps(job.env_id, user, config.pastel.queries(job.env_id), job.seed, population,
+                      _run_evaluator(job.env_id, adaptive))
+        curve_trees = [result.trees[i] for i in result.champions[1:]]
+    else:
+        pastel_config = dataclasses.replace(config.pastel, **METHODS[job.method])
+        result = run_pastel(job.env_id, user, pastel_config, job.seed, population, _run_evaluator(job.env_id, adaptive))
+        curve_trees = [result.state.candidates[r.recommendation] for r in result.history] or [result.tree]
+        cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
+    F = score_features(job.env_id, curve_trees, config.score_episodes)
+    scores, raw = _score(F @ theta, bounds)
+    return dict(env=job.env_id, method=job.method, regime=job.regime, theta_index=job.theta_index,
+                seed=job.seed, theta=_theta_key(theta), beta=round(beta, 6), score=float(scores[-1]),
+                raw_score=float(raw[-1]), clipped=int(not 0.0 <= raw[-1] <= 1.0), utility=float(F[-1] @ theta),
+                v_min=bounds["v_min"], v_max=bounds["v_max"], **{f"f{j}": float(x) for j, x in enumerate(F[-1])},
+                queries=0 if job.method == "VIPER" else len(curve_trees),
+                seconds=round(time.perf_counter() - start, 3),
+                curve=json.dumps([round(float(s), 5) for s in scores]), cosine=json.dumps([round(c, 5) for c in cosines]),
+                tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")))
+
+
+COLUMNS = ["env", "method", "regime", "theta_index", "seed", "theta", "beta", "score", "raw_score", "clipped",
+           "utility", "v_min", "v_max", "f0", "f1", "f2", "f3", "queries", "seconds", "curve", "cosine", "tree"]
+"""The results CSV's columns; f0..f3 are the chosen tree's scoring features (`FEATURE_NAMES[env]`)."""
+
+
+def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
+    """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
+    main = ("PASTEL", "RDPS", "VIPER")
+    ablations = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS")
+    wanted: dict[str, list[tuple[str, str]]] = {
+        "table2": [(m, "beta10") for m in main] + [(m, r) for r in ("eps0.05", "eps0.25") for m in main],
+        "table3": [(m, "beta10") for m in ablations],
+        "figure2": [(m, "beta10") for m in ("PASTEL", "VIPER")],
+        "curves": [(m, "beta10") for m in ablations + main],
+    }
+    if command not in (*wanted, "all"):
+        raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all'])}")
+    pairs = list(dict.fromkeys(itertools.chain(*wanted.values()) if command == "all" else wanted[command]))
+    jobs = []
+    for env_id, (method, regime) in itertools.product(envs, pairs):
+        if regime != "beta10" and env_id != POTHOLE:
+            continue  # the paper's noise regimes (Table 2) are PotholeWorld only
+        jobs += [Job(env_id, method, regime, i, s) for i in config.thetas() for s in config.seeds]
+    return jobs
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Return the rows of a results CSV (empty if it does not exist)."""
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Path, references: Path,
+            jobs: int = 1, backend: str = "loky", progress: bool = True) -> list[dict]:
+    """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    parallel = Parallel(n_jobs=jobs, backend=backend, return_as="generator_unordered")
+    todo = jobs_for(command, envs, config)
+    path = out / "runs.csv"
+    done = {tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) for r in read_rows(path)}
+    todo = [j for j in todo if j.key not in done]
+    viper_settings = dict(config.viper)
+    viper_path = references / "viper.json"
+    viper = _load_json(viper_path, viper_settings)
+    need = sorted({(j.env_id, j.seed) for j in todo} | {(e, s) for e in {j.env_id for j in todo} for s in config.seeds})
+    missing = [(e, s) for e, s in need if f"{e}/{s}" not in viper]
+    calls = (delayed(_viper_entry)(e, s, viper_settings) for e, s in missing)
+    for e, s, tree in tqdm(parallel(calls), total=len(missing), desc="VIPER trees", disable=not progress):
+        viper[f"{e}/{s}"] = tree
+        _save_json(viper_path, viper_settings, viper)
+    bounds: dict[str, dict] = {}
+    for env_id in sorted({j.env_id for j in todo}):
+        ref_path = references / f"{env_id}.json"
+        entries = _load_json(ref_path, config.settings())
+        known = [from_json(viper[f"{env_id}/{s}"]) for s in config.seeds]
+        missing_t = sorted({j.theta_index for j in todo if j.env_id == env_id} - {int(k) for k in entries})
+        calls = (delayed(_reference_entry)(env_id, i, config, known) for i in missing_t)
+        for i, entry in tqdm(parallel(calls), total=len(missing_t), desc=f"references {env_id}", disable=not progress):
+            entries[str(i)] = entry
+            _save_json(ref_path, config.settings(), entries)
+        bounds[env_id] = entries
+    calls = (delayed(run_job)(j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"])
+             for j in todo)
+    out.mkdir(parents=True, exist_ok=True)
+    new_file = not path.exists()
+    with path.open("a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        if new_file:
+            writer.writeheader()
+        for row in tqdm(parallel(calls), total=len(todo), desc="runs", disable=not progress):
+            writer.writerow(row)
+            handle.flush()
+    return read_rows(path)
+
+
+# --- tables and plots ---------------------------------------------------------------------------
+
+REGIME_LABELS = {"beta10": "β = 10 (paper: \"easy\")", "eps0.05": "ε = 0.05", "eps0.25": "ε = 0.25 (paper: \"medium\")"}
+
+
+def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
+    """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["env"], row["method"], row["regime"]), []).append(row)
+    out = {}
+    for key, group in groups.items():
+        scores = np.array([float(r["score"]) for r in group])
+        curves = [json.loads(r["curve"]) for r in group]
+        cosines = [json.loads(r["cosine"]) for r in group if r["cosine"] != "[]"]
+        same = lambda xs: len({len(x) for x in xs}) == 1  # noqa: E731
+        out[key] = dict(mean=float(scores.mean()), n=len(scores),
+                        se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
+                        clipped=sum(int(r["clipped"]) for r in group),
+                        curve=np.mean(curves, axis=0) if same(curves) else None,
+                        cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None)
+    return out
+
+
+def _cell(stats: dict | None) -> str:
+    if stats is None:
+        return "–"
+    return f"{stats['mean']:.4f} ± {stats['se']:.4f}"
+
+
+def queries_to_reach(curve: np.ndarray | None, level: float = 0.95) -> int | None:
+    """Return the first query t (1-based) at which the mean `curve` (T,) reaches `level`, else None."""
+    if curve is None:
+        return None
+    hit = np.flatnonzero(np.asarray(curve) >= level)
+    return int(hit[0]) + 1 if hit.size else None
+
+
+def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
+    """Return the Markdown of Table 2, Table 3 and the query-efficiency table (ours beside the paper)."""
+    stats = summarize(rows)
+    envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
+    t2 = ["# Table 2: mean normalised score ± s.e. by user noise", ""]
+    for env_id in envs:
+        t2 += [f"## {env_id}", "", "| user noise | PASTEL | RDPS | VIPER | runs (clipped) | paper PASTEL | paper RDPS | paper VIPER |",
+               "|---|---|---|---|---|---|---|---|"]
+        for regime in REGIMES:
+            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL", "RDPS", "VIPER")]
+            if not any(cells):
+                continue
+            paper = PAPER.get(("table2", env_id, regime), {})
+            runs = "/".join(f"{c['n']} ({c['clipped']})" for c in cells if c)
+            t2.append(f"| {REGIME_LABELS[regime]} | " + " | ".join(_cell(c) for c in cells) + f" | {runs} | "
+                      + " | ".join(paper.get(m, "–") for m in ("PASTEL", "RDPS", "VIPER")) + " |")
+        t2.append("")
+    t3 = ["# Table 3: ablations, mean normalised score ± s.e. (β = 10)", "",
+          "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |", "|---|" + "---|---|" * len(envs)]
+    for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"):
+        t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
+                                               f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
+    eff = ["# Query efficiency: first query at which the mean score reaches 0.95 (β = 10)", "",
+           "| env | method | after 1 query | after T/2 | after T | queries to 0.95 |", "|---|---|---|---|---|---|"]
+    for (env_id, method, regime), s in sorted(stats.items()):
+        if regime == "beta10" and s["curve"] is not None and method != "VIPER":
+            c = s["curve"]
+            reach = queries_to_reach(c)
+            eff.append(f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
+                       f"{reach if reach is not None else f'not within {len(c)}'} |")
+    return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": "\n".join(eff) + "\n"}
+
+
+def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | None = None) -> list[Path]:
+    """Write the Markdown tables, Figure 2 and the learning-curve plots of `rows` into `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in markdown_tables(rows).items():
+        (out / name).write_text(text)
+        written.append(out / name)
+    if config is not None:
+        (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1, default=str) + "\n")
+    stats = summarize(rows)
+    envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
+    if not envs:
+        return written
+    fig, axes = plt.subplots(len(envs), 1, figsize=(11, 3.2 * len(envs)), squeeze=False)
+    for ax, env_id in zip(axes[:, 0], envs):
+        for shift, method in ((-0.2, "PASTEL"), (0.2, "VIPER")):
+            by_theta: dict[int, list[float]] = {}
+            for r in rows:
+                if (r["env"], r["method"], r["regime"]) == (env_id, method, "beta10"):
+                    by_theta.setdefault(int(r["theta_index"]), []).append(float(r["score"]))
+            if by_theta:
+                idx = np.array(sorted(by_theta))
+                ax.bar(idx + shift, [np.mean(by_theta[i]) for i in idx], width=0.4, label=method)
+        ax.set(title=f"{env_id}: normalised score per true preference (β = 10)", xlabel="true preference index",
+               ylabel="score", ylim=(0, 1.05))
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "figure2.png", dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(2, len(envs), figsize=(6 * len(envs), 7), squeeze=False)
+    for col, env_id in enumerate(envs):
+        for (e, method, regime), s in sorted(stats.items()):
+            if e != env_id or regime != "beta10" or s["curve"] is None:
+                continue
+            c = s["curve"]
+            if method == "VIPER":
+                axes[0, col].axhline(c[0], color="gray", ls="--", label="VIPER")
+            else:
+                axes[0, col].plot(np.arange(1, len(c) + 1), c, label=method)
+            if s["cosine"] is not None:
+                axes[1, col].plot(np.arange(1, len(s["cosine"]) + 1), s["cosine"], label=method)
+        axes[0, col].set(title=f"{env_id}: score of the current recommendation", xlabel="query", ylabel="mean score")
+        axes[1, col].set(title="mean cosine(estimate, true θ)", xlabel="query", ylabel="cosine")
+        axes[0, col].legend(fontsize=7)
+        axes[1, col].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=120)
+    plt.close(fig)
+    return written + [out / "figure2.png", out / "curves.png"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: run what `command` needs, then write tables and plots to the results folder."""
+    parser = argparse.ArgumentParser(prog="python -m pastel_lite.experiments", description=__doc__.splitlines()[0])
+    parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all"])
+    parser.add_argument("--quick", action="store_true", help="a few thetas, 1 seed, small budgets (minutes)")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel joblib workers (-1: all cores)")
+    parser.add_argument("--backend", default="loky", help="joblib backend, e.g. dask or ray on a cluster")
+    parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
+    parser.add_argument("--out", type=Path, help="results folder (default data/results[/quick])")
+    parser.add_argument("--references", type=Path, help="reference cache (default data/references[/quick])")
+    parser.add_argument("--n-thetas", type=int, help="use this many of the 35 true preferences")
+    parser.add_argument("--seeds", type=int, help="use seeds 0..N-1")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    config = ExperimentConfig.quick() if args.quick else ExperimentConfig()
+    if args.n_thetas is not None:
+        config = dataclasses.replace(config, n_thetas=args.n_thetas)
+    if args.seeds is not None:
+        config = dataclasses.replace(config, seeds=tuple(range(args.seeds)))
+    sub = "quick" if args.quick else ""
+    out = args.out or RESULTS / sub
+    references = args.references or REFERENCES / sub
+    envs = args.env or list(ENV_IDS)
+    start = time.perf_counter()
+    rows = run_all(args.command, envs, config, out, references, args.jobs, args.backend, not args.no_progress)
+    write_report(rows, out, config)
+    print(f"{len(rows)} runs in {out / 'runs.csv'}; this command took {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,282 @@
+"""The PASTEL loop (paper Alg. 1, SPEC §9): propose a pair, ask, update the estimates, evolve trees.
+
+A run is `init_state` then, T times, `propose` -> ask the user -> `step`, then `recommend_tree`.
+Every function is pure given the state: all randomness comes from streams keyed by the run's
+`seed`, a purpose and the query number `t` (`np.random.SeedSequence(seed, spawn_key=(purpose, t))`,
+the same tree of streams `SeedSequence(seed).spawn(...)` builds), so calling `propose` or
+`recommend_tree` twice, or replaying answers from a log, gives the same run. Only the
+`Evaluator`'s feature cache is shared between states; features are deterministic per tree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol, Sequence
+
+import numpy as np
+
+from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
+from pastel_lite.estimates import ANSWERS, init_estimates, recommend, select_pair, update
+from pastel_lite.evaluate import AdaptiveConfig, Evaluator
+from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
+from pastel_lite.pareto import pareto_front
+from pastel_lite.trees import Tree
+
+if TYPE_CHECKING:
+    from pastel_lite.population import Population
+
+PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
+"""The paper's query budget T per env."""
+
+_ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE = range(5)  # purposes of the random streams
+
+
+class User(Protocol):
+    """Anything that answers a query: 1 if it prefers `a`, 0 if `b`, 0.5 for "about the same"."""
+
+    def answer(self, f_a: np.ndarray, f_b: np.ndarray) -> float: ...
+
+
+@dataclass(frozen=True)
+class PastelConfig:
+    """Hyperparameters of a PASTEL run; ablations are `dataclasses.replace(config, flag=...)`."""
+
+    n_estimates: int = 8
+    """N, preference estimates in the ensemble (one EA each)."""
+    n_queries: int | None = None
+    """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
+    alpha: float = 1.0
+    """Learning rate of the Eq. 8 update."""
+    eta: float = 1.0
+    """Step of the hypothetical updates that score a pair in Eq. 7."""
+    evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
+    """EA settings; `evolve.generations` is the number of generations run after each query."""
+    adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
+    """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
+    use_ea: bool = True
+    """False is PASTEL-DTEA: no EA, the candidates stay the initial population."""
+    iterative: bool = True
+    """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
+    pareto: bool = True
+    """False is PASTEL-PFF: pairs are chosen among all candidates, not only the Pareto front."""
+    selection: str = "cosine"
+    """"cosine" picks the pair by Eq. 7; "random" (PASTEL-CSS) picks a fresh pair uniformly."""
+
+    def __post_init__(self) -> None:
+        if self.selection not in ("cosine", "random"):
+            raise ValueError(f'selection must be "cosine" or "random", got {self.selection!r}')
+        if self.n_estimates < 1 or (self.n_queries is not None and self.n_queries < 0):
+            raise ValueError(f"need n_estimates >= 1 and n_queries >= 0 (or None), got "
+                             f"{self.n_estimates} and {self.n_queries}")
+        if not (self.alpha > 0 and self.eta > 0):
+            raise ValueError(f"alpha and eta must be > 0, got alpha={self.alpha}, eta={self.eta}")
+
+    @classmethod
+    def quick(cls) -> "PastelConfig":
+        """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes)."""
+        return cls(evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
+                   adaptive=AdaptiveConfig(n_min=4, rho=8))
+
+    def queries(self, env_id: str) -> int:
+        """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
+        env_info(env_id)
+        return PAPER_QUERIES[env_id] if self.n_queries is None else self.n_queries
+
+
+@dataclass(frozen=True)
+class QueryRecord:
+    """What happened at query `t` (1-based): the pair, the answer, and the state after it."""
+
+    t: int
+    pair: tuple[int, int]
+    """Candidate indices (a, b) shown; `answer` 1 means a was preferred."""
+    answer: float
+    estimates: np.ndarray
+    """(N, d) estimates after the update."""
+    n_candidates: int
+    front_size: int
+    new_trees: int
+    """Trees the EAs added to the candidates at this query."""
+    recommendation: int
+    """Candidate index the estimates vote for after this query."""
+    seconds: float
+    """Time of `step` (update + EA), without the user's thinking time."""
+
+
+@dataclass(frozen=True)
+class PastelState:
+    """Everything a PASTEL run knows after `t` queries. `F` (m, d) are the candidates' features."""
+
+    env_id: str
+    config: PastelConfig
+    seed: int
+    t: int
+    estimates: np.ndarray
+    candidates: tuple[Tree, ...]
+    F: np.ndarray
+    front: np.ndarray
+    """(k,) candidate indices of the Pareto front of `F`."""
+    populations: tuple[EAPopulation, ...]
+    """One EA population per estimate; empty when `use_ea=False`."""
+    asked: frozenset[frozenset[int]]
+    history: tuple[QueryRecord, ...]
+    n_initial: int
+    """|Π0|: candidates `0..n_initial-1` are the initial population."""
+    evaluator: Evaluator = field(repr=False)
+    dataset: object = field(repr=False)
+    """The oracle data (`viper.Dataset`) the EA's subtree operators fit to."""
+
+    def __repr__(self) -> str:
+        return (f"PastelState({self.env_id!r}, t={self.t}/{self.config.queries(self.env_id)}, "
+                f"{len(self.candidates)} candidates ({self.n_initial} initial), front {len(self.front)})")
+
+
+@dataclass(frozen=True)
+class PastelResult:
+    """The outcome of `run_pastel`: the recommended tree, its run-time features, and the history."""
+
+    tree: Tree
+    index: int
+    features: np.ndarray
+    """(d,) features of `tree` as the run saw them (adaptive evaluation)."""
+    state: PastelState
+    seconds: float
+
+    @property
+    def history(self) -> tuple[QueryRecord, ...]:
+        """One record per query."""
+        return self.state.history
+
+
+def _stream(seed: int, purpose: int, t: int = 0) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(purpose, t)))
+
+
+def _evolve(state: PastelState, thetas: np.ndarray, rng: np.random.Generator
+            ) -> tuple[list[EAPopulation], list[Tree]]:
+    populations, best = list(state.populations), []
+    for _ in range(state.config.evolve.generations):
+        populations, best = generation(thetas, populations, state.evaluator, state.dataset, rng,
+                                       state.config.evolve)
+    return populations, best
+
+
+def _with_trees(state: PastelState, trees: Sequence[Tree]) -> tuple[tuple[Tree, ...], np.ndarray, int]:
+    """The candidates and features after adding the `trees` not yet among them."""
+    known = set(state.candidates)
+    new = [t for t in dict.fromkeys(trees) if t not in known]
+    if not new:
+        return state.candidates, state.F, 0
+    return state.candidates + tuple(new), np.vstack([state.F, state.evaluator.features(new)]), len(new)
+
+
+def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
+               population: "Population | None" = None, evaluator: Evaluator | None = None) -> PastelState:
+    """Return the state before the first query: Xavier estimates, Π0 as candidates, seeded EAs.
+
+    `population` defaults to the shipped `load_population(env_id)`; `evaluator` (a cache that
+    may be shared by runs with the same `config.adaptive`) defaults to a fresh one.
+    """
+    config = config or PastelConfig()
+    if population is None:
+        from pastel_lite.population import load_population
+
+        population = load_population(env_id)
+    if population.env_id != env_id:
+        raise ValueError(f"population is for {population.env_id}, not {env_id}")
+    evaluator = evaluator or Evaluator(env_id, adaptive=config.adaptive)
+    if evaluator.env_id != env_id or evaluator.adaptive != config.adaptive:
+        raise ValueError("evaluator must be for the same env and use config.adaptive")
+    candidates = tuple(dict.fromkeys(population.trees))
+    if len(candidates) < 2:
+        raise ValueError(f"the initial population needs at least 2 distinct trees, got {len(candidates)}")
+    F = evaluator.features(candidates)
+    estimates = init_estimates(config.n_estimates, F.shape[1], _stream(seed, _ESTIMATES))
+    populations = init_populations(estimates, candidates, F, config.evolve.population) if config.use_ea else []
+    state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
+                        tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset)
+    if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
+        populations, best = _evolve(state, estimates, _stream(seed, _ITER_PASS))
+        candidates, F, _ = _with_trees(state, best)
+        state = dataclasses.replace(state, candidates=candidates, F=F, front=pareto_front(F),
+                                    populations=tuple(populations))
+    return state
+
+
+def propose(state: PastelState) -> tuple[int, int]:
+    """Return the candidate indices `(a, b)` of the next query.
+
+    The pool is the Pareto front (all candidates if `pareto=False`, or if the front is a single
+    tree). `selection="cosine"` minimises Eq. 7, preferring pairs not asked yet;
+    `"random"` draws a fresh pair uniformly (any pair once all were asked).
+    """
+    m = len(state.candidates)
+    pool = state.front if state.config.pareto and len(state.front) >= 2 else np.arange(m)
+    local = {int(c): j for j, c in enumerate(pool)}
+    asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
+    if state.config.selection == "cosine":
+        i, k = select_pair(state.estimates, state.F[pool], state.config.eta, asked)
+    else:
+        pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
+        done = {tuple(sorted(p)) for p in asked}
+        fresh = [j for j, (a, b) in enumerate(pairs) if (a, b) not in done] or range(len(pairs))
+        i, k = pairs[int(_stream(state.seed, _RANDOM_PAIR, state.t).choice(fresh))]
+    return int(pool[i]), int(pool[k])
+
+
+def check_answer(o: object) -> float:
+    """Return the answer `o` as a float, or raise `ValueError` unless it is 0, 0.5 or 1."""
+    value = float(o) if isinstance(o, numbers.Real) else float("nan")
+    if value not in ANSWERS:
+        raise ValueError(f"an answer must be 1 (first tree preferred), 0 (second tree preferred) or "
+                         f"0.5 (about the same), got {o!r}")
+    return value
+
+
+def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
+    """Return the state after answer `o` on candidates `pair = (a, b)`: update, then evolve.
+
+    All N estimates take the Eq. 8 step; with `use_ea` and `iterative`, the N EAs then run
+    `config.evolve.generations` generations on the updated estimates and each EA's best tree
+    joins the candidates if it is new.
+    """
+    o = check_answer(o)
+    a, b = (int(c) for c in pair)
+    m = len(state.candidates)
+    if a == b or not (0 <= a < m and 0 <= b < m):
+        raise ValueError(f"pair must hold two different candidate indices in 0..{m - 1}, got {pair}")
+    start = time.perf_counter()
+    estimates = update(state.estimates, state.F[a], state.F[b], o, state.config.alpha)
+    state = dataclasses.replace(state, estimates=estimates, t=state.t + 1,
+                                asked=state.asked | {frozenset((a, b))})
+    added = 0
+    if state.config.use_ea and state.config.iterative:
+        populations, best = _evolve(state, estimates, _stream(state.seed, _EVOLVE, state.t))
+        candidates, F, added = _with_trees(state, best)
+        state = dataclasses.replace(state, candidates=candidates, F=F, front=pareto_front(F),
+                                    populations=tuple(populations))
+    index, _ = recommend_tree(state)
+    record = QueryRecord(state.t, (a, b), o, estimates, len(state.candidates), len(state.front),
+                         added, index, time.perf_counter() - start)
+    return dataclasses.replace(state, history=state.history + (record,))
+
+
+def recommend_tree(state: PastelState) -> tuple[int, Tree]:
+    """Return `(index, tree)`: the candidate most estimates rank first (ties: the run's vote stream)."""
+    index = recommend(state.estimates, state.F, _stream(state.seed, _VOTE, state.t))
+    return index, state.candidates[index]
+
+
+def run_pastel(env_id: str, user: User, config: PastelConfig | None = None, seed: int = 0,
+               population: "Population | None" = None, evaluator: Evaluator | None = None) -> PastelResult:
+    """Run PASTEL for `config.queries(env_id)` queries answered by `user`; return the recommendation."""
+    start = time.perf_counter()
+    state = init_state(env_id, config, seed, population, evaluator)
+    for _ in range(state.config.queries(env_id)):
+        a, b = propose(state)
+        state = step(state, (a, b), check_answer(user.answer(state.F[a], state.F[b])))
+    index, tree = recommend_tree(state)
+    return PastelResult(tree, index, state.F[index].copy(), state, time.perf_counter() - start)

@@ -1,0 +1,58 @@
+"""The experiment grid, the metric, the report, and the quick command really run on a tiny grid."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pastel_lite import experiments as ex
+from pastel_lite.envs import CARTPOLE, POTHOLE
+
+
+def test_true_preferences_are_the_35_grid_vectors():
+    T = ex.true_preferences()
+    assert T.shape == (35, 4) and np.allclose(T.sum(axis=1), 1) and (T >= 0).all()
+    assert np.allclose(T * 4, np.round(T * 4)) and len(np.unique(T, axis=0)) == 35
+    assert ex.true_preferences(d=2, step=0.5).tolist() == [[0, 1], [0.5, 0.5], [1, 0]]
+    with pytest.raises(ValueError, match="step must divide 1"):
+        ex.true_preferences(step=0.3)
+
+
+def test_score_clips_and_reports_raw_values():
+    scores, raw = ex._score(np.array([0.0, 0.5, 1.0, 1.2, -0.1]), dict(v_min=0.0, v_max=1.0))
+    assert scores.tolist() == [0.0, 0.5, 1.0, 1.0, 0.0] and np.allclose(raw, [0, 0.5, 1, 1.2, -0.1])
+
+
+def test_jobs_cover_the_papers_grid():
+    config = ex.ExperimentConfig()
+    t2 = ex.jobs_for("table2", [POTHOLE, CARTPOLE], config)
+    assert {(j.env_id, j.regime) for j in t2} == {(POTHOLE, "beta10"), (POTHOLE, "eps0.05"),
+                                                  (POTHOLE, "eps0.25"), (CARTPOLE, "beta10")}
+    assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 5 * 35 * 3
+    everything = ex.jobs_for("all", [POTHOLE], config)
+    assert len(everything) == len({j.key for j in everything}) == (7 + 3 * 2) * 105
+    with pytest.raises(ValueError, match="unknown command 'table9'"):
+        ex.jobs_for("table9", [POTHOLE], config)
+
+
+def test_queries_to_reach():
+    assert ex.queries_to_reach(np.array([0.5, 0.96, 0.9, 0.97])) == 2
+    assert ex.queries_to_reach(np.array([0.5, 0.6])) is None and ex.queries_to_reach(None) is None
+
+
+def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
+    argv = ["table3", "--quick", "--env", POTHOLE, "--n-thetas", "1", "--out", str(tmp_path / "res"),
+            "--references", str(tmp_path / "ref"), "--no-progress"]
+    assert ex.main(argv) == 0
+    rows = ex.read_rows(tmp_path / "res" / "runs.csv")
+    assert sorted(r["method"] for r in rows) == sorted(["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"])
+    for r in rows:
+        assert 0 <= float(r["score"]) <= 1 and int(r["clipped"]) == (not 0 <= float(r["raw_score"]) <= 1)
+        assert len(json.loads(r["curve"])) == int(r["queries"]) == 40 and json.loads(r["tree"])
+    refs = json.loads((tmp_path / "ref" / f"{POTHOLE}.json").read_text())
+    entry = refs["entries"]["0"]
+    assert entry["v_min"] < entry["v_max"]
+    assert "PASTEL-DTEA" in (tmp_path / "res" / "table3.md").read_text()
+    assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
+    ex.main(argv)  # everything is cached: no new rows
+    assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 5

@@ -1,0 +1,149 @@
+"""The PASTEL loop: determinism, purity of propose/recommend, Eq. 8 in the loop, the four ablation flags."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pastel_lite.envs import POTHOLE
+from pastel_lite.estimates import select_pair, update
+from pastel_lite.evaluate import AdaptiveConfig
+from pastel_lite.evolve import EvolveConfig
+from pastel_lite.oracles import get_oracle
+from pastel_lite.pareto import pareto_front
+from pastel_lite.pastel import PastelConfig, check_answer, init_state, propose, recommend_tree, run_pastel, step
+from pastel_lite.population import Population, random_tree
+from pastel_lite.trees import Leaf, Split
+from pastel_lite.users import SimulatedUser
+from pastel_lite.viper import Dataset
+
+THETA = np.array([0.5, 0.25, 0.25, 0.0])
+CONFIG = PastelConfig(n_estimates=4, n_queries=6, evolve=EvolveConfig(population=6, elitism=2, generations=1),
+                      adaptive=AdaptiveConfig(n_min=4, rho=8))
+
+
+@pytest.fixture(scope="module")
+def pop() -> Population:
+    """A tiny PotholeWorld Π0: leaves, one-split trees and random trees, with oracle-labelled states."""
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 50, size=(400, 1))
+    dataset = Dataset(obs, get_oracle(POTHOLE).act(obs), np.ones(len(obs)))
+    trees = [Leaf(0), Leaf(1), Leaf(2), Split(0, 20.0, Leaf(0), Leaf(1)), Split(0, 30.0, Leaf(2), Leaf(0))]
+    while len(trees) < 12:
+        tree = random_tree(POTHOLE, 3, np.array([0.0]), np.array([50.0]), rng)
+        if tree not in trees:
+            trees.append(tree)
+    return Population(POTHOLE, tuple(trees), dataset)
+
+
+def user(seed=1, beta=10.0):
+    return SimulatedUser(THETA, beta, np.random.default_rng(seed))
+
+
+class Always:
+    """A person-like user who always clicks the same answer."""
+
+    def __init__(self, o):
+        self.o = o
+
+    def answer(self, f_a, f_b):
+        return self.o
+
+
+def test_run_is_a_pure_function_of_config_and_seeds(pop):
+    a, b = (run_pastel(POTHOLE, user(), CONFIG, seed=3, population=pop) for _ in range(2))
+    assert a.tree == b.tree and a.state.candidates == b.state.candidates
+    assert [r.pair for r in a.history] == [r.pair for r in b.history]
+    assert np.array_equal(a.state.estimates, b.state.estimates)
+    c = run_pastel(POTHOLE, user(), CONFIG, seed=4, population=pop)
+    assert not np.array_equal(a.state.estimates, c.state.estimates)
+
+
+def test_history_has_one_record_per_query(pop):
+    result = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop)
+    assert [r.t for r in result.history] == list(range(1, 7))
+    for r in result.history:
+        assert r.answer in (0.0, 1.0) and r.estimates.shape == (4, 4) and r.seconds >= 0
+        assert 0 <= r.recommendation < r.n_candidates and 1 <= r.front_size <= r.n_candidates
+    assert result.index == result.history[-1].recommendation
+    assert np.array_equal(result.features, result.state.F[result.index])
+
+
+def test_step_applies_eq8_to_every_estimate(pop):
+    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    a, b = propose(state)
+    after = step(state, (a, b), 1)
+    assert np.allclose(after.estimates, update(state.estimates, state.F[a], state.F[b], 1, CONFIG.alpha))
+    assert after.t == 1 and frozenset((a, b)) in after.asked and state.t == 0  # the old state is untouched
+
+
+def test_propose_and_recommend_do_not_consume_randomness(pop):
+    state = init_state(POTHOLE, dataclasses.replace(CONFIG, selection="random"), seed=0, population=pop)
+    assert propose(state) == propose(state) and recommend_tree(state) == recommend_tree(state)
+
+
+def test_pairs_come_from_the_front_by_eq7(pop):
+    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    a, b = propose(state)
+    front = list(state.front)
+    i, k = select_pair(state.estimates, state.F[front], CONFIG.eta)
+    assert (a, b) == (front[i], front[k])
+
+
+def test_use_ea_false_never_adds_a_tree(pop):
+    result = run_pastel(POTHOLE, user(), dataclasses.replace(CONFIG, use_ea=False), seed=0, population=pop)
+    assert result.state.candidates == tuple(pop.trees) and result.state.populations == ()
+    assert all(r.new_trees == 0 for r in result.history)
+    with_ea = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop)
+    assert len(with_ea.state.candidates) > len(pop.trees)
+
+
+def test_iterative_false_evolves_once_before_the_first_query(pop):
+    config = dataclasses.replace(CONFIG, iterative=False)
+    state = init_state(POTHOLE, config, seed=0, population=pop)
+    plain = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    assert state.populations != plain.populations  # one EA pass ran on the initial estimates
+    result = run_pastel(POTHOLE, user(), config, seed=0, population=pop)
+    assert result.state.candidates == state.candidates and result.state.populations == state.populations
+    assert all(r.new_trees == 0 for r in result.history)
+
+
+def test_pareto_false_selects_among_all_candidates(pop):
+    state = init_state(POTHOLE, dataclasses.replace(CONFIG, pareto=False), seed=0, population=pop)
+    assert len(state.front) < len(state.candidates)  # the flag has something to change
+    assert propose(state) == select_pair(state.estimates, state.F, CONFIG.eta)
+
+
+def test_random_selection_draws_fresh_front_pairs(pop):
+    config = dataclasses.replace(CONFIG, selection="random", use_ea=False, n_queries=3)
+    pairs = {run_pastel(POTHOLE, user(), config, seed=s, population=pop).history[0].pair for s in range(6)}
+    assert len(pairs) > 1
+    result = run_pastel(POTHOLE, user(), config, seed=0, population=pop)
+    front = set(pareto_front(result.state.F).tolist())
+    asked = [frozenset(r.pair) for r in result.history]
+    assert len(set(asked)) == len(asked) and all(set(p) <= front for p in asked)
+
+
+def test_a_user_who_always_answers_left_does_not_crash(pop):
+    result = run_pastel(POTHOLE, Always(1), CONFIG, seed=0, population=pop)
+    assert len(result.history) == CONFIG.n_queries
+    tie = run_pastel(POTHOLE, Always(0.5), dataclasses.replace(CONFIG, use_ea=False), seed=0, population=pop)
+    assert len(tie.history) == CONFIG.n_queries
+
+
+@pytest.mark.parametrize("bad", [2, -1, 0.3, "left", None, float("nan")])
+def test_answers_other_than_0_half_1_are_refused(pop, bad):
+    with pytest.raises(ValueError, match="answer must be 1 .*0.5"):
+        run_pastel(POTHOLE, Always(bad), CONFIG, seed=0, population=pop)
+    assert check_answer(True) == 1.0 and check_answer(np.int64(0)) == 0.0
+
+
+def test_bad_pairs_and_configs_are_refused(pop):
+    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    with pytest.raises(ValueError, match="two different candidate indices"):
+        step(state, (1, 1), 1)
+    with pytest.raises(ValueError, match="two different candidate indices"):
+        step(state, (0, len(state.candidates)), 1)
+    with pytest.raises(ValueError, match='selection must be "cosine" or "random"'):
+        PastelConfig(selection="greedy")
+    assert PastelConfig().queries(POTHOLE) == 40 and PastelConfig().queries("CartPole-v1") == 20
