@@ -75,7 +75,7 @@ def _run(env_id: str, seeds: np.ndarray, policy: Policy, record_states: bool) ->
         if record_states:
             states.append(obs[alive])
         next_obs, reward, terminated, truncated, _ = env.step(actions)
-        out["returns"] += np.where(alive, reward, 0.0)
+        np.add(out["returns"], reward, out=out["returns"], where=alive)
         out["lengths"] += alive
         if env_id == POTHOLE:
             out["lane_changes"] += alive & (previous >= 0) & (actions != previous)

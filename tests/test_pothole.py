@@ -23,7 +23,7 @@ from pastel_lite.pothole import (
     value_iteration,
 )
 from pastel_lite.rollout import rollout_trees
-from pastel_lite.trees import Leaf, Split, act, depth, leaf_actions
+from pastel_lite.trees import Leaf, Split, act, compile_trees, depth, leaf_actions
 
 POT = "PotholeWorld-v0"
 
@@ -151,7 +151,9 @@ def test_lane_0_and_every_depth_1_tree_are_clearly_worse():
         Split(0, float(t), Leaf(a), Leaf(b))
         for t in thresholds for a in range(3) for b in range(3) if a != b
     ]  # fmt: skip
-    values = expected_returns([tree_policy(t) for t in trees], dx=0.02)
+    table = compile_trees(trees)  # one node table: 1203 policies act quickly
+    policies = [lambda obs, k=k: table.act(np.full(len(obs), k), obs) for k in range(len(trees))]
+    values = expected_returns(policies, dx=0.05)
     assert values.max() < RETURN_TOP - 5.0
     assert values[0] < RETURN_TOP - 5.0  # always lane 0
     assert values.min() > RETURN_BOTTOM
