@@ -1,1 +1,60 @@
-"""pastel_lite: PASTEL, preference-aligned decision-tree policies, small enough to read."""
+"""pastel_lite: PASTEL, preference-aligned decision-tree policies, small enough to read.
+
+Importing the package registers PotholeWorld-v0 with gymnasium. The public API is re-exported
+here; each name lives in the module of its concept (see docs/API.md).
+"""
+
+from pastel_lite import pothole as _pothole  # noqa: F401  (registers PotholeWorld-v0)
+from pastel_lite.envs import ACTION_NAMES, CARTPOLE, ENV_IDS, MAX_DEPTH, OBS_NAMES, POTHOLE, env_info
+from pastel_lite.estimates import (
+    cosine_to,
+    estimate_spread,
+    init_estimates,
+    mean_estimate,
+    recommend,
+    select_pair,
+    update,
+)
+from pastel_lite.features import FEATURE_NAMES, feature_matrix, tree_features
+from pastel_lite.pareto import dominates, pareto_front
+from pastel_lite.pothole import PotholeWorldEnv, PotholeWorldVectorEnv, value_iteration
+from pastel_lite.render import TreeView, pair_html, print_tree, show_pair, tree_svg
+from pastel_lite.rollout import Rollouts, episode_returns, rollout_policy, rollout_trees
+from pastel_lite.tree_formats import (
+    from_json,
+    from_sklearn,
+    to_dot,
+    to_json,
+    to_python,
+    to_text,
+    trees_from_json,
+    trees_to_json,
+)
+from pastel_lite.trees import (
+    Leaf,
+    Split,
+    Tree,
+    TreeTable,
+    act,
+    compile_trees,
+    depth,
+    features_used,
+    n_leaves,
+    simplify,
+    validate,
+)
+from pastel_lite.users import SimulatedUser, noise_beta, prefer_probability
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACTION_NAMES", "CARTPOLE", "ENV_IDS", "FEATURE_NAMES", "Leaf", "MAX_DEPTH", "OBS_NAMES",
+    "POTHOLE", "PotholeWorldEnv", "PotholeWorldVectorEnv", "Rollouts", "SimulatedUser", "Split",
+    "Tree", "TreeTable", "TreeView", "act", "compile_trees", "cosine_to", "depth", "dominates",
+    "env_info", "episode_returns", "estimate_spread", "feature_matrix", "features_used",
+    "from_json", "from_sklearn", "init_estimates", "mean_estimate", "n_leaves", "noise_beta",
+    "pair_html", "pareto_front", "prefer_probability", "print_tree", "recommend",
+    "rollout_policy", "rollout_trees", "select_pair", "show_pair", "simplify", "to_dot",
+    "to_json", "to_python", "to_text", "tree_features", "tree_svg", "trees_from_json",
+    "trees_to_json", "update", "validate", "value_iteration",
+]
