@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
@@ -70,12 +71,16 @@ def initial_population(
     In order: the trees of one VIPER run per depth 1..max_depth (`iterations` x `episodes`), one
     weighted CART tree per depth fit to all VIPER data (subsampled to `max_states` rows), then
     random trees: `n_random`, or more until there are `MIN_SIZE`. Beyond `MAX_SIZE` distinct
-    trees, VIPER trees are dropped at random (the CART and random trees stay).
+    trees, VIPER trees are dropped at random (the CART and random trees stay). The dataset keeps
+    every VIPER run's labelled states, subsampled to `max_states` rows.
     """
     info = env_info(env_id)
     cap = info.max_depth if max_depth is None else max_depth
     if not 1 <= cap <= info.max_depth:
         raise ValueError(f"max_depth must be in 1..{info.max_depth} for {env_id}, got {cap}")
+    if not 0 <= n_random <= MAX_SIZE // 2:
+        raise ValueError(f"n_random must be in 0..{MAX_SIZE // 2} (the population holds at most "
+                         f"{MAX_SIZE} trees), got {n_random}")
     depths = range(1, cap + 1)
     runs = viper_depths(env_id, depths, rng, iterations=iterations, episodes=episodes)
     dataset = runs[0].dataset
@@ -99,7 +104,7 @@ def initial_population(
     return Population(env_id, tuple(validate(t, env_id, cap) for t in trees), dataset)
 
 
-def _distinct(trees) -> list[Tree]:
+def _distinct(trees: Iterable[Tree]) -> list[Tree]:
     return list(dict.fromkeys(simplify(t) for t in trees))
 
 

@@ -3,13 +3,16 @@
 Order of one run: iteration 1 rolls out the oracle, every later iteration the tree of the one
 before; visited states are labelled with the oracle's action and weighted by `max_a Q - min_a Q`
 (how much the choice matters there); the aggregated data is refit by weighted CART each time.
+Each iteration keeps at most `STATES_PER_ITERATION` of the visited states (uniformly drawn).
+`viper_depths` runs one VIPER per depth in lockstep, so each iteration is one batched rollout.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import Sequence
+from typing import Callable, Sequence
+
 import numpy as np
 from sklearn.tree import DecisionTreeClassifier
 
@@ -100,8 +103,9 @@ def viper(
 ) -> ViperResult:
     """Return the `iterations` trees (depth <= `max_depth`) of one VIPER run and its dataset.
 
-    Each iteration rolls out `episodes` episodes; the rollout seeds and CART's `random_state` are
-    drawn from `rng`, so the run is a pure function of `rng`'s state.
+    Each iteration rolls out `episodes` episodes and keeps at most `states_per_iteration` of their
+    states; rollout seeds, the subsample and CART's `random_state` are drawn from `rng`, so the run
+    is a pure function of `rng`'s state.
     """
     return viper_depths(env_id, [max_depth], rng, iterations, episodes, states_per_iteration)[0]
 
@@ -137,14 +141,19 @@ def viper_depths(
     return [ViperResult(t, d) for t, d in zip(trees, data)]
 
 
-def _visited_states(policy, env_id: str, seed: int, run_of_row: np.ndarray) -> list[np.ndarray]:
+def _visited_states(
+    policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, run_of_row: np.ndarray
+) -> list[np.ndarray]:
     """Roll out `policy` on `len(run_of_row)` rows; return each run's visited states, time-major.
 
     The wrapper records every batch the policy sees; row `r` was live for its first
     `lengths[r]` steps, so its states are those (the order `rollout_policy` records them in).
     """
     if len(run_of_row) > MAX_ROWS:
-        raise ValueError(f"at most {MAX_ROWS} rollout rows per iteration, got {len(run_of_row)}")
+        raise ValueError(
+            f"depths x episodes = {len(run_of_row)} rollout rows; at most {MAX_ROWS} fit in one batch, "
+            "so pass fewer depths or episodes"
+        )
     seen: list[np.ndarray] = []
 
     def recording(obs: np.ndarray) -> np.ndarray:

@@ -67,6 +67,8 @@ def test_bad_inputs_give_clear_errors(tmp_path):
         initial_population("Acrobot-v1", rng)
     with pytest.raises(ValueError, match="max_depth must be in 1..6"):
         initial_population(CARTPOLE, rng, max_depth=0)
+    with pytest.raises(ValueError, match="n_random must be in 0..30"):
+        initial_population(POTHOLE, rng, n_random=31)
     with pytest.raises(ValueError, match="no shipped population.*make_populations.py"):
         load_population(CARTPOLE, tmp_path)
     with pytest.raises(ValueError, match="unknown env id"):
