@@ -108,6 +108,11 @@ class Evaluator:
             self._evaluate(new)
         return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), 4)
 
+    @property
+    def evaluated(self) -> list[Tree]:
+        """Every tree evaluated so far, in the order it was first seen."""
+        return list(self._features)
+
     def episodes_of(self, trees: Sequence[Tree]) -> np.ndarray:
         """Return the `(m,)` number of episodes each (already evaluated) tree was rolled out for."""
         return np.array([self._n[t] for t in trees], dtype=int)
