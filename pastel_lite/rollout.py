@@ -3,8 +3,9 @@
 Common random numbers: episode `i` (counting from `first_episode`) starts from seed `seed + i`
 for every tree. CartPole rows start from `np.random.default_rng(seed + i).uniform(-0.05, 0.05,
 4)`, the state `gymnasium.make("CartPole-v1").reset(seed=seed + i)` draws; PotholeWorld rows draw
-their moves from the same generator, as `PotholeWorldEnv.reset(seed=seed + i)` does. Rows keep
-stepping after their episode ends (the vector envs autoreset), but an ended row adds nothing.
+their moves from the same generator, as `PotholeWorldEnv.reset(seed=seed + i)` does. An ended
+row adds nothing (the vector envs autoreset it); CartPole batches drop ended rows once fewer than
+half their rows are live, so a few long episodes do not keep every short one stepping.
 """
 
 from __future__ import annotations
@@ -53,53 +54,103 @@ def _cartpole_starts(seeds: np.ndarray) -> np.ndarray:
     return starts[inverse].T.copy()
 
 
-def _run(env_id: str, seeds: np.ndarray, policy: Policy, record_states: bool) -> dict:
-    """Roll out `policy` on one row per entry of `seeds` `(n,)`; return per-row arrays."""
-    n = len(seeds)
-    env = gymnasium.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+RowPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""`act(obs (k, obs_dim), rows (k,)) -> (k,)` actions for the live rows `rows` of a batch."""
+
+COMPACT_BELOW = 0.5
+"""A CartPole batch moves its live rows into a smaller vector env once fewer than this share of
+its rows are live, so ended episodes stop costing steps (the physics is gymnasium's either way)."""
+
+
+def _start(env_id: str, seeds: np.ndarray) -> tuple[gymnasium.vector.VectorEnv, np.ndarray]:
+    """Return a vector env with one row per seed, reset to the common-random-number starts."""
+    env = gymnasium.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point")
     if env_id == CARTPOLE:
         env.reset(seed=int(seeds[0]))
         env.unwrapped.state = _cartpole_starts(seeds)
-        obs = env.unwrapped.state.T.astype(np.float32)
-    else:
-        obs, _ = env.reset(seed=int(seeds[0]), options={"seeds": seeds})
-    rows = np.arange(n)
+        return env, env.unwrapped.state.T.astype(np.float32)
+    obs, _ = env.reset(seed=int(seeds[0]), options={"seeds": seeds})
+    return env, obs
+
+
+def _compact_cartpole(
+    env: gymnasium.vector.VectorEnv, keep: np.ndarray
+) -> gymnasium.vector.VectorEnv:
+    """Return a CartPole vector env holding only rows `keep` of `env`, mid-episode."""
+    small = gymnasium.make_vec(CARTPOLE, num_envs=len(keep), vectorization_mode="vector_entry_point")
+    small.reset(seed=0)
+    old, new = env.unwrapped, small.unwrapped
+    new.state = old.state[:, keep].copy()
+    new.steps = old.steps[keep].copy()
+    new.prev_done = old.prev_done[keep].copy()
+    env.close()
+    return small
+
+
+def rollout_rows(
+    act: RowPolicy, env_id: str, seeds: np.ndarray, record_states: bool = False
+) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """Roll out one episode per entry of `seeds` `(n,)`, row `r` acting through `act(obs, rows)`.
+
+    Returns per-row arrays (`returns`, `lengths`, and for PotholeWorld `lane_changes`,
+    `lane_distance`) and, when `record_states`, every observation acted on in a live episode,
+    grouped by row (row 0's `lengths[0]` states in time order, then row 1's, ...).
+    """
+    seeds = np.asarray(seeds, dtype=np.int64)
+    n = len(seeds)
+    env, obs = _start(env_id, seeds)
+    rows = np.arange(n)  # the original row of each env slot
     alive = np.ones(n, dtype=bool)
     out = {"returns": np.zeros(n), "lengths": np.zeros(n, dtype=np.int64)}
     if env_id == POTHOLE:
         out |= {"lane_changes": np.zeros(n, dtype=np.int64), "lane_distance": np.zeros((n, 3))}
         previous = np.full(n, -1)
-    states = []
-    while alive.any():
-        actions = np.asarray(policy(obs), dtype=np.int64)
+    seen_obs, seen_rows = [], []
+    while True:
+        actions = np.asarray(act(obs, rows), dtype=np.int64)
+        live = rows[alive]
         if record_states:
-            states.append(obs[alive])
+            seen_obs.append(obs[alive])
+            seen_rows.append(live)
         next_obs, reward, terminated, truncated, _ = env.step(actions)
-        np.add(out["returns"], reward, out=out["returns"], where=alive)
-        out["lengths"] += alive
+        out["returns"][live] += reward[alive]
+        out["lengths"][live] += 1
         if env_id == POTHOLE:
-            out["lane_changes"] += alive & (previous >= 0) & (actions != previous)
-            out["lane_distance"][rows, actions] += np.where(alive, next_obs[:, 0] - obs[:, 0], 0.0)
-            previous = actions
+            a = actions[alive]
+            out["lane_changes"][live] += (previous[live] >= 0) & (a != previous[live])
+            out["lane_distance"][live, a] += next_obs[alive, 0] - obs[alive, 0]
+            previous[live] = a
         alive &= ~(terminated | truncated)
+        if not alive.any():
+            break
+        if env_id == CARTPOLE and alive.mean() < COMPACT_BELOW:
+            keep = np.flatnonzero(alive)
+            env, rows, next_obs, alive = _compact_cartpole(env, keep), rows[keep], next_obs[keep], alive[keep]
         obs = next_obs
     env.close()
-    out["states"] = np.concatenate(states) if record_states else None
-    return out
+    if not record_states:
+        return out, None
+    all_rows = np.concatenate(seen_rows)
+    order = np.argsort(all_rows, kind="stable")  # stable: time order within each row
+    return out, np.concatenate(seen_obs)[order]
 
 
 def _rollout(
-    env_id: str, seeds: np.ndarray, policy_rows: Callable[[np.ndarray], Policy], record_states: bool
+    env_id: str, seeds: np.ndarray, act: RowPolicy, record_states: bool
 ) -> tuple[dict, np.ndarray | None]:
-    """Run the rows in chunks of `MAX_ROWS`; `policy_rows(rows)` is the policy for those rows."""
-    chunks = [
-        _run(env_id, seeds[rows], policy_rows(rows), record_states)
-        for rows in np.array_split(np.arange(len(seeds)), -(-len(seeds) // MAX_ROWS))
-    ]
-    keys = [k for k in chunks[0] if k != "states" and chunks[0][k] is not None]
-    merged = {k: np.concatenate([c[k] for c in chunks]) for k in keys}
-    states = np.concatenate([c["states"] for c in chunks]) if record_states else None
+    """Run the rows in chunks of `MAX_ROWS` (results do not depend on the chunking)."""
+    chunks = []
+    for rows in np.array_split(np.arange(len(seeds)), -(-len(seeds) // MAX_ROWS)):
+        chunks.append(rollout_rows(lambda obs, r, base=rows: act(obs, base[r]), env_id, seeds[rows], record_states))
+    merged = {k: np.concatenate([c[0][k] for c in chunks]) for k in chunks[0][0]}
+    states = np.concatenate([c[1] for c in chunks]) if record_states else None
     return merged, states
+
+
+@lru_cache(maxsize=1 << 16)
+def _validated(tree: Tree, env_id: str) -> Tree:
+    """`validate`, remembered: the EA rolls out the same trees again and again."""
+    return validate(tree, env_id)
 
 
 def _check_episodes(env_id: str, n_episodes: int) -> None:
@@ -127,15 +178,13 @@ def rollout_trees(
         raise ValueError("rollout_trees needs at least one tree, got an empty sequence")
     for k, tree in enumerate(trees):
         try:
-            validate(tree, env_id)
+            _validated(tree, env_id)
         except ValueError as error:
             raise ValueError(f"tree {k} is not a valid {env_id} policy: {error}") from None
     table = compile_trees(trees)
     tree_index = np.repeat(np.arange(len(trees)), n_episodes)
     seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
-    merged, _ = _rollout(
-        env_id, seeds, lambda rows: lambda obs: table.act(tree_index[rows], obs), False
-    )
+    merged, _ = _rollout(env_id, seeds, lambda obs, rows: table.act(tree_index[rows], obs), False)
     return _to_rollouts(merged, len(trees), n_episodes)
 
 
@@ -145,13 +194,14 @@ def rollout_policy(
     """Roll out a callable `policy(obs (n, obs_dim)) -> (n,)` actions, e.g. an oracle.
 
     Returns `(rollouts with m = 1, states)`; `states` `(k, obs_dim)` holds every observation the
-    policy acted on in a live episode when `record_states`, else `None`.
+    policy acted on in a live episode when `record_states` (episode 0's in time order, then
+    episode 1's, ...; split them with `rollouts.lengths`), else `None`.
     """
     _check_episodes(env_id, n_episodes)
     if not callable(policy):
         raise ValueError(f"policy must be callable obs -> actions, got {type(policy).__name__}")
     seeds = seed + np.arange(n_episodes)
-    merged, states = _rollout(env_id, seeds, lambda rows: policy, record_states)
+    merged, states = _rollout(env_id, seeds, lambda obs, rows: policy(obs), record_states)
     return _to_rollouts(merged, 1, n_episodes), states
 
 

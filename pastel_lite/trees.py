@@ -192,16 +192,29 @@ class TreeTable:
     roots: np.ndarray  # (n_trees,) int, node index of each tree's root
     max_depth: int
 
+    def __post_init__(self) -> None:
+        # Derived lookup arrays for `act`: leaves test feature 0 against +inf (always "left"),
+        # and children[2 i] / children[2 i + 1] are the right / left child (a leaf: itself).
+        split = self.feature >= 0
+        children = np.empty(2 * len(self.feature), dtype=np.int64)
+        children[0::2], children[1::2] = self.right, self.left
+        object.__setattr__(self, "_feature0", np.where(split, self.feature, 0))
+        object.__setattr__(self, "_threshold", np.where(split, self.threshold, np.inf))
+        object.__setattr__(self, "_children", children)
+
     def act(self, tree_index: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`."""
-        node = self.roots[np.asarray(tree_index, dtype=np.int64)]
-        obs = np.asarray(obs, dtype=float)
-        rows = np.arange(len(node))
+        """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`.
+
+        Five array operations per level of the deepest tree, whatever the number of rows.
+        """
+        node = self.roots.take(np.asarray(tree_index, dtype=np.int64))
+        obs = np.asarray(obs)
+        flat = obs.ravel()
+        base = np.arange(len(node)) * (obs.shape[1] if obs.ndim == 2 else 1)
         for _ in range(self.max_depth):
-            feature = self.feature[node]
-            goes_left = obs[rows, np.maximum(feature, 0)] <= self.threshold[node]
-            node = np.where(goes_left, self.left[node], self.right[node])
-        return self.action[node]
+            goes_left = flat.take(base + self._feature0.take(node)) <= self._threshold.take(node)
+            node = self._children.take(2 * node + goes_left)
+        return self.action.take(node)
 
 
 def compile_trees(trees: Sequence[Tree]) -> TreeTable:

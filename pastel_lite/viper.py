@@ -18,9 +18,9 @@ from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import env_info
 from pastel_lite.oracles import Oracle, get_oracle
-from pastel_lite.rollout import MAX_ROWS, rollout_policy, rollout_trees
+from pastel_lite.rollout import rollout_rows, rollout_trees
 from pastel_lite.tree_formats import from_sklearn
-from pastel_lite.trees import Tree, compile_trees
+from pastel_lite.trees import Tree, TreeTable, compile_trees
 
 _SEED_BOUND = 2**31 - 1
 STATES_PER_ITERATION = 1000
@@ -125,45 +125,38 @@ def viper_depths(
         raise ValueError(f"need iterations >= 1 and episodes >= 1, got {iterations} and {episodes}")
     oracle = get_oracle(env_id)
     run_of_row = np.repeat(np.arange(len(depths)), episodes)
-    policy = oracle.act
+    act = partial(_act_by_oracle, oracle)  # iteration 1 follows the oracle
     trees: list[list[Tree]] = [[] for _ in depths]
     data: list[Dataset | None] = [None] * len(depths)
     for _ in range(iterations):
         seed = int(rng.integers(_SEED_BOUND))
-        for j, states in enumerate(_visited_states(policy, env_id, seed, run_of_row)):
+        for j, states in enumerate(_visited_states(act, env_id, seed, run_of_row)):
             if len(states) > states_per_iteration:
                 states = states[np.sort(rng.choice(len(states), states_per_iteration, replace=False))]
             new = label(states, oracle)
             data[j] = new if data[j] is None else data[j].concat(new)
             trees[j].append(fit_tree(data[j], depths[j], int(rng.integers(_SEED_BOUND))))
         table = compile_trees([run[-1] for run in trees])  # acting costs a few array ops per step
-        policy = partial(table.act, run_of_row)
+        act = partial(_act_by_run, table, run_of_row)
     return [ViperResult(t, d) for t, d in zip(trees, data)]
 
 
+def _act_by_oracle(oracle: Oracle, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    return oracle.act(obs)
+
+
+def _act_by_run(table: TreeTable, run_of_row: np.ndarray, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    return table.act(run_of_row[rows], obs)
+
+
 def _visited_states(
-    policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, run_of_row: np.ndarray
+    act: Callable[[np.ndarray, np.ndarray], np.ndarray], env_id: str, seed: int, run_of_row: np.ndarray
 ) -> list[np.ndarray]:
-    """Roll out `policy` on `len(run_of_row)` rows; return each run's visited states, time-major.
-
-    The wrapper records every batch the policy sees; row `r` was live for its first
-    `lengths[r]` steps, so its states are those (the order `rollout_policy` records them in).
-    """
-    if len(run_of_row) > MAX_ROWS:
-        raise ValueError(
-            f"depths x episodes = {len(run_of_row)} rollout rows; at most {MAX_ROWS} fit in one batch, "
-            "so pass fewer depths or episodes"
-        )
-    seen: list[np.ndarray] = []
-
-    def recording(obs: np.ndarray) -> np.ndarray:
-        seen.append(np.array(obs))
-        return policy(obs)
-
-    rollouts, _ = rollout_policy(recording, env_id, len(run_of_row), seed=seed)
-    obs = np.stack(seen)  # (steps, rows, obs_dim)
-    live = np.arange(len(seen))[:, None] < rollouts.lengths[0]  # (steps, rows)
-    return [obs[:, run_of_row == j][live[:, run_of_row == j]] for j in range(run_of_row.max() + 1)]
+    """Roll out `len(run_of_row)` episodes (row `r` acting by `act(obs, rows)`); return each run's states."""
+    seeds = seed + np.arange(len(run_of_row))
+    out, states = rollout_rows(act, env_id, seeds, record_states=True)
+    row_of_state = np.repeat(np.arange(len(run_of_row)), out["lengths"])
+    return [states[run_of_row[row_of_state] == j] for j in range(run_of_row.max() + 1)]
 
 
 def best_by_return(trees: list[Tree], env_id: str, n_episodes: int = 100, seed: int = 0) -> Tree:

@@ -60,11 +60,14 @@ def test_pothole_episodes_equal_single_env_with_the_same_seeds():
 
 def test_common_random_numbers_across_trees():
     left, right = (lambda obs: np.zeros(len(obs), int)), (lambda obs: np.ones(len(obs), int))
-    _, first = rollout_policy(left, CART, 5, seed=2, record_states=True)
-    _, second = rollout_policy(right, CART, 5, seed=2, record_states=True)
-    np.testing.assert_array_equal(first[:5], second[:5])  # the first 5 states are the starts
+    ran_left, first = rollout_policy(left, CART, 5, seed=2, record_states=True)
+    ran_right, second = rollout_policy(right, CART, 5, seed=2, record_states=True)
+    # states are grouped by episode, so each episode's first state sits at a cumulative length
+    first_left = first[np.r_[0, np.cumsum(ran_left.lengths[0])[:-1]]]
+    first_right = second[np.r_[0, np.cumsum(ran_right.lengths[0])[:-1]]]
+    np.testing.assert_array_equal(first_left, first_right)
     starts = [gymnasium.make(CART).reset(seed=2 + i)[0] for i in range(5)]
-    np.testing.assert_array_equal(first[:5], np.array(starts))
+    np.testing.assert_array_equal(first_left, np.array(starts))
     lanes = rollout_trees([Leaf(0), Leaf(2), oracle_tree()], POT, 10, seed=1)
     assert (lanes.lengths == lanes.lengths[0]).all(), "same moves u in every tree's episode i"
 
@@ -123,3 +126,23 @@ def test_bad_inputs_raise():
         rollout_trees([], CART, 2)
     with pytest.raises(ValueError, match="policy must be callable"):
         rollout_policy("left", CART, 2)
+
+
+def test_recorded_states_are_each_episodes_observations_in_order():
+    result, states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 6, seed=3, record_states=True)
+    bounds = np.cumsum(result.lengths[0])[:-1]
+    for i, episode in enumerate(np.split(states, bounds)):
+        env = gymnasium.make(CART)
+        obs, _ = env.reset(seed=3 + i)
+        for expected in episode:
+            np.testing.assert_array_equal(expected, obs)
+            obs, *_ = env.step(int(act(WOBBLY, obs[None])[0]))
+
+
+def test_compacting_ended_rows_does_not_change_results(monkeypatch):
+    trees = [Leaf(0), WOBBLY, BALANCER]  # short, medium and full-length episodes
+    compacted = rollout_trees(trees, CART, 9, seed=4)
+    monkeypatch.setattr(rollout, "COMPACT_BELOW", 0.0)  # never compact
+    plain = rollout_trees(trees, CART, 9, seed=4)
+    np.testing.assert_array_equal(compacted.returns, plain.returns)
+    np.testing.assert_array_equal(compacted.lengths, plain.lengths)
