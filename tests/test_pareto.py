@@ -1,6 +1,5 @@
 """Pareto front: brute-force agreement with ties and duplicates, speed, bad input."""
 
-import time
 
 import numpy as np
 import pytest
@@ -62,12 +61,16 @@ def test_small_examples():
     assert not dominates([1.0, 0.0], [0.0, 1.0])
 
 
-def test_ten_thousand_candidates_well_under_a_second():
+def test_ten_thousand_candidates():
+    # Speed is measured in benchmarks/pareto.py; here: the answer on a large input is right.
     F = np.random.default_rng(1).random((10_000, 4))
-    start = time.perf_counter()
     front = pareto_front(F)
-    assert time.perf_counter() - start < 0.5
     assert 50 < len(front) < 1000  # ~ (ln m)^(d-1) / (d-1)! for uniform points
+    rest = np.setdiff1d(np.arange(len(F)), front)
+    dominated = ((F[front][:, None] >= F[rest][None]).all(-1) & (F[front][:, None] > F[rest][None]).any(-1)).any(0)
+    assert dominated.all(), "every row off the front is dominated by a front row"
+    on = F[front]
+    assert not ((on[:, None] >= on[None]).all(-1) & (on[:, None] > on[None]).any(-1)).any()
 
 
 @pytest.mark.parametrize(
