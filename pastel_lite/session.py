@@ -279,7 +279,9 @@ class LabelingSession:
         self._pair = None if self.done else propose(self.state)
         self._left_is_a = left_is_a(self.seed, self.t)
         if self._speculate and self._pair is not None:
-            self._speculation = Speculation(self.state, self._pair)
+            a, b = self._pair  # the likelier answer under the mean estimate is computed first
+            likely_a = float(self.state.estimates.mean(axis=0) @ (self.state.F[a] - self.state.F[b])) >= 0
+            self._speculation = Speculation(self.state, self._pair, (1.0, 0.0, 0.5) if likely_a else (0.0, 1.0, 0.5))
 
     @property
     def t(self) -> int:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import html
 import io
+import re
 import threading
 from typing import Callable
 
@@ -37,16 +38,25 @@ def feature_table(f: np.ndarray, names: tuple[str, ...], other: np.ndarray | Non
     return f'<table style="font-size:13px">{"".join(rows)}</table>'
 
 
-def _tree_html(tree: Tree, env_id: str, caption: str) -> str:
-    svg = tree_svg(tree, env_id=env_id)
+def fit_svg(svg: str, max_height: int) -> str:
+    """Make Graphviz SVG shrink to its container and to `max_height` px, never grow past its size."""
+    def style(m: re.Match) -> str:
+        w, h = float(m[1]), float(m[2])
+        return (f'<svg style="width:{w:.0f}pt;max-width:100%;height:auto;'
+                f'max-height:{min(max_height, 1.34 * h):.0f}px"')
+    return re.sub(r'^<svg width="([\d.]+)pt" height="([\d.]+)pt"', style, svg, count=1)
+
+
+def _tree_html(tree: Tree, env_id: str, caption: str, max_height: int = 320) -> str:
+    svg = fit_svg(tree_svg(tree, env_id=env_id), max_height)
     return (f'<div style="font-weight:bold">{html.escape(caption)} '
             f'<span style="font-weight:normal;color:#666">(depth {depth(tree)}, {n_leaves(tree)} leaves)</span></div>'
-            f'<div style="max-height:380px;overflow:auto">{svg}</div>')
+            f'<div style="text-align:center;min-height:60px">{svg}</div>')
 
 
 def estimates_png(estimates: np.ndarray, names: tuple[str, ...]) -> bytes:
     """PNG bar chart of the estimates (N, d): mean per feature with ± spread, estimates as dots."""
-    fig = Figure(figsize=(4.2, 2.6), dpi=90)
+    fig = Figure(figsize=(4.2, 2.6), dpi=100)
     ax = fig.add_subplot()
     x = np.arange(len(names))
     ax.bar(x, mean_estimate(estimates), yerr=estimate_spread(estimates), color=_BAR, alpha=0.7,
@@ -55,7 +65,7 @@ def estimates_png(estimates: np.ndarray, names: tuple[str, ...]) -> bytes:
     ax.axhline(0, color="gray", lw=0.8)
     ax.set_xticks(x, [n.replace("_", " ") for n in names], fontsize=8)
     ax.set_title("what the estimates think you value", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -90,17 +100,17 @@ class ComparisonWidget(widgets.VBox):
             button.on_click(lambda _, c=choice: self._run(lambda: session.answer(c)))
         self.undo_button.on_click(lambda _: self._run(session.undo))
         self.finish_button.on_click(lambda _: self._run(self._finish))
-        self.plot = widgets.Image(format="png", layout=widgets.Layout(width="380px"))
+        self.plot = widgets.Image(format="png", layout=widgets.Layout(width="420px", height="260px"))
         self.recommended = widgets.HTML(layout=widgets.Layout(padding="0 8px"))
         self.finished = widgets.HTML()
         controls = [self.buttons["left"], self.buttons["same"], self.buttons["right"],
                     self.undo_button, self.finish_button]
         super().__init__([
             self.progress,
-            widgets.HBox([self.left, self.right]),
+            widgets.HBox([self.left, self.right], layout=widgets.Layout(align_items="flex-start")),
             widgets.HBox(controls, layout=widgets.Layout(margin="6px 0")),
             self.status,
-            widgets.HBox([self.plot, self.recommended]),
+            widgets.HBox([self.plot, self.recommended], layout=widgets.Layout(align_items="flex-start")),
             self.finished,
         ])
         self._refresh()

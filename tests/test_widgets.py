@@ -14,7 +14,7 @@ import pytest
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.session import LabelingSession
-from pastel_lite.widgets import BUTTONS, ComparisonWidget, comparison_widget, feature_table
+from pastel_lite.widgets import BUTTONS, ComparisonWidget, comparison_widget, feature_table, fit_svg
 
 CONFIG = dataclasses.replace(PastelConfig.quick(), n_queries=3)
 
@@ -42,6 +42,13 @@ def test_layout_shows_the_pair_progress_and_buttons(session: LabelingSession) ->
 def test_feature_table_bolds_the_better_value() -> None:
     html = feature_table(np.array([0.9, 0.2]), ("return", "simplicity"), np.array([0.5, 0.5]))
     assert html.count("font-weight:bold") == 1 and "0.900" in html and "width:90px" in html
+
+
+def test_fit_svg_lets_graphviz_output_shrink_but_not_grow() -> None:
+    svg = '<svg width="144pt" height="127pt"\n viewBox="0.00 0.00 144.00 127.00"><g/></svg>'
+    assert fit_svg(svg, 300) == ('<svg style="width:144pt;max-width:100%;height:auto;max-height:170px"'
+                                 '\n viewBox="0.00 0.00 144.00 127.00"><g/></svg>')
+    assert "max-height:100px" in fit_svg(svg, 100)
 
 
 def test_clicks_drive_the_session_and_the_log(session: LabelingSession) -> None:
