@@ -213,3 +213,12 @@ def test_a_killed_session_resumes_with_every_complete_answer(tmp_path: Path) -> 
     assert resumed.t >= 3  # every answer the process reported is in the log
     assert resumed.t == len(lines(log)) - 1
     assert [a.choice for a in resumed.history] == [("left", "right", "same")[t % 3] for t in range(resumed.t)]
+
+
+def test_the_shipped_example_log_is_a_valid_session_log() -> None:
+    path = Path(__file__).parents[1] / "data" / "sessions" / "example-PotholeWorld-v0.jsonl"
+    header, records, dropped = read_log(path)
+    assert (header["env_id"], header["version"], dropped) == (POTHOLE, SCHEMA_VERSION, "")
+    answers = [Answer.from_record(r) for r in records]
+    assert [a.t for a in answers] == list(range(1, len(answers) + 1)) and len(answers) == 5
+    assert all(a.pair[0] != a.pair[1] and a.choice in ("left", "right") for a in answers)
