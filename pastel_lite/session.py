@@ -381,7 +381,11 @@ class LabelingSession:
         self = cls.__new__(cls)
         self._start(path, header, config_from_dict(PastelConfig, header["config"]))
         for n, record in enumerate(records, start=1):
-            self._replay(Answer.from_record(record), n)
+            try:
+                answer = Answer.from_record(record)
+            except (KeyError, IndexError, TypeError, ValueError) as exc:
+                raise ValueError(f"{path} line {n + 1} is not a complete answer record ({exc!r})") from None
+            self._replay(answer, n)
         if dropped:
             _rewrite(path, [header] + records)
             self.dropped = dropped

@@ -149,6 +149,10 @@ def test_foreign_newer_and_garbage_logs_are_refused(session: LabelingSession, tm
     newer.write_text(json.dumps({**records[0], "version": SCHEMA_VERSION + 1}) + "\n")
     with pytest.raises(ValueError, match="schema version 2.*upgrade pastel_lite"):
         LabelingSession.resume(newer)
+    broken = tmp_path / "broken.jsonl"
+    broken.write_text(json.dumps(records[0]) + "\n" + json.dumps({"type": "answer", "t": 1}) + "\n")
+    with pytest.raises(ValueError, match="line 2 is not a complete answer record"):
+        LabelingSession.resume(broken)
     garbage = tmp_path / "garbage.jsonl"
     garbage.write_text("hello\nworld\n")
     with pytest.raises(ValueError, match="line 1 is not valid JSON"):
