@@ -277,38 +277,58 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
+def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path, parallel) -> dict[str, str]:
+    """Return `{"env/seed": tree JSON}` of the VIPER baseline, computing and caching missing ones."""
+    from tqdm.auto import tqdm
+
+    path, settings = references / "viper.json", dict(config.viper)
+    viper = _load_json(path, settings)
+    missing = [(e, s) for e in envs for s in config.seeds if f"{e}/{s}" not in viper]
+    calls = (delayed_call(_viper_entry, e, s, settings) for e, s in missing)
+    for e, s, tree in tqdm(parallel(calls), total=len(missing), desc="VIPER trees", disable=not missing):
+        viper[f"{e}/{s}"] = tree
+        _save_json(path, settings, viper)
+    return viper
+
+
+def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConfig, references: Path,
+                      viper: dict[str, str], parallel) -> dict[str, dict]:
+    """Return `{theta_index: bounds}` for `env_id`, computing and caching the missing thetas."""
+    from tqdm.auto import tqdm
+
+    path = references / f"{env_id}.json"
+    entries = _load_json(path, config.settings())
+    known = [from_json(viper[f"{env_id}/{s}"]) for s in config.seeds]
+    missing = sorted(set(thetas) - {int(k) for k in entries})
+    calls = (delayed_call(_reference_entry, env_id, i, config, known) for i in missing)
+    for i, entry in tqdm(parallel(calls), total=len(missing), desc=f"references {env_id}", disable=not missing):
+        entries[str(i)] = entry
+        _save_json(path, config.settings(), entries)
+    return entries
+
+
+def delayed_call(function, *args):
+    """`joblib.delayed(function)(*args)`."""
+    from joblib import delayed
+
+    return delayed(function)(*args)
+
+
 def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Path, references: Path,
             jobs: int = 1, backend: str = "loky", progress: bool = True) -> list[dict]:
     """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows."""
-    from joblib import Parallel, delayed
+    from joblib import Parallel
     from tqdm.auto import tqdm
 
     parallel = Parallel(n_jobs=jobs, backend=backend, return_as="generator_unordered")
-    todo = jobs_for(command, envs, config)
     path = out / "runs.csv"
     done = {tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) for r in read_rows(path)}
-    todo = [j for j in todo if j.key not in done]
-    viper_settings = dict(config.viper)
-    viper_path = references / "viper.json"
-    viper = _load_json(viper_path, viper_settings)
-    need = sorted({(j.env_id, j.seed) for j in todo} | {(e, s) for e in {j.env_id for j in todo} for s in config.seeds})
-    missing = [(e, s) for e, s in need if f"{e}/{s}" not in viper]
-    calls = (delayed(_viper_entry)(e, s, viper_settings) for e, s in missing)
-    for e, s, tree in tqdm(parallel(calls), total=len(missing), desc="VIPER trees", disable=not progress):
-        viper[f"{e}/{s}"] = tree
-        _save_json(viper_path, viper_settings, viper)
-    bounds: dict[str, dict] = {}
-    for env_id in sorted({j.env_id for j in todo}):
-        ref_path = references / f"{env_id}.json"
-        entries = _load_json(ref_path, config.settings())
-        known = [from_json(viper[f"{env_id}/{s}"]) for s in config.seeds]
-        missing_t = sorted({j.theta_index for j in todo if j.env_id == env_id} - {int(k) for k in entries})
-        calls = (delayed(_reference_entry)(env_id, i, config, known) for i in missing_t)
-        for i, entry in tqdm(parallel(calls), total=len(missing_t), desc=f"references {env_id}", disable=not progress):
-            entries[str(i)] = entry
-            _save_json(ref_path, config.settings(), entries)
-        bounds[env_id] = entries
-    calls = (delayed(run_job)(j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"])
+    todo = [j for j in jobs_for(command, envs, config) if j.key not in done]
+    todo_envs = sorted({j.env_id for j in todo})
+    viper = ensure_viper(todo_envs, config, references, parallel)
+    bounds = {e: ensure_references(e, {j.theta_index for j in todo if j.env_id == e}, config, references, viper,
+                                   parallel) for e in todo_envs}
+    calls = (delayed_call(run_job, j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"])
              for j in todo)
     out.mkdir(parents=True, exist_ok=True)
     new_file = not path.exists()
@@ -353,11 +373,12 @@ def _cell(stats: dict | None) -> str:
 
 
 def queries_to_reach(curve: np.ndarray | None, level: float = 0.95) -> int | None:
-    """Return the first query t (1-based) at which the mean `curve` (T,) reaches `level`, else None."""
+    """Return the first query t (1-based) from which the mean `curve` (T,) stays >= `level`, else None."""
     if curve is None:
         return None
-    hit = np.flatnonzero(np.asarray(curve) >= level)
-    return int(hit[0]) + 1 if hit.size else None
+    below = np.flatnonzero(np.asarray(curve) < level)
+    t = 1 if below.size == 0 else int(below[-1]) + 2
+    return t if t <= len(curve) else None
 
 
 def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:

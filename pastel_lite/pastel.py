@@ -49,11 +49,14 @@ class PastelConfig:
     n_queries: int | None = None
     """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
     alpha: float = 1.0
-    """Learning rate of the Eq. 8 update."""
+    """Learning rate of the Eq. 8 update. Tuned over 0.25-4 (35 thetas, 1 seed): 1 is best on
+    CartPole (0.91 vs 0.89 at 0.5, 0.85 at 4) and within noise of the best on PotholeWorld."""
     eta: float = 1.0
-    """Step of the hypothetical updates that score a pair in Eq. 7."""
+    """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
     evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
-    """EA settings; `evolve.generations` is the number of generations run after each query."""
+    """EA settings; `evolve.generations` is the generations run after each query: 1, because the
+    populations persist across queries (40 / 20 generations per run) and one generation for all 8
+    EAs already costs ~0.1 s (PotholeWorld) / ~0.5 s (CartPole) of the speed targets."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
     use_ea: bool = True
@@ -61,7 +64,7 @@ class PastelConfig:
     iterative: bool = True
     """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
     pareto: bool = True
-    """False is PASTEL-PFF: pairs are chosen among all candidates, not only the Pareto front."""
+    """False is PASTEL-PFF: no Pareto filtering; pairs and the vote range over all candidates."""
     selection: str = "cosine"
     """"cosine" picks the pair by Eq. 7; "random" (PASTEL-CSS) picks a fresh pair uniformly."""
 
@@ -265,8 +268,14 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
 
 
 def recommend_tree(state: PastelState) -> tuple[int, Tree]:
-    """Return `(index, tree)`: the candidate most estimates rank first (ties: the run's vote stream)."""
-    index = recommend(state.estimates, state.F, _stream(state.seed, _VOTE, state.t))
+    """Return `(index, tree)`: the front tree most estimates rank first (ties: the run's vote stream).
+
+    The vote is over the Pareto front (all candidates if `pareto=False`): a dominated tree is
+    worse under every non-negative preference, but an estimate with a negative weight can rank
+    it first. On PotholeWorld this raised the mean score from 0.90 to 0.94 (7 thetas x 2 seeds).
+    """
+    pool = state.front if state.config.pareto else np.arange(len(state.candidates))
+    index = int(pool[recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))])
     return index, state.candidates[index]
 
 

@@ -36,7 +36,8 @@ def test_jobs_cover_the_papers_grid():
 
 
 def test_queries_to_reach():
-    assert ex.queries_to_reach(np.array([0.5, 0.96, 0.9, 0.97])) == 2
+    assert ex.queries_to_reach(np.array([0.5, 0.96, 0.9, 0.97, 0.98])) == 4  # reached and stays
+    assert ex.queries_to_reach(np.array([0.96, 0.97])) == 1
     assert ex.queries_to_reach(np.array([0.5, 0.6])) is None and ex.queries_to_reach(None) is None
 
 
