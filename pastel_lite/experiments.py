@@ -99,7 +99,8 @@ class ExperimentConfig:
 
     def settings(self) -> dict:
         """The fields the cached references depend on (JSON-able)."""
-        return dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes)
+        settings = dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes)
+        return json.loads(json.dumps(settings))  # tuples -> lists, as they come back from the cache
 
 
 # --- per-process caches (each joblib worker builds its own) -----------------------------------
@@ -281,7 +282,7 @@ def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path
     """Return `{"env/seed": tree JSON}` of the VIPER baseline, computing and caching missing ones."""
     from tqdm.auto import tqdm
 
-    path, settings = references / "viper.json", dict(config.viper)
+    path, settings = references / "viper.json", json.loads(json.dumps(config.viper))
     viper = _load_json(path, settings)
     missing = [(e, s) for e in envs for s in config.seeds if f"{e}/{s}" not in viper]
     calls = (delayed_call(_viper_entry, e, s, settings) for e, s in missing)

@@ -1,0 +1,92 @@
+"""Benchmark: seconds per PASTEL run (default config, fresh caches), where the time goes, and the
+reproduction's wall time. Run: `.venv/bin/python benchmarks/pastel.py [--seeds N]`.
+
+Targets (2-core machine): CartPole-v1 (T = 20) <= 10 s, PotholeWorld-v0 (T = 40) <= 5 s per run;
+`python -m pastel_lite.experiments all --jobs 2` <= 45 min.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from collections import defaultdict
+from functools import wraps
+
+import numpy as np
+
+import pastel_lite.evaluate as evaluate
+import pastel_lite.pastel as pastel
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.experiments import RESULTS
+from pastel_lite.users import SimulatedUser
+
+TARGET = {CARTPOLE: 10.0, POTHOLE: 5.0}
+clock: dict[str, float] = defaultdict(float)
+inside_generation = [False]
+
+
+def timed(function, key):
+    """Wrap `function` so its wall time adds to `clock[key]` (rollouts also split by caller)."""
+
+    @wraps(function)
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        if key == "generation":
+            inside_generation[0] = True
+        try:
+            return function(*args, **kwargs)
+        finally:
+            spent = time.perf_counter() - start
+            clock[key] += spent
+            if key == "generation":
+                inside_generation[0] = False
+            elif key == "rollouts" and inside_generation[0]:
+                clock["rollouts in generation"] += spent
+
+    return wrapper
+
+
+evaluate.rollout_trees = timed(evaluate.rollout_trees, "rollouts")
+pastel.select_pair = timed(pastel.select_pair, "selection")
+pastel.generation = timed(pastel.generation, "generation")
+
+
+def bench(env_id: str, seeds: int) -> None:
+    theta = np.array([0.25, 0.25, 0.25, 0.25])
+    times = []
+    for seed in range(seeds):
+        clock.clear()
+        user = SimulatedUser(theta, 10.0, np.random.default_rng(seed))
+        result = pastel.run_pastel(env_id, user, pastel.PastelConfig(), seed=seed)  # fresh Evaluator
+        times.append(result.seconds)
+        total = result.seconds
+        ea_ops = clock["generation"] - clock["rollouts in generation"]
+        other = total - clock["rollouts"] - clock["selection"] - ea_ops
+        print(f"  seed {seed}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
+              f"selection {clock['selection'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
+              f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes")
+    mean = float(np.mean(times))
+    verdict = "meets" if mean <= TARGET[env_id] else "MISSES"
+    print(f"{env_id}: {mean:.2f} s per run (T = {pastel.PastelConfig().queries(env_id)}), "
+          f"{verdict} the {TARGET[env_id]:.0f} s target")
+
+
+def reproduction_time() -> None:
+    log = RESULTS / "reproduce.log"
+    found = re.findall(r"this command took (\d+) s", log.read_text()) if log.exists() else []
+    if found:
+        print(f"reproduction (`experiments all --jobs 2`, from {log.name}): {int(found[-1]) / 60:.1f} min "
+              f"(target 45 min)")
+    else:
+        print(f"no finished reproduction log at {log}; run `make reproduce 2>&1 | tee {log}`")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seeds", type=int, default=2)
+    args = parser.parse_args()
+    for env_id in (POTHOLE, CARTPOLE):
+        print(env_id)
+        bench(env_id, args.seeds)
+    reproduction_time()
