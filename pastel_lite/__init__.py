@@ -1,8 +1,12 @@
 """pastel_lite: PASTEL, preference-aligned decision-tree policies, small enough to read.
 
 Importing the package registers PotholeWorld-v0 with gymnasium. The public API is re-exported
-here; each name lives in the module of its concept (see docs/API.md).
+here; each name lives in the module of its concept (see docs/API.md). Names from modules that
+pull in scikit-learn or ipywidgets load on first use, so `import pastel_lite` stays fast.
 """
+
+from importlib import import_module
+from typing import Any
 
 from pastel_lite import pothole as _pothole  # noqa: F401  (registers PotholeWorld-v0)
 from pastel_lite.envs import ACTION_NAMES, CARTPOLE, ENV_IDS, MAX_DEPTH, OBS_NAMES, POTHOLE, env_info
@@ -47,6 +51,32 @@ from pastel_lite.users import SimulatedUser, noise_beta, prefer_probability
 
 __version__ = "0.1.0"
 
+_LAZY = {
+    "oracles": ("get_oracle",),
+    "viper": ("Dataset", "viper", "best_by_return"),
+    "population": ("Population", "initial_population", "load_population"),
+    "evaluate": ("AdaptiveConfig", "Evaluator"),
+    "evolve": ("EvolveConfig", "crossover", "mutate_random", "mutate_rebuild", "mutate_remove",
+               "init_populations", "generation", "evolve"),
+    "pastel": ("PastelConfig", "PastelState", "PastelResult", "init_state", "propose", "step",
+               "recommend_tree", "run_pastel"),
+    "baselines": ("rdps", "viper_baseline"),
+    "experiments": ("true_preferences",),
+    "session": ("LabelingSession",),
+    "widgets": ("comparison_widget",),
+}
+_LAZY_NAME = {name: module for module, names in _LAZY.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    """Import the module of a lazily exported name on first use."""
+    if name in _LAZY_NAME:
+        value = getattr(import_module(f"pastel_lite.{_LAZY_NAME[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pastel_lite' has no attribute {name!r}")
+
+
 __all__ = [
     "ACTION_NAMES", "CARTPOLE", "ENV_IDS", "FEATURE_NAMES", "Leaf", "MAX_DEPTH", "OBS_NAMES",
     "POTHOLE", "PotholeWorldEnv", "PotholeWorldVectorEnv", "Rollouts", "SimulatedUser", "Split",
@@ -56,5 +86,5 @@ __all__ = [
     "pair_html", "pareto_front", "prefer_probability", "print_tree", "recommend",
     "rollout_policy", "rollout_trees", "select_pair", "show_pair", "simplify", "to_dot",
     "to_json", "to_python", "to_text", "tree_features", "tree_svg", "trees_from_json",
-    "trees_to_json", "update", "validate", "value_iteration",
+    "trees_to_json", "update", "validate", "value_iteration", *_LAZY_NAME,
 ]
