@@ -404,14 +404,18 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"):
         t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
                                                f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
-    eff = ["# Query efficiency: first query at which the mean score reaches 0.95 (β = 10)", "",
-           "| env | method | after 1 query | after T/2 | after T | queries to 0.95 |", "|---|---|---|---|---|---|"]
+    eff = ["# Query efficiency (β = 10): mean score of the current recommendation, and the first query",
+           "from which it stays >= 0.95, or >= the score RDPS ends with after all T queries", "",
+           "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
+           "|---|---|---|---|---|---|---|"]
     for (env_id, method, regime), s in sorted(stats.items()):
         if regime == "beta10" and s["curve"] is not None and method != "VIPER":
-            c = s["curve"]
-            reach = queries_to_reach(c)
+            c, rdps_stats = s["curve"], stats.get((env_id, "RDPS", regime))
+            reach = [queries_to_reach(c, level) for level in
+                     (0.95, rdps_stats["mean"] if rdps_stats and method != "RDPS" else np.inf)]
             eff.append(f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
-                       f"{reach if reach is not None else f'not within {len(c)}'} |")
+                       + " | ".join(f"{r}" if r is not None else f"not within {len(c)}" for r in reach[:1])
+                       + (" | – |" if method == "RDPS" else f" | {reach[1] or f'not within {len(c)}'} |"))
     return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": "\n".join(eff) + "\n"}
 
 
