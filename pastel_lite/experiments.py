@@ -181,6 +181,24 @@ def _save_json(path: Path, settings: dict, entries: dict) -> None:
     path.write_text(json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
 
 
+def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: ExperimentConfig | None = None,
+                     references: Path = REFERENCES) -> float:
+    """Return `tree`'s score in [0, 1] under `theta` (d,): `(v - v_min) / (v_max - v_min)`, clipped.
+
+    Bounds come from the cache in `references` when `theta` is one of `true_preferences()` and the
+    cache matches `config`; otherwise the reference EAs run now (seeded with Π0 only).
+    """
+    config = config or ExperimentConfig()
+    theta = np.asarray(theta, dtype=float)
+    matches = np.flatnonzero(np.all(np.isclose(true_preferences(), theta), axis=1))
+    entries = _load_json(references / f"{env_id}.json", config.settings())
+    if matches.size and str(int(matches[0])) in entries:
+        bounds = entries[str(int(matches[0]))]
+    else:
+        bounds = reference_bounds(env_id, theta, config)
+    return float(_score(score_features(env_id, [tree], config.score_episodes) @ theta, bounds)[0][0])
+
+
 # --- stage 3: one run --------------------------------------------------------------------------
 
 @dataclass(frozen=True)

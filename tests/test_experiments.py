@@ -7,6 +7,7 @@ import pytest
 
 from pastel_lite import experiments as ex
 from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.trees import from_json
 
 
 def test_true_preferences_are_the_35_grid_vectors():
@@ -54,6 +55,11 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     entry = refs["entries"]["0"]
     assert entry["v_min"] < entry["v_max"]
     assert "PASTEL-DTEA" in (tmp_path / "res" / "table3.md").read_text()
+    chosen = next(r for r in rows if r["method"] == "PASTEL")
+    tree = from_json(chosen["tree"])
+    quick = ex.ExperimentConfig.quick()
+    assert np.isclose(ex.normalized_score(POTHOLE, ex.true_preferences()[0], tree, quick, tmp_path / "ref"),
+                      float(chosen["score"]))
     assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
     ex.main(argv)  # everything is cached: no new rows
     assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 5
