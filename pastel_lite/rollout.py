@@ -87,6 +87,20 @@ def _compact_cartpole(
     return small
 
 
+def _totals(env_id: str, n: int) -> dict[str, np.ndarray]:
+    """Zeroed per-row totals: returns and lengths, plus PotholeWorld's lane statistics."""
+    totals = {"returns": np.zeros(n), "lengths": np.zeros(n, dtype=np.int64)}
+    if env_id == POTHOLE:
+        totals |= {"lane_changes": np.zeros(n, dtype=np.int64), "lane_distance": np.zeros((n, 3))}
+    return totals
+
+
+def _add_totals(out: dict[str, np.ndarray], acc: dict[str, np.ndarray], rows: np.ndarray) -> None:
+    """Add the per-slot totals `acc` into `out` at the slots' original `rows`."""
+    for key, value in acc.items():
+        out[key][rows] += value
+
+
 def rollout_rows(
     act: RowPolicy, env_id: str, seeds: np.ndarray, record_states: bool = False
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
@@ -101,32 +115,34 @@ def rollout_rows(
     env, obs = _start(env_id, seeds)
     rows = np.arange(n)  # the original row of each env slot
     alive = np.ones(n, dtype=bool)
-    out = {"returns": np.zeros(n), "lengths": np.zeros(n, dtype=np.int64)}
-    if env_id == POTHOLE:
-        out |= {"lane_changes": np.zeros(n, dtype=np.int64), "lane_distance": np.zeros((n, 3))}
-        previous = np.full(n, -1)
+    out, acc = _totals(env_id, n), _totals(env_id, n)  # per original row; per env slot since the last compaction
+    previous = np.full(n, -1)
     seen_obs, seen_rows = [], []
     while True:
         actions = np.asarray(act(obs, rows), dtype=np.int64)
-        live = rows[alive]
         if record_states:
             seen_obs.append(obs[alive])
-            seen_rows.append(live)
+            seen_rows.append(rows[alive])
         next_obs, reward, terminated, truncated, _ = env.step(actions)
-        out["returns"][live] += reward[alive]
-        out["lengths"][live] += 1
+        # Masked whole-array updates: cheaper per step than indexing the live rows.
+        np.add(acc["returns"], reward, out=acc["returns"], where=alive)
+        acc["lengths"] += alive
         if env_id == POTHOLE:
-            a = actions[alive]
-            out["lane_changes"][live] += (previous[live] >= 0) & (a != previous[live])
-            out["lane_distance"][live, a] += next_obs[alive, 0] - obs[alive, 0]
-            previous[live] = a
+            acc["lane_changes"] += alive & (previous >= 0) & (actions != previous)
+            moved = np.where(alive, next_obs[:, 0] - obs[:, 0], 0.0)
+            acc["lane_distance"][np.arange(len(actions)), actions] += moved
+            previous = actions
         alive &= ~(terminated | truncated)
-        if not alive.any():
+        n_alive = np.count_nonzero(alive)
+        if n_alive == 0:
             break
-        if env_id == CARTPOLE and alive.mean() < COMPACT_BELOW:
+        if env_id == CARTPOLE and n_alive < COMPACT_BELOW * len(alive):
+            _add_totals(out, acc, rows)
             keep = np.flatnonzero(alive)
             env, rows, next_obs, alive = _compact_cartpole(env, keep), rows[keep], next_obs[keep], alive[keep]
+            acc = _totals(env_id, n_alive)
         obs = next_obs
+    _add_totals(out, acc, rows)
     env.close()
     if not record_states:
         return out, None
