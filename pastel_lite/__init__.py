@@ -61,7 +61,7 @@ _LAZY = {
     "pastel": ("PastelConfig", "PastelState", "PastelResult", "init_state", "propose", "step",
                "recommend_tree", "run_pastel"),
     "baselines": ("rdps", "viper_baseline"),
-    "experiments": ("true_preferences",),
+    "experiments": ("normalized_score", "true_preferences"),
     "session": ("LabelingSession",),
     "widgets": ("comparison_widget",),
 }

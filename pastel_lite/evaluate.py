@@ -9,6 +9,7 @@ every tree, so comparisons use common random numbers.
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -87,6 +88,9 @@ class Evaluator:
         self.env_id, self.adaptive, self.seed, self.n_episodes = env_id, adaptive, seed, n_episodes
         self._features: dict[Tree, np.ndarray] = {}
         self._n: dict[Tree, int] = {}
+        # The labelling session evaluates speculatively on a second thread; one lock keeps the
+        # cache and the counters exact when both ask at once.
+        self._lock = threading.Lock()
         self.episodes = 0
         """Episodes rolled out so far (summed over trees)."""
         self.env_steps = 0
@@ -102,11 +106,12 @@ class Evaluator:
 
     def features(self, trees: Sequence[Tree]) -> np.ndarray:
         """Return the `(m, 4)` feature matrix of `trees`, rolling out only the uncached ones."""
-        new = list(dict.fromkeys(t for t in trees if t not in self._features))
-        self.cache_hits += sum(t in self._features for t in trees)
-        if new:
-            self._evaluate(new)
-        return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), 4)
+        with self._lock:
+            new = list(dict.fromkeys(t for t in trees if t not in self._features))
+            self.cache_hits += sum(t in self._features for t in trees)
+            if new:
+                self._evaluate(new)
+            return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), 4)
 
     @property
     def evaluated(self) -> list[Tree]:
