@@ -53,11 +53,11 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "oracles": ("get_oracle",),
-    "viper": ("Dataset", "viper", "best_by_return"),
+    "viper": ("Dataset", "best_by_return"),
     "population": ("Population", "initial_population", "load_population"),
     "evaluate": ("AdaptiveConfig", "Evaluator"),
     "evolve": ("EvolveConfig", "crossover", "mutate_random", "mutate_rebuild", "mutate_remove",
-               "init_populations", "generation", "evolve"),
+               "init_populations", "generation"),
     "pastel": ("PastelConfig", "PastelState", "PastelResult", "init_state", "propose", "step",
                "recommend_tree", "run_pastel"),
     "baselines": ("rdps", "viper_baseline"),
@@ -65,6 +65,8 @@ _LAZY = {
     "session": ("LabelingSession",),
     "widgets": ("comparison_widget",),
 }
+# `viper.viper` and `evolve.evolve` are not re-exported: `pastel_lite.viper` and
+# `pastel_lite.evolve` must stay the modules (`from pastel_lite import evolve`).
 _LAZY_NAME = {name: module for module, names in _LAZY.items() for name in names}
 
 

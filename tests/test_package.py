@@ -27,3 +27,11 @@ def test_import_registers_pothole_world_and_stays_light():
     code = "import sys, pastel_lite; print('sklearn' in sys.modules, 'ipywidgets' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"], "heavy modules load on first use only"
+
+
+def test_submodules_are_not_shadowed_by_same_named_functions():
+    code = ("from pastel_lite import evolve, viper; import types; "
+            "print(isinstance(evolve, types.ModuleType), isinstance(viper, types.ModuleType))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "True"]
+    assert set(pl.__all__).isdisjoint({"evolve", "viper"})
