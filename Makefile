@@ -12,8 +12,11 @@ setup: $(STAMP)
 $(STAMP): requirements.txt pyproject.toml scripts/setup.sh
 	bash scripts/setup.sh
 
+# Running as root (containers, this project's machines) needs --allow-root.
+ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root)
+
 lab: setup  ## open JupyterLab on the first notebook (localhost only, with a token)
-	$(VENV)/bin/jupyter lab --ip=127.0.0.1 notebooks/00_start_here.ipynb
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) notebooks/00_start_here.ipynb
 
 test: setup test-unit test-notebooks  ## unit tests, doctests, every notebook in quick mode
 
