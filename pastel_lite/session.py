@@ -1,46 +1,31 @@
 """A headless labelling session: a person answers tree-vs-tree queries, every answer is logged.
 
-The log is JSON Lines: one header line (schema, env, seed, config, library version, time) and one
-line per answer (both trees as JSON in display order, which of them is `a`, the choice, the time),
-each appended with flush + fsync before the session moves on. `LabelingSession.resume` replays
+The log format (JSON Lines, flush + fsync per answer, atomic rewrite on undo) lives in
+`pastel_lite.session_log`; its public names are re-exported here. `LabelingSession.resume` replays
 the log through the same `propose`/`step` loop and checks that every logged pair is the pair the
 replay proposes, so a resumed session is exactly the session that wrote the log.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
-import tempfile
 import threading
 import time
-import typing
 import warnings
-from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from pastel_lite.envs import ACTION_NAMES, OBS_NAMES, env_info
 from pastel_lite.pastel import PastelConfig, PastelState, init_state, propose, recommend_tree, step
+from pastel_lite.session_log import (  # the log format, re-exported for existing imports
+    CHOICES, SCHEMA, SCHEMA_VERSION, Answer, append_record, config_from_dict,  # noqa: F401
+    library_version, new_header, read_log, rewrite_log,
+)
+from pastel_lite.tree_formats import to_json, to_python
 from pastel_lite.trees import Tree
-from pastel_lite.tree_formats import from_json, to_json, to_python
 
-SCHEMA = "pastel-lite/labeling-session"
-SCHEMA_VERSION = 1
-CHOICES = ("left", "right", "same")
-"""What a person can answer: the left tree is better, the right one is, or about the same."""
 _DISPLAY = 0x5E55  # purpose key of the left/right coin's stream, apart from PASTEL's streams
-
-
-def library_version() -> str:
-    """Return the installed pastel-lite version ("unknown" when run from a bare checkout)."""
-    try:
-        return metadata.version("pastel-lite")
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def left_is_a(seed: int, t: int) -> bool:
@@ -50,128 +35,6 @@ def left_is_a(seed: int, t: int) -> bool:
     """
     coin = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_DISPLAY, t)))
     return bool(coin.random() < 0.5)
-
-
-@dataclass(frozen=True)
-class Answer:
-    """One logged answer: the pair `(i, k)` = (a, b) as candidate indices, shown `left`/`right`."""
-
-    t: int
-    """1-based number of this answer."""
-    pair: tuple[int, int]
-    left: Tree
-    right: Tree
-    left_is_a: bool
-    choice: str
-    """"left", "right" or "same"."""
-    time: float
-    """Unix time of the answer."""
-
-    @property
-    def o(self) -> float:
-        """The answer relative to (a, b): 1 = a preferred, 0 = b preferred, 0.5 = about the same."""
-        if self.choice == "same":
-            return 0.5
-        return float((self.choice == "left") == self.left_is_a)
-
-    def to_record(self, env_id: str) -> dict:
-        """Return the JSON-ready log line of this answer."""
-        return {"type": "answer", "t": self.t, "pair": list(self.pair),
-                "left": json.loads(to_json(self.left, env_id=env_id)),
-                "right": json.loads(to_json(self.right, env_id=env_id)),
-                "left_is": "a" if self.left_is_a else "b", "choice": self.choice, "o": self.o,
-                "time": self.time}
-
-    @classmethod
-    def from_record(cls, record: dict) -> "Answer":
-        """Parse a log line written by `to_record`."""
-        return cls(int(record["t"]), (int(record["pair"][0]), int(record["pair"][1])),
-                   from_json(json.dumps(record["left"])), from_json(json.dumps(record["right"])),
-                   record["left_is"] == "a", str(record["choice"]), float(record["time"]))
-
-
-# --- the log file --------------------------------------------------------------------------------
-
-
-def _append(path: Path, record: dict) -> None:
-    """Append one JSON line and force it to disk before returning."""
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(record) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _rewrite(path: Path, records: list[dict]) -> None:
-    """Replace the file by `records` atomically: write a temp file, fsync, rename over."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.writelines(json.dumps(r) + "\n" for r in records)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-def read_log(path: str | os.PathLike) -> tuple[dict, list[dict], str]:
-    """Return `(header, answer records, dropped text)` of a session log.
-
-    A last line without its newline (cut off mid-write) is dropped and returned as text; any other
-    damage raises `ValueError`.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no session log at {path}; start one with LabelingSession(env_id, {str(path)!r})")
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = text.split("\n")
-    dropped = lines.pop()  # "" when the file ends with a newline, as complete logs do
-    records = []
-    for n, line in enumerate(lines, start=1):
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise ValueError(f"{path} line {n} is not valid JSON ({line[:60]!r}); "
-                             "this is not an intact pastel_lite session log") from None
-    if not records:
-        raise ValueError(f"{path} has no complete header line; it is not a pastel_lite session log")
-    header = records[0]
-    if not isinstance(header, dict) or header.get("schema") != SCHEMA:
-        raise ValueError(f"{path} is not a pastel_lite session log: its first line should carry "
-                         f"schema {SCHEMA!r}")
-    if not isinstance(header.get("version"), int) or header["version"] > SCHEMA_VERSION:
-        raise ValueError(f"{path} uses session-log schema version {header.get('version')!r}, but "
-                         f"this pastel_lite ({library_version()}) reads up to {SCHEMA_VERSION}; "
-                         "upgrade pastel_lite to resume it")
-    for n, record in enumerate(records[1:], start=2):
-        if not isinstance(record, dict) or record.get("type") != "answer":
-            raise ValueError(f"{path} line {n} is not an answer record")
-    return header, records[1:], dropped
-
-
-def config_from_dict(cls: type, data: dict):
-    """Rebuild a (nested) frozen config dataclass from `dataclasses.asdict` output."""
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise ValueError(f"{cls.__name__} has no field(s) {sorted(unknown)}; the log was written "
-                         "by a different pastel_lite version")
-    kwargs = {}
-    for name, value in data.items():
-        inner = [t for t in typing.get_args(hints[name]) or (hints[name],) if dataclasses.is_dataclass(t)]
-        if isinstance(value, dict) and inner:
-            value = config_from_dict(inner[0], value)
-        elif isinstance(value, list):
-            value = tuple(value)
-        kwargs[name] = value
-    return cls(**kwargs)
 
 
 # --- the session ---------------------------------------------------------------------------------
@@ -239,11 +102,9 @@ class LabelingSession:
             raise ValueError(f"{path} already holds a session log; continue it with "
                              f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
         config = config or PastelConfig()
-        header = {"schema": SCHEMA, "version": SCHEMA_VERSION, "env_id": env_id, "seed": int(seed),
-                  "config": dataclasses.asdict(config), "library_version": library_version(),
-                  "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        header = new_header(env_id, seed, config)
         path.parent.mkdir(parents=True, exist_ok=True)
-        _rewrite(path, [header])
+        rewrite_log(path, [header])
         self._start(path, header, config)
         self.speculate = speculate
 
@@ -327,7 +188,7 @@ class LabelingSession:
                              "see recommendation() or undo() the last answer")
         left, right = self.pair  # type: ignore[misc]
         record = Answer(self.t + 1, self._pair, left, right, self._left_is_a, choice, time.time())
-        _append(self.log_path, record.to_record(self.env_id))
+        append_record(self.log_path, record.to_record(self.env_id))
         self._apply(record)
 
     def _apply(self, record: Answer) -> None:
@@ -344,7 +205,7 @@ class LabelingSession:
         if not self.history:
             raise ValueError("nothing to undo: no answer has been given yet")
         records = [self.header] + [a.to_record(self.env_id) for a in self.history[:-1]]
-        _rewrite(self.log_path, records)
+        rewrite_log(self.log_path, records)
         self.history.pop()
         self.state = self._states.pop()
         self._next_pair()
@@ -387,7 +248,7 @@ class LabelingSession:
                 raise ValueError(f"{path} line {n + 1} is not a complete answer record ({exc!r})") from None
             self._replay(answer, n)
         if dropped:
-            _rewrite(path, [header] + records)
+            rewrite_log(path, [header] + records)
             self.dropped = dropped
             warnings.warn(f"{path}: dropped a cut-off last line ({len(dropped)} characters, "
                           f"{dropped[:40]!r}...); resumed from {len(records)} complete answers",

@@ -226,3 +226,26 @@ def test_the_shipped_example_log_is_a_valid_session_log() -> None:
     answers = [Answer.from_record(r) for r in records]
     assert [a.t for a in answers] == list(range(1, len(answers) + 1)) and len(answers) == 5
     assert all(a.pair[0] != a.pair[1] and a.choice in ("left", "right") for a in answers)
+
+
+def test_session_log_writes_reads_and_drops_a_cut_off_line(tmp_path: Path) -> None:
+    from pastel_lite import session, session_log
+
+    assert (session.Answer, session.read_log, session.SCHEMA_VERSION) == (
+        session_log.Answer, session_log.read_log, session_log.SCHEMA_VERSION)
+    log = tmp_path / "log.jsonl"
+    header = json.loads(json.dumps(session_log.new_header(POTHOLE, 4, CONFIG)))  # tuples as lists
+    answer = Answer(1, (2, 0), Leaf(0), Split(0, 0.5, Leaf(1), Leaf(0)), True, "same", 99.0)
+    session_log.rewrite_log(log, [header])
+    session_log.append_record(log, answer.to_record(POTHOLE))
+    with open(log, "a") as fh:
+        fh.write('{"type": "ans')
+    read_header, records, dropped = session_log.read_log(log)
+    assert (read_header, dropped) == (header, '{"type": "ans')
+    assert [Answer.from_record(r) for r in records] == [answer]
+    assert session_log.config_from_dict(PastelConfig, read_header["config"]) == CONFIG
+    session_log.rewrite_log(log, [header])
+    assert session_log.read_log(log) == (header, [], "")
+    assert [p.name for p in tmp_path.iterdir()] == ["log.jsonl"]  # no temp file left behind
+    with pytest.raises(ValueError, match="has no field"):
+        session_log.config_from_dict(PastelConfig, {**read_header["config"], "bogus": 1})
