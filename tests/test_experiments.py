@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from pastel_lite import experiments as ex
+from pastel_lite import experiments as ex, report
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.trees import from_json
 
@@ -63,3 +63,22 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
     ex.main(argv)  # everything is cached: no new rows
     assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 5
+
+
+def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0) -> dict:
+    return dict(env=POTHOLE, method=method, regime=regime, score=str(score), clipped=str(clipped),
+                curve=json.dumps(curve), cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]))
+
+
+def test_report_summarises_rows_into_tables_beside_the_paper():
+    rows = [_row("PASTEL", 0.9, [0.5, 0.9]), _row("PASTEL", 1.0, [0.7, 1.0], clipped=1), _row("RDPS", 0.8, [0.6, 0.8])]
+    stats = report.summarize(rows)
+    pastel = stats[(POTHOLE, "PASTEL", "beta10")]
+    assert pastel["n"] == 2 and pastel["clipped"] == 1 and np.isclose(pastel["mean"], 0.95)
+    assert np.isclose(pastel["se"], 0.05) and np.allclose(pastel["curve"], [0.6, 0.95])
+    assert np.isnan(stats[(POTHOLE, "RDPS", "beta10")]["se"]) and stats[(POTHOLE, "RDPS", "beta10")]["cosine"] is None
+    tables = report.markdown_tables(rows)
+    assert "| β = 10 (paper: \"easy\") | 0.9500 ± 0.0500 | 0.8000 ± nan | – | 2 (1)/1 (0) | 0.9772 ± 0.0042 |" \
+        in tables["table2.md"]
+    assert f"| {POTHOLE} | PASTEL | 0.600 | 0.600 | 0.950 | 2 | 2 |" in tables["curves.md"]
+    assert list(report.REGIME_LABELS) == list(ex.REGIMES) and ex.markdown_tables is report.markdown_tables

@@ -1,0 +1,159 @@
+"""The report of the experiments (SPEC §10): Markdown tables beside the paper's numbers, Figure 2, learning curves.
+
+Pure functions of the results CSV's rows (`experiments.read_rows`), so the tables can be rebuilt
+from `data/results/runs.csv` without rerunning anything; only `write_report` touches matplotlib.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from pastel_lite.envs import CARTPOLE, ENV_IDS, POTHOLE
+
+if TYPE_CHECKING:
+    from pastel_lite.experiments import ExperimentConfig
+
+PAPER = {
+    ("table2", POTHOLE, "beta10"): {"PASTEL": "0.9772 ± 0.0042", "RDPS": "0.8965 ± 0.0114", "VIPER": "0.7563 ± 0.0328"},
+    ("table2", POTHOLE, "eps0.25"): {"PASTEL": "0.9496 ± 0.0089", "RDPS": "0.8431 ± 0.0160", "VIPER": "0.7563 ± 0.0328"},
+    ("table3", POTHOLE): {"PASTEL": "0.9772 ± 0.0042", "PASTEL-DTEA": "0.9349 ± 0.0043", "PASTEL-ITER": "0.7158 ± 0.0470",
+                          "PASTEL-PFF": "0.9668 ± 0.0054", "PASTEL-CSS": "0.9707 ± 0.0052"},
+    ("table3", CARTPOLE): {"PASTEL": "0.9865 ± 0.0028", "PASTEL-DTEA": "0.8872 ± 0.0204", "PASTEL-ITER": "0.9864 ± 0.0030",
+                           "PASTEL-PFF": "0.9642 ± 0.0081", "PASTEL-CSS": "0.9884 ± 0.0027"},
+}
+"""The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 08)."""
+
+REGIME_LABELS = {"beta10": "β = 10 (paper: \"easy\")", "eps0.05": "ε = 0.05", "eps0.25": "ε = 0.25 (paper: \"medium\")"}
+"""Regime name (`experiments.REGIMES`, same keys and order) -> its row label in Table 2."""
+
+
+def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
+    """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["env"], row["method"], row["regime"]), []).append(row)
+    out = {}
+    for key, group in groups.items():
+        scores = np.array([float(r["score"]) for r in group])
+        curves = [json.loads(r["curve"]) for r in group]
+        cosines = [json.loads(r["cosine"]) for r in group if r["cosine"] != "[]"]
+        same = lambda xs: len({len(x) for x in xs}) == 1  # noqa: E731
+        out[key] = dict(mean=float(scores.mean()), n=len(scores),
+                        se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
+                        clipped=sum(int(r["clipped"]) for r in group),
+                        curve=np.mean(curves, axis=0) if same(curves) else None,
+                        cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None)
+    return out
+
+
+def _cell(stats: dict | None) -> str:
+    if stats is None:
+        return "–"
+    return f"{stats['mean']:.4f} ± {stats['se']:.4f}"
+
+
+def queries_to_reach(curve: np.ndarray | None, level: float = 0.95) -> int | None:
+    """Return the first query t (1-based) from which the mean `curve` (T,) stays >= `level`, else None."""
+    if curve is None:
+        return None
+    below = np.flatnonzero(np.asarray(curve) < level)
+    t = 1 if below.size == 0 else int(below[-1]) + 2
+    return t if t <= len(curve) else None
+
+
+def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
+    """Return the Markdown of Table 2, Table 3 and the query-efficiency table (ours beside the paper)."""
+    stats = summarize(rows)
+    envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
+    t2 = ["# Table 2: mean normalised score ± s.e. by user noise", ""]
+    for env_id in envs:
+        t2 += [f"## {env_id}", "", "| user noise | PASTEL | RDPS | VIPER | runs (clipped) | paper PASTEL | paper RDPS | paper VIPER |",
+               "|---|---|---|---|---|---|---|---|"]
+        for regime in REGIME_LABELS:
+            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL", "RDPS", "VIPER")]
+            if not any(cells):
+                continue
+            paper = PAPER.get(("table2", env_id, regime), {})
+            runs = "/".join(f"{c['n']} ({c['clipped']})" for c in cells if c)
+            t2.append(f"| {REGIME_LABELS[regime]} | " + " | ".join(_cell(c) for c in cells) + f" | {runs} | "
+                      + " | ".join(paper.get(m, "–") for m in ("PASTEL", "RDPS", "VIPER")) + " |")
+        t2.append("")
+    t3 = ["# Table 3: ablations, mean normalised score ± s.e. (β = 10)", "",
+          "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |", "|---|" + "---|---|" * len(envs)]
+    for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"):
+        t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
+                                               f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
+    eff = ["# Query efficiency (β = 10): mean score of the current recommendation, and the first query",
+           "from which it stays >= 0.95, or >= the score RDPS ends with after all T queries", "",
+           "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
+           "|---|---|---|---|---|---|---|"]
+    for (env_id, method, regime), s in sorted(stats.items()):
+        if regime == "beta10" and s["curve"] is not None and method != "VIPER":
+            c, rdps_stats = s["curve"], stats.get((env_id, "RDPS", regime))
+            reach = [queries_to_reach(c, level) for level in
+                     (0.95, rdps_stats["mean"] if rdps_stats and method != "RDPS" else np.inf)]
+            eff.append(f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
+                       + " | ".join(f"{r}" if r is not None else f"not within {len(c)}" for r in reach[:1])
+                       + (" | – |" if method == "RDPS" else f" | {reach[1] or f'not within {len(c)}'} |"))
+    return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": "\n".join(eff) + "\n"}
+
+
+def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | None = None) -> list[Path]:
+    """Write the Markdown tables, Figure 2 and the learning-curve plots of `rows` into `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in markdown_tables(rows).items():
+        (out / name).write_text(text)
+        written.append(out / name)
+    if config is not None:
+        (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1, default=str) + "\n")
+    stats = summarize(rows)
+    envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
+    if not envs:
+        return written
+    fig, axes = plt.subplots(len(envs), 1, figsize=(11, 3.2 * len(envs)), squeeze=False)
+    for ax, env_id in zip(axes[:, 0], envs):
+        for shift, method in ((-0.2, "PASTEL"), (0.2, "VIPER")):
+            by_theta: dict[int, list[float]] = {}
+            for r in rows:
+                if (r["env"], r["method"], r["regime"]) == (env_id, method, "beta10"):
+                    by_theta.setdefault(int(r["theta_index"]), []).append(float(r["score"]))
+            if by_theta:
+                idx = np.array(sorted(by_theta))
+                ax.bar(idx + shift, [np.mean(by_theta[i]) for i in idx], width=0.4, label=method)
+        ax.set(title=f"{env_id}: normalised score per true preference (β = 10)", xlabel="true preference index",
+               ylabel="score", ylim=(0, 1.05))
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "figure2.png", dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(2, len(envs), figsize=(6 * len(envs), 7), squeeze=False)
+    for col, env_id in enumerate(envs):
+        for (e, method, regime), s in sorted(stats.items()):
+            if e != env_id or regime != "beta10" or s["curve"] is None:
+                continue
+            c = s["curve"]
+            if method == "VIPER":
+                axes[0, col].axhline(c[0], color="gray", ls="--", label="VIPER")
+            else:
+                axes[0, col].plot(np.arange(1, len(c) + 1), c, label=method)
+            if s["cosine"] is not None:
+                axes[1, col].plot(np.arange(1, len(s["cosine"]) + 1), s["cosine"], label=method)
+        axes[0, col].set(title=f"{env_id}: score of the current recommendation", xlabel="query", ylabel="mean score")
+        axes[1, col].set(title="mean cosine(estimate, true θ)", xlabel="query", ylabel="cosine")
+        axes[0, col].legend(fontsize=7)
+        axes[1, col].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=120)
+    plt.close(fig)
+    return written + [out / "figure2.png", out / "curves.png"]
