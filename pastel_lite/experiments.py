@@ -20,7 +20,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -290,7 +290,8 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
-def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path, parallel) -> dict[str, str]:
+def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path,
+                 parallel: Callable[[Iterable], Iterable]) -> dict[str, str]:
     """Return `{"env/seed": tree JSON}` of the VIPER baseline, computing and caching missing ones."""
     from tqdm.auto import tqdm
 
@@ -305,7 +306,7 @@ def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path
 
 
 def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConfig, references: Path,
-                      viper: dict[str, str], parallel) -> dict[str, dict]:
+                      viper: dict[str, str], parallel: Callable[[Iterable], Iterable]) -> dict[str, dict]:
     """Return `{theta_index: bounds}` for `env_id`, computing and caching the missing thetas."""
     from tqdm.auto import tqdm
 
@@ -320,7 +321,7 @@ def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConf
     return entries
 
 
-def delayed_call(function, *args):
+def delayed_call(function: Callable, *args: Any) -> Any:
     """`joblib.delayed(function)(*args)`."""
     from joblib import delayed
 

@@ -37,7 +37,9 @@ _ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE = range(5)  # purposes of t
 class User(Protocol):
     """Anything that answers a query: 1 if it prefers `a`, 0 if `b`, 0.5 for "about the same"."""
 
-    def answer(self, f_a: np.ndarray, f_b: np.ndarray) -> float: ...
+    def answer(self, f_a: np.ndarray, f_b: np.ndarray) -> float:
+        """Return 1, 0 or 0.5 for the trees with features `f_a`, `f_b` (each (d,))."""
+        ...
 
 
 @dataclass(frozen=True)

@@ -278,12 +278,16 @@ class PotholeWorldEnv(gymnasium.Env):
         self.action_space = spaces.Discrete(3)
         self._x, self._steps, self._lane = 0.0, 0, 0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Start at x = 0; `seed` seeds the moves of this and later episodes."""
         super().reset(seed=seed)
         self._x, self._steps, self._lane = 0.0, 0, 0
         return np.array([self._x], dtype=np.float32), {}
 
-    def step(self, action: int):
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Drive one move `u ~ U(0.5, 1.5)` in lane `action`; return gymnasium's 5-tuple."""
         u = self.np_random.uniform(U_LOW, U_HIGH)
         x, reward, terminated = pothole_step(
             np.array([self._x]), np.array([action]), np.array([u]),
@@ -296,6 +300,7 @@ class PotholeWorldEnv(gymnasium.Env):
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated), {}
 
     def render(self) -> np.ndarray | None:
+        """Return the road, lanes, potholes and car as an (H, W, 3) uint8 array (`rgb_array`)."""
         if self.render_mode != "rgb_array":
             return None
         return render_road(self._x, self._lane, self.holes)
@@ -342,7 +347,11 @@ class PotholeWorldVectorEnv(VectorEnv):
         self._seeded = np.zeros(num_envs, dtype=bool)
         self._moves = np.zeros((num_envs, 0))
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Start every row at x = 0; `options={"seeds": (num_envs,)}` gives row r the moves of
+        `PotholeWorldEnv.reset(seed=seeds[r])` for its first episode."""
         super().reset(seed=seed)
         self._x[:], self._steps[:], self._prev_done[:] = 0.0, 0, False
         seeds = (options or {}).get("seeds")
@@ -356,7 +365,8 @@ class PotholeWorldVectorEnv(VectorEnv):
             self._moves = np.stack(moves)[inverse]
         return self._x[:, None].astype(np.float32), {}
 
-    def step(self, actions: np.ndarray):
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Step every row (next-step autoreset, like gymnasium's vector envs)."""
         u = self.np_random.uniform(U_LOW, U_HIGH, self.num_envs)
         seeded = np.flatnonzero(self._seeded)
         u[seeded] = self._moves[seeded, np.minimum(self._steps[seeded], self.max_episode_steps - 1)]

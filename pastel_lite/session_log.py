@@ -142,7 +142,7 @@ def read_log(path: str | os.PathLike) -> tuple[dict, list[dict], str]:
     return header, records[1:], dropped
 
 
-def config_from_dict(cls: type, data: dict):
+def config_from_dict(cls: type, data: dict) -> typing.Any:
     """Rebuild a (nested) frozen config dataclass from `dataclasses.asdict` output."""
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
