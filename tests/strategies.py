@@ -46,3 +46,11 @@ def observations(draw: st.DrawFn, env_id: str, tree: Tree | None = None, max_row
                 row = draw(st.integers(0, n - 1))
                 obs[row, node.feature] = node.threshold
     return np.clip(obs, lo, hi)
+
+
+@st.composite
+def trees_with_observations(draw: st.DrawFn) -> tuple[str, Tree, np.ndarray]:
+    """`(env_id, tree, obs)`: a random env, a valid tree for it, and a batch that hits its thresholds."""
+    env_id = draw(st.sampled_from([CARTPOLE, POTHOLE]))
+    tree = draw(random_trees(env_id))
+    return env_id, tree, draw(observations(env_id, tree))

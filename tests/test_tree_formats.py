@@ -14,7 +14,7 @@ from pastel_lite.tree_formats import (
     to_text, trees_from_json, trees_to_json,
 )
 from pastel_lite.trees import Leaf, Split, act
-from tests.strategies import observations, random_trees
+from tests.strategies import random_trees, trees_with_observations
 
 TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
 CP_NAMES = (OBS_NAMES[CARTPOLE], ACTION_NAMES[CARTPOLE])
@@ -105,9 +105,7 @@ def _compile(source, name="policy"):
 @settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_python_source_acts_like_act(data):
-    env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))
-    tree = data.draw(random_trees(env_id))
-    obs = data.draw(observations(env_id, tree))
+    env_id, tree, obs = data.draw(trees_with_observations())
     names = data.draw(st.sampled_from([(None, None), (OBS_NAMES[env_id], ACTION_NAMES[env_id])]))
     policy = _compile(to_python(tree, *names))
     got = [policy(row) for row in obs]

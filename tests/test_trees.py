@@ -14,7 +14,7 @@ from pastel_lite.trees import (
     Leaf, Split, act, compile_trees, depth, features_used, leaf_actions, n_leaves, n_splits,
     nodes, path_conditions, reaches, replace_at, simplify, split_features, subtree_at, validate,
 )
-from tests.strategies import observations, random_trees
+from tests.strategies import observations, random_trees, trees_with_observations
 
 # theta <= 0.05 ? (theta_dot <= -0.5 ? left : right) : right
 TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
@@ -108,9 +108,7 @@ def test_simplify_keeps_behaviour_and_never_grows(data):
 @settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_act_matches_per_sample_reference(data):
-    env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))
-    tree = data.draw(random_trees(env_id))
-    obs = data.draw(observations(env_id, tree))
+    env_id, tree, obs = data.draw(trees_with_observations())
     expected = [reference_act(tree, row) for row in obs]
     got = act(tree, obs)
     assert got.shape == (len(obs),) and got.dtype.kind == "i"
