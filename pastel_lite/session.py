@@ -130,15 +130,19 @@ class LabelingSession:
 
     @speculate.setter
     def speculate(self, on: bool) -> None:
-        self._speculate = bool(on)
-        self._next_pair()
+        if bool(on) != self._speculate:
+            self._speculate = bool(on)
+            self._restart_speculation()
 
     def _next_pair(self) -> None:
+        self._pair = None if self.done else propose(self.state)
+        self._left_is_a = left_is_a(self.seed, self.t)
+        self._restart_speculation()
+
+    def _restart_speculation(self) -> None:
         if self._speculation is not None:
             self._speculation.cancel()
             self._speculation = None
-        self._pair = None if self.done else propose(self.state)
-        self._left_is_a = left_is_a(self.seed, self.t)
         if self._speculate and self._pair is not None:
             a, b = self._pair  # the likelier answer under the mean estimate is computed first
             likely_a = float(self.state.estimates.mean(axis=0) @ (self.state.F[a] - self.state.F[b])) >= 0
