@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Iterator, Sequence, Union
+from typing import Callable, Iterator, Sequence, Union
 
 import numpy as np
 
@@ -193,28 +193,56 @@ class TreeTable:
     max_depth: int
 
     def __post_init__(self) -> None:
-        # Derived lookup arrays for `act`: leaves test feature 0 against +inf (always "left"),
-        # and children[2 i] / children[2 i + 1] are the right / left child (a leaf: itself).
+        # Derived lookup arrays for `bind`, indexed by "edge" 2 i + goes_left of node i: leaves
+        # test feature 0 against +inf (always "left"); `_child2` holds 2 * the right / left
+        # child (a leaf: itself), `_action` the action at that child.
         split = self.feature >= 0
         children = np.empty(2 * len(self.feature), dtype=np.int64)
         children[0::2], children[1::2] = self.right, self.left
-        object.__setattr__(self, "_feature0", np.where(split, self.feature, 0))
-        object.__setattr__(self, "_threshold", np.where(split, self.threshold, np.inf))
-        object.__setattr__(self, "_children", children)
+        feature0 = np.where(split, self.feature, 0).astype(np.int64)
+        threshold = np.where(split, self.threshold, np.inf).astype(float)
+        derived = dict(
+            _feature0=feature0, _threshold=threshold, _child2=2 * children,
+            _feature2=np.repeat(feature0, 2), _threshold2=np.repeat(threshold, 2),
+            _action2=self.action.take(children),
+        )
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
 
     def act(self, tree_index: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`.
 
-        Five array operations per level of the deepest tree, whatever the number of rows.
+        Seven array operations per level of the deepest tree (four at the root), whatever the
+        number of rows.
         """
-        node = self.roots.take(np.asarray(tree_index, dtype=np.int64))
         obs = np.asarray(obs)
-        flat = obs.ravel()
-        base = np.arange(len(node)) * (obs.shape[1] if obs.ndim == 2 else 1)
-        for _ in range(self.max_depth):
-            goes_left = flat.take(base + self._feature0.take(node)) <= self._threshold.take(node)
-            node = self._children.take(2 * node + goes_left)
-        return self.action.take(node)
+        return self.bind(tree_index, obs.shape[1] if obs.ndim == 2 else 1)(obs)
+
+    def bind(self, tree_index: np.ndarray, obs_dim: int) -> Callable[[np.ndarray], np.ndarray]:
+        """Return `policy(obs (n, obs_dim)) -> (n,)` actions, row `r` by tree `tree_index[r]`.
+
+        What depends only on the rows (roots, root tests, row offsets) is computed here once,
+        so a rollout binds once per batch of rows and then pays only per level per step.
+        """
+        root = self.roots.take(np.asarray(tree_index, dtype=np.int64))
+        if self.max_depth == 0:
+            actions = self.action.take(root)
+            return lambda obs: actions.copy()
+        base = np.arange(len(root), dtype=np.int64) * obs_dim  # row r's offset in obs.ravel()
+        at_root = base + self._feature0.take(root)  # where each row's root test reads obs
+        root_threshold, root2 = self._threshold.take(root), 2 * root
+        feature2, threshold2, child2, action2 = self._feature2, self._threshold2, self._child2, self._action2
+        below_root = self.max_depth - 1
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            flat = np.asarray(obs).ravel()
+            edge = root2 + (flat.take(at_root) <= root_threshold)  # 2 node + goes_left
+            for _ in range(below_root):
+                node2 = child2.take(edge)
+                edge = node2 + (flat.take(base + feature2.take(node2)) <= threshold2.take(node2))
+            return action2.take(edge)
+
+        return policy
 
 
 def compile_trees(trees: Sequence[Tree]) -> TreeTable:

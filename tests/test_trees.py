@@ -126,6 +126,55 @@ def test_tree_table_acts_with_a_different_tree_per_row(data):
     np.testing.assert_array_equal(table.act(which, obs), expected)
 
 
+def previous_table_act(table, tree_index, obs):
+    """The node-table descent `TreeTable.act` used before `bind` (kept as an exactness reference)."""
+    split = table.feature >= 0
+    children = np.empty(2 * len(table.feature), dtype=np.int64)
+    children[0::2], children[1::2] = table.right, table.left
+    feature0, threshold = np.where(split, table.feature, 0), np.where(split, table.threshold, np.inf)
+    node = table.roots.take(np.asarray(tree_index, dtype=np.int64))
+    flat = np.asarray(obs).ravel()
+    base = np.arange(len(node)) * obs.shape[1]
+    for _ in range(table.max_depth):
+        goes_left = flat.take(base + feature0.take(node)) <= threshold.take(node)
+        node = children.take(2 * node + goes_left)
+    return table.action.take(node)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_bound_policy_equals_the_previous_descent_on_float32_and_float64_obs(data):
+    env_id = data.draw(st.sampled_from([CARTPOLE, POTHOLE]))
+    forest = data.draw(st.lists(random_trees(env_id), min_size=1, max_size=6))
+    batches = [data.draw(observations(env_id, tree, max_rows=12)) for tree in forest]  # ties planted
+    obs, which = np.concatenate(batches), np.repeat(np.arange(len(forest)), [len(b) for b in batches])
+    if env_id == CARTPOLE:
+        obs = obs.astype(np.float32)  # what gymnasium's CartPole returns; ties stay exact in float64
+    table = compile_trees(forest)
+    policy = table.bind(which, obs.shape[1])
+    for batch in (obs, obs[::-1].copy(), np.zeros_like(obs)):  # bound once, acting on new obs
+        expected = [reference_act(forest[k], row.astype(float)) for k, row in zip(which, batch)]
+        got = policy(batch)
+        assert got.dtype == np.int64
+        np.testing.assert_array_equal(got, previous_table_act(table, which, batch))
+        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(table.act(which, batch), expected)
+
+
+def test_bound_policy_ties_go_left_at_every_level():
+    tree = Split(2, 0.25, Split(3, -0.5, Leaf(0), Leaf(1)), Split(0, 1.5, Leaf(1), Leaf(0)))
+    obs = np.array([[0, 0, 0.25, -0.5], [0, 0, 0.25, -0.25], [1.5, 0, 0.5, 0], [1.75, 0, 0.5, 0]])
+    for dtype in (np.float32, np.float64):
+        np.testing.assert_array_equal(compile_trees([tree]).bind([0] * 4, 4)(obs.astype(dtype)), [0, 1, 1, 0])
+
+
+def test_bound_policy_of_leaves_only_and_nan_goes_right():
+    table = compile_trees([Leaf(1), Leaf(0)])
+    np.testing.assert_array_equal(table.bind([0, 1, 1], 4)(np.zeros((3, 4))), [1, 0, 0])
+    nan = np.full((1, 4), np.nan, dtype=np.float32)
+    np.testing.assert_array_equal(compile_trees([TINY]).bind([0], 4)(nan), [reference_act(TINY, nan[0])])
+
+
 def test_act_handles_leaf_and_empty_batches_and_rejects_bad_shapes():
     np.testing.assert_array_equal(act(Leaf(2), np.zeros((3, 1))), [2, 2, 2])
     assert act(TINY, np.zeros((0, 4))).shape == (0,)
