@@ -55,7 +55,11 @@ def _cartpole_starts(seeds: np.ndarray) -> np.ndarray:
 
 
 RowPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""`act(obs (k, obs_dim), rows (k,)) -> (k,)` actions for the live rows `rows` of a batch."""
+"""`act(obs (k, obs_dim), rows (k,)) -> (k,)` actions for the env slots holding original rows `rows`."""
+
+Binder = Callable[[np.ndarray], Policy]
+"""`bind(rows (k,)) -> policy(obs (k, obs_dim)) -> (k,)` actions for the env slots holding original
+rows `rows`; a rollout binds once per set of slots (at the start and after each compaction)."""
 
 COMPACT_BELOW = 0.5
 """A CartPole batch moves its live rows into a smaller vector env once fewer than this share of
@@ -95,10 +99,83 @@ def _totals(env_id: str, n: int) -> dict[str, np.ndarray]:
     return totals
 
 
-def _add_totals(out: dict[str, np.ndarray], acc: dict[str, np.ndarray], rows: np.ndarray) -> None:
-    """Add the per-slot totals `acc` into `out` at the slots' original `rows`."""
-    for key, value in acc.items():
-        out[key][rows] += value
+def _grouped_states(seen_obs: list[np.ndarray], seen_rows: list[np.ndarray]) -> np.ndarray:
+    """Concatenate the per-step live observations, grouped by row (time order within a row)."""
+    order = np.argsort(np.concatenate(seen_rows), kind="stable")  # stable: time order within each row
+    return np.concatenate(seen_obs)[order]
+
+
+def _cartpole_rows(
+    bind: Binder, seeds: np.ndarray, record_states: bool
+) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """`rollout_rows` for CartPole: one pass over the rows per step only when some episode ended.
+
+    CartPole-v1 pays 1 per live step, so a row's return is its length, and its length is the
+    step on which it first reports `terminated | truncated` (all rows start at step 0).
+    """
+    n = len(seeds)
+    env, obs = _start(CARTPOLE, seeds)
+    rows = np.arange(n)  # the original row of each env slot
+    alive = np.ones(n, dtype=bool)
+    lengths = np.zeros(n, dtype=np.int64)
+    policy = bind(rows)
+    seen_obs, seen_rows = [], []
+    t = 0
+    while True:
+        actions = policy(obs)
+        if record_states:
+            seen_obs.append(obs[alive])
+            seen_rows.append(rows[alive])
+        obs, _, terminated, truncated, _ = env.step(actions)
+        t += 1
+        done = terminated | truncated
+        if not np.count_nonzero(done):
+            continue
+        ended = done & alive  # ended rows autoreset and may end again: only the first end counts
+        lengths[rows[ended]] = t
+        alive &= ~done
+        n_alive = np.count_nonzero(alive)
+        if n_alive == 0:
+            break
+        if n_alive < COMPACT_BELOW * len(alive):
+            keep = np.flatnonzero(alive)
+            env, rows, obs, alive = _compact_cartpole(env, keep), rows[keep], obs[keep], alive[keep]
+            policy = bind(rows)
+    env.close()
+    out = {"returns": lengths.astype(float), "lengths": lengths}
+    return out, _grouped_states(seen_obs, seen_rows) if record_states else None
+
+
+def _pothole_rows(
+    bind: Binder, seeds: np.ndarray, record_states: bool
+) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """`rollout_rows` for PotholeWorld: masked whole-array totals (cheaper than indexing live rows)."""
+    n = len(seeds)
+    env, obs = _start(POTHOLE, seeds)
+    rows = np.arange(n)
+    alive = np.ones(n, dtype=bool)
+    acc = _totals(POTHOLE, n)
+    policy = bind(rows)
+    previous = np.full(n, -1)
+    seen_obs, seen_rows = [], []
+    while True:
+        actions = policy(obs)
+        if record_states:
+            seen_obs.append(obs[alive])
+            seen_rows.append(rows[alive])
+        next_obs, reward, terminated, truncated, _ = env.step(actions)
+        np.add(acc["returns"], reward, out=acc["returns"], where=alive)
+        acc["lengths"] += alive
+        acc["lane_changes"] += alive & (previous >= 0) & (actions != previous)
+        moved = np.where(alive, next_obs[:, 0] - obs[:, 0], 0.0)
+        acc["lane_distance"][np.arange(len(actions)), actions] += moved
+        previous = actions
+        alive &= ~(terminated | truncated)
+        if not alive.any():
+            break
+        obs = next_obs
+    env.close()
+    return acc, _grouped_states(seen_obs, seen_rows) if record_states else None
 
 
 def rollout_rows(
@@ -110,54 +187,26 @@ def rollout_rows(
     `lane_distance`) and, when `record_states`, every observation acted on in a live episode,
     grouped by row (row 0's `lengths[0]` states in time order, then row 1's, ...).
     """
+    return _rollout_bound(lambda rows: lambda obs: np.asarray(act(obs, rows), dtype=np.int64), env_id,
+                          seeds, record_states)
+
+
+def _rollout_bound(
+    bind: Binder, env_id: str, seeds: np.ndarray, record_states: bool = False
+) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """`rollout_rows` acting through `bind(rows)(obs)`, bound again only when the slots change."""
     seeds = np.asarray(seeds, dtype=np.int64)
-    n = len(seeds)
-    env, obs = _start(env_id, seeds)
-    rows = np.arange(n)  # the original row of each env slot
-    alive = np.ones(n, dtype=bool)
-    out, acc = _totals(env_id, n), _totals(env_id, n)  # per original row; per env slot since the last compaction
-    previous = np.full(n, -1)
-    seen_obs, seen_rows = [], []
-    while True:
-        actions = np.asarray(act(obs, rows), dtype=np.int64)
-        if record_states:
-            seen_obs.append(obs[alive])
-            seen_rows.append(rows[alive])
-        next_obs, reward, terminated, truncated, _ = env.step(actions)
-        # Masked whole-array updates: cheaper per step than indexing the live rows.
-        np.add(acc["returns"], reward, out=acc["returns"], where=alive)
-        acc["lengths"] += alive
-        if env_id == POTHOLE:
-            acc["lane_changes"] += alive & (previous >= 0) & (actions != previous)
-            moved = np.where(alive, next_obs[:, 0] - obs[:, 0], 0.0)
-            acc["lane_distance"][np.arange(len(actions)), actions] += moved
-            previous = actions
-        alive &= ~(terminated | truncated)
-        n_alive = np.count_nonzero(alive)
-        if n_alive == 0:
-            break
-        if env_id == CARTPOLE and n_alive < COMPACT_BELOW * len(alive):
-            _add_totals(out, acc, rows)
-            keep = np.flatnonzero(alive)
-            env, rows, next_obs, alive = _compact_cartpole(env, keep), rows[keep], next_obs[keep], alive[keep]
-            acc = _totals(env_id, n_alive)
-        obs = next_obs
-    _add_totals(out, acc, rows)
-    env.close()
-    if not record_states:
-        return out, None
-    all_rows = np.concatenate(seen_rows)
-    order = np.argsort(all_rows, kind="stable")  # stable: time order within each row
-    return out, np.concatenate(seen_obs)[order]
+    rows_of = _cartpole_rows if env_id == CARTPOLE else _pothole_rows
+    return rows_of(bind, seeds, record_states)
 
 
 def _rollout(
-    env_id: str, seeds: np.ndarray, act: RowPolicy, record_states: bool
+    env_id: str, seeds: np.ndarray, bind: Binder, record_states: bool
 ) -> tuple[dict, np.ndarray | None]:
     """Run the rows in chunks of `MAX_ROWS` (results do not depend on the chunking)."""
     chunks = []
     for rows in np.array_split(np.arange(len(seeds)), -(-len(seeds) // MAX_ROWS)):
-        chunks.append(rollout_rows(lambda obs, r, base=rows: act(obs, base[r]), env_id, seeds[rows], record_states))
+        chunks.append(_rollout_bound(lambda r, base=rows: bind(base[r]), env_id, seeds[rows], record_states))
     merged = {k: np.concatenate([c[0][k] for c in chunks]) for k in chunks[0][0]}
     states = np.concatenate([c[1] for c in chunks]) if record_states else None
     return merged, states
@@ -200,7 +249,8 @@ def rollout_trees(
     table = compile_trees(trees)
     tree_index = np.repeat(np.arange(len(trees)), n_episodes)
     seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
-    merged, _ = _rollout(env_id, seeds, lambda obs, rows: table.act(tree_index[rows], obs), False)
+    obs_dim = env_info(env_id).obs_dim
+    merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False)
     return _to_rollouts(merged, len(trees), n_episodes)
 
 
@@ -217,7 +267,8 @@ def rollout_policy(
     if not callable(policy):
         raise ValueError(f"policy must be callable obs -> actions, got {type(policy).__name__}")
     seeds = seed + np.arange(n_episodes)
-    merged, states = _rollout(env_id, seeds, lambda obs, rows: policy(obs), record_states)
+    merged, states = _rollout(env_id, seeds, lambda rows: lambda obs: np.asarray(policy(obs), dtype=np.int64),
+                              record_states)
     return _to_rollouts(merged, 1, n_episodes), states
 
 
