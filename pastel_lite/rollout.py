@@ -10,6 +10,7 @@ half their rows are live, so a few long episodes do not keep every short one ste
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable, Sequence
@@ -235,7 +236,8 @@ def rollout_trees(
 ) -> Rollouts:
     """Roll out every tree for episodes `first_episode .. first_episode + n_episodes - 1`.
 
-    All `m × n_episodes` rows (tree-major) share one vector env and one compiled node table.
+    All `m × n_episodes` rows (tree-major, deepest tree first) share one vector env and one
+    compiled node table.
     """
     _check_episodes(env_id, n_episodes)
     trees = list(trees)
@@ -247,11 +249,18 @@ def rollout_trees(
         except ValueError as error:
             raise ValueError(f"tree {k} is not a valid {env_id} policy: {error}") from None
     table = compile_trees(trees)
-    tree_index = np.repeat(np.arange(len(trees)), n_episodes)
+    # Rows of the deepest trees first: acting then descends only their rows below shallower depths.
+    order = np.argsort(-table.depths, kind="stable")
+    tree_index = np.repeat(order, n_episodes)
     seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
     obs_dim = env_info(env_id).obs_dim
     merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False)
-    return _to_rollouts(merged, len(trees), n_episodes)
+    rollouts = _to_rollouts(merged, len(trees), n_episodes)
+    back = np.argsort(order)  # row k of the result is tree k again
+    return dataclasses.replace(rollouts, **{
+        f.name: getattr(rollouts, f.name)[back] for f in dataclasses.fields(rollouts)
+        if getattr(rollouts, f.name) is not None
+    })
 
 
 def rollout_policy(

@@ -191,6 +191,7 @@ class TreeTable:
     action: np.ndarray  # (n_nodes,) int, -1 at splits
     roots: np.ndarray  # (n_trees,) int, node index of each tree's root
     max_depth: int
+    depths: np.ndarray | None = None  # (n_trees,) int, each tree's depth (None: max_depth for all)
 
     def __post_init__(self) -> None:
         # Derived lookup arrays for `bind`, indexed by "edge" 2 i + goes_left of node i: leaves
@@ -206,6 +207,10 @@ class TreeTable:
             _feature2=np.repeat(feature0, 2), _threshold2=np.repeat(threshold, 2),
             _action2=self.action.take(children),
         )
+        if self.depths is None:
+            derived["_depths"] = np.full(len(self.roots), self.max_depth, dtype=np.int64)
+        else:
+            derived["_depths"] = np.asarray(self.depths, dtype=np.int64)
         for name, value in derived.items():
             object.__setattr__(self, name, value)
 
@@ -216,15 +221,21 @@ class TreeTable:
         number of rows.
         """
         obs = np.asarray(obs)
-        return self.bind(tree_index, obs.shape[1] if obs.ndim == 2 else 1)(obs)
+        return self._bind(tree_index, obs.shape[1] if obs.ndim == 2 else 1, False)(obs)
 
     def bind(self, tree_index: np.ndarray, obs_dim: int) -> Callable[[np.ndarray], np.ndarray]:
         """Return `policy(obs (n, obs_dim)) -> (n,)` actions, row `r` by tree `tree_index[r]`.
 
         What depends only on the rows (roots, root tests, row offsets) is computed here once,
-        so a rollout binds once per batch of rows and then pays only per level per step.
+        so a rollout binds once per batch of rows and then pays only per level per step. When
+        the rows come sorted by their tree's depth, deepest first, each level descends only
+        the rows whose tree is deeper than it (the others already point at their leaf).
         """
-        root = self.roots.take(np.asarray(tree_index, dtype=np.int64))
+        return self._bind(tree_index, obs_dim, True)
+
+    def _bind(self, tree_index: np.ndarray, obs_dim: int, prefix: bool) -> Callable[[np.ndarray], np.ndarray]:
+        tree_index = np.asarray(tree_index, dtype=np.int64)
+        root = self.roots.take(tree_index)
         if self.max_depth == 0:
             actions = self.action.take(root)
             return lambda obs: actions.copy()
@@ -232,14 +243,20 @@ class TreeTable:
         at_root = base + self._feature0.take(root)  # where each row's root test reads obs
         root_threshold, root2 = self._threshold.take(root), 2 * root
         feature2, threshold2, child2, action2 = self._feature2, self._threshold2, self._child2, self._action2
-        below_root = self.max_depth - 1
+        row_depth = self._depths.take(tree_index) if prefix else None
+        if prefix and np.all(row_depth[:-1] >= row_depth[1:]):  # deepest first: level L needs the first k rows
+            deeper = [int(np.count_nonzero(row_depth > level)) for level in range(1, self.max_depth)]
+        else:
+            deeper = [len(root)] * (self.max_depth - 1)
+        levels = [(k, base[:k]) for k in deeper if k]
 
         def policy(obs: np.ndarray) -> np.ndarray:
             flat = np.asarray(obs).ravel()
             edge = root2 + (flat.take(at_root) <= root_threshold)  # 2 node + goes_left
-            for _ in range(below_root):
-                node2 = child2.take(edge)
-                edge = node2 + (flat.take(base + feature2.take(node2)) <= threshold2.take(node2))
+            for k, base_k in levels:
+                node2 = child2.take(edge[:k])
+                goes_left = flat.take(base_k + feature2.take(node2)) <= threshold2.take(node2)
+                np.add(node2, goes_left, out=edge[:k])
             return action2.take(edge)
 
         return policy
@@ -269,6 +286,7 @@ def compile_trees(trees: Sequence[Tree]) -> TreeTable:
         return i
 
     roots = [add(t) for t in trees]
+    depths = [depth(t) for t in trees]
     return TreeTable(
         feature=np.array(feature, dtype=np.int64),
         threshold=np.array(threshold, dtype=float),
@@ -276,7 +294,8 @@ def compile_trees(trees: Sequence[Tree]) -> TreeTable:
         right=np.array(right, dtype=np.int64),
         action=np.array(action, dtype=np.int64),
         roots=np.array(roots, dtype=np.int64),
-        max_depth=max((depth(t) for t in trees), default=0),
+        max_depth=max(depths, default=0),
+        depths=np.array(depths, dtype=np.int64),
     )
 
 

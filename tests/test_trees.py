@@ -151,6 +151,9 @@ def test_bound_policy_equals_the_previous_descent_on_float32_and_float64_obs(dat
     if env_id == CARTPOLE:
         obs = obs.astype(np.float32)  # what gymnasium's CartPole returns; ties stay exact in float64
     table = compile_trees(forest)
+    if data.draw(st.booleans()):  # deepest tree first: each level descends only a prefix of rows
+        by_depth = np.argsort([-depth(forest[k]) for k in which], kind="stable")
+        obs, which = obs[by_depth], which[by_depth]
     policy = table.bind(which, obs.shape[1])
     for batch in (obs, obs[::-1].copy(), np.zeros_like(obs)):  # bound once, acting on new obs
         expected = [reference_act(forest[k], row.astype(float)) for k, row in zip(which, batch)]
