@@ -6,12 +6,19 @@ for every tree. CartPole rows start from `np.random.default_rng(seed + i).unifor
 their moves from the same generator, as `PotholeWorldEnv.reset(seed=seed + i)` does. An ended
 row adds nothing (the vector envs autoreset it); CartPole batches drop ended rows once fewer than
 half their rows are live, so a few long episodes do not keep every short one stepping.
+
+CartPole speed (see docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step costs ~33 us
+whatever the batch, so the loop adds as little as it can per step: the tree policy is bound to
+the env slots once (`TreeTable.bind`), lengths are written only on steps where some row ended,
+and vector envs are pooled instead of created for every batch and compaction.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+import threading
+from collections import OrderedDict
 from functools import lru_cache
 from typing import Callable, Sequence
 
@@ -63,32 +70,74 @@ Binder = Callable[[np.ndarray], Policy]
 rows `rows`; a rollout binds once per set of slots (at the start and after each compaction)."""
 
 COMPACT_BELOW = 0.5
-"""A CartPole batch moves its live rows into a smaller vector env once fewer than this share of
-its rows are live, so ended episodes stop costing steps (the physics is gymnasium's either way)."""
+"""A CartPole batch moves its live rows into a smaller vector env (of `_size_class` rows) once
+fewer than this share of its rows are live, so ended episodes stop costing steps (the physics is
+gymnasium's either way)."""
+
+
+_POOL: OrderedDict[int, list[gymnasium.vector.VectorEnv]] = OrderedDict()
+_POOL_LOCK = threading.Lock()
+POOL_SIZE = 64
+"""Idle CartPole vector envs kept for reuse (creating one costs ~250 us, about 6 of its steps)."""
+
+
+def _cartpole_env(n: int) -> gymnasium.vector.VectorEnv:
+    """Return an idle CartPole vector env with `n` rows (the caller sets its state)."""
+    with _POOL_LOCK:
+        idle = _POOL.get(n)
+        if idle:
+            return idle.pop()
+    env = gymnasium.make_vec(CARTPOLE, num_envs=n, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)  # seeds the autoreset of ended rows, whose states no result reads
+    return env
+
+
+def _release(env: gymnasium.vector.VectorEnv) -> None:
+    """Return a CartPole vector env to the pool (the least recently used size goes first)."""
+    with _POOL_LOCK:
+        _POOL.setdefault(env.num_envs, []).append(env)
+        _POOL.move_to_end(env.num_envs)
+        while sum(map(len, _POOL.values())) > POOL_SIZE:
+            _, idle = _POOL.popitem(last=False)
+            for old in idle:
+                old.close()
+
+
+def _size_class(k: int) -> int:
+    """Rows of the env a compaction to `k` live rows moves into: at least 32 (a step costs about
+    the same below), else `k` rounded up to one of 8 sizes per octave, so sizes recur and pooled
+    envs are reused; the padding rows (under a quarter of `k`) stay dead."""
+    k = int(k)
+    if k <= 32:
+        return 32
+    step = 1 << ((k - 1).bit_length() - 3)
+    return -(-k // step) * step
 
 
 def _start(env_id: str, seeds: np.ndarray) -> tuple[gymnasium.vector.VectorEnv, np.ndarray]:
     """Return a vector env with one row per seed, reset to the common-random-number starts."""
-    env = gymnasium.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point")
     if env_id == CARTPOLE:
-        env.reset(seed=int(seeds[0]))
-        env.unwrapped.state = _cartpole_starts(seeds)
-        return env, env.unwrapped.state.T.astype(np.float32)
+        env = _cartpole_env(len(seeds))
+        inner = env.unwrapped
+        inner.state = _cartpole_starts(seeds)
+        inner.steps = np.zeros(len(seeds), dtype=np.int32)
+        inner.prev_done = np.zeros(len(seeds), dtype=np.bool_)
+        return env, inner.state.T.astype(np.float32)
+    env = gymnasium.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point")
     obs, _ = env.reset(seed=int(seeds[0]), options={"seeds": seeds})
     return env, obs
 
 
 def _compact_cartpole(
-    env: gymnasium.vector.VectorEnv, keep: np.ndarray
+    env: gymnasium.vector.VectorEnv, slots: np.ndarray
 ) -> gymnasium.vector.VectorEnv:
-    """Return a CartPole vector env holding only rows `keep` of `env`, mid-episode."""
-    small = gymnasium.make_vec(CARTPOLE, num_envs=len(keep), vectorization_mode="vector_entry_point")
-    small.reset(seed=0)
+    """Return a CartPole vector env whose row `i` continues row `slots[i]` of `env`, mid-episode."""
+    small = _cartpole_env(len(slots))
     old, new = env.unwrapped, small.unwrapped
-    new.state = old.state[:, keep].copy()
-    new.steps = old.steps[keep].copy()
-    new.prev_done = old.prev_done[keep].copy()
-    env.close()
+    new.state = old.state[:, slots]
+    new.steps = old.steps[slots]
+    new.prev_done = old.prev_done[slots]
+    _release(env)
     return small
 
 
@@ -138,11 +187,13 @@ def _cartpole_rows(
         n_alive = np.count_nonzero(alive)
         if n_alive == 0:
             break
-        if n_alive < COMPACT_BELOW * len(alive):
+        if n_alive < COMPACT_BELOW * len(alive) and _size_class(n_alive) < len(alive):
             keep = np.flatnonzero(alive)
-            env, rows, obs, alive = _compact_cartpole(env, keep), rows[keep], obs[keep], alive[keep]
+            slots = np.r_[keep, np.full(_size_class(n_alive) - n_alive, keep[0])]  # padded, dead
+            env, rows, obs = _compact_cartpole(env, slots), rows[slots], obs[slots]
+            alive = np.arange(len(slots)) < n_alive
             policy = bind(rows)
-    env.close()
+    _release(env)
     out = {"returns": lengths.astype(float), "lengths": lengths}
     return out, _grouped_states(seen_obs, seen_rows) if record_states else None
 

@@ -141,8 +141,45 @@ def test_recorded_states_are_each_episodes_observations_in_order():
 
 def test_compacting_ended_rows_does_not_change_results(monkeypatch):
     trees = [Leaf(0), WOBBLY, BALANCER]  # short, medium and full-length episodes
-    compacted = rollout_trees(trees, CART, 9, seed=4)
+    sizes = []
+    compact = rollout._compact_cartpole
+    monkeypatch.setattr(rollout, "_compact_cartpole", lambda env, slots: sizes.append(len(slots)) or compact(env, slots))
+    compacted, states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 150, seed=4, record_states=True)
+    by_tree = rollout_trees(trees, CART, 40, seed=4)
+    assert sizes and all(s % 8 == 0 for s in sizes), "compacted into padded envs"
     monkeypatch.setattr(rollout, "COMPACT_BELOW", 0.0)  # never compact
-    plain = rollout_trees(trees, CART, 9, seed=4)
-    np.testing.assert_array_equal(compacted.returns, plain.returns)
+    plain, plain_states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 150, seed=4, record_states=True)
     np.testing.assert_array_equal(compacted.lengths, plain.lengths)
+    np.testing.assert_array_equal(states, plain_states)
+    plain = rollout_trees(trees, CART, 40, seed=4)
+    np.testing.assert_array_equal(by_tree.returns, plain.returns)
+    np.testing.assert_array_equal(by_tree.lengths, plain.lengths)
+
+
+def test_size_classes_cover_the_live_rows_with_little_padding():
+    for k in range(1, 5000):
+        size = rollout._size_class(k)
+        assert size >= max(k, 32) and (k <= 32 or size - k < k / 4)
+    assert len({rollout._size_class(k) for k in range(33, 4097)}) <= 8 * 7  # sizes recur
+
+
+def test_pooled_envs_do_not_change_results(monkeypatch):
+    trees = [Leaf(0), WOBBLY, BALANCER]
+    first = rollout_trees(trees, CART, 40, seed=2)  # leaves envs in the pool, mid-autoreset
+    again = rollout_trees(trees, CART, 40, seed=2)
+    monkeypatch.setattr(rollout, "_POOL", type(rollout._POOL)())  # an empty pool: fresh envs
+    fresh = rollout_trees(trees, CART, 40, seed=2)
+    for other in (again, fresh):
+        np.testing.assert_array_equal(first.lengths, other.lengths)
+        np.testing.assert_array_equal(first.returns, other.returns)
+
+
+def test_rollouts_on_two_threads_equal_sequential_ones():
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = [([WOBBLY, Leaf(1)], 64, 0), ([BALANCER, WOBBLY], 48, 5)] * 3
+    expected = [rollout_trees(t, CART, n, seed=s).lengths for t, n, s in jobs]
+    with ThreadPoolExecutor(2) as pool:
+        got = list(pool.map(lambda job: rollout_trees(job[0], CART, job[1], seed=job[2]).lengths, jobs))
+    for e, g in zip(expected, got):
+        np.testing.assert_array_equal(e, g)
