@@ -262,8 +262,10 @@ class TreeTable:
         return policy
 
 
-def compile_trees(trees: Sequence[Tree]) -> TreeTable:
-    """Flatten `trees` into one `TreeTable` (tree `k` is row `k` of `roots`)."""
+@lru_cache(maxsize=1 << 14)
+def _flat(tree: Tree) -> tuple[np.ndarray, ...]:
+    """One tree's node table (feature, threshold, left, right, action; depth-first, root 0) and
+    depth, remembered: the EA compiles the same trees again in every round and generation."""
     feature: list[int] = []
     threshold: list[float] = []
     left: list[int] = []
@@ -285,17 +287,34 @@ def compile_trees(trees: Sequence[Tree]) -> TreeTable:
         right[i] = add(node.right)
         return i
 
-    roots = [add(t) for t in trees]
-    depths = [depth(t) for t in trees]
+    add(tree)
+    arrays = (np.array(feature, dtype=np.int64), np.array(threshold, dtype=float), np.array(left, dtype=np.int64),
+              np.array(right, dtype=np.int64), np.array(action, dtype=np.int64), np.array(depth(tree)))
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
+def compile_trees(trees: Sequence[Tree]) -> TreeTable:
+    """Flatten `trees` into one `TreeTable` (tree `k` is row `k` of `roots`)."""
+    parts = [_flat(t) for t in trees]
+    sizes = np.array([len(p[0]) for p in parts], dtype=np.int64)
+    roots = np.cumsum(sizes) - sizes  # each tree's nodes follow the previous tree's
+    shift = np.repeat(roots, sizes)
+
+    def column(j: int, dtype: type) -> np.ndarray:
+        return np.concatenate([p[j] for p in parts]) if parts else np.zeros(0, dtype=dtype)
+
+    depths = np.array([int(p[5]) for p in parts], dtype=np.int64)
     return TreeTable(
-        feature=np.array(feature, dtype=np.int64),
-        threshold=np.array(threshold, dtype=float),
-        left=np.array(left, dtype=np.int64),
-        right=np.array(right, dtype=np.int64),
-        action=np.array(action, dtype=np.int64),
-        roots=np.array(roots, dtype=np.int64),
-        max_depth=max(depths, default=0),
-        depths=np.array(depths, dtype=np.int64),
+        feature=column(0, np.int64),
+        threshold=column(1, float),
+        left=column(2, np.int64) + shift,
+        right=column(3, np.int64) + shift,
+        action=column(4, np.int64),
+        roots=roots,
+        max_depth=int(depths.max(initial=0)),
+        depths=depths,
     )
 
 

@@ -164,6 +164,38 @@ def test_bound_policy_equals_the_previous_descent_on_float32_and_float64_obs(dat
         np.testing.assert_array_equal(table.act(which, batch), expected)
 
 
+def reference_compile(forest):
+    """The depth-first node table, built in one pass over all trees (as compile_trees did)."""
+    rows = []
+
+    def add(node):
+        i = len(rows)
+        rows.append([-1, 0.0, i, i, -1])
+        if isinstance(node, Leaf):
+            rows[i][4] = node.action
+        else:
+            rows[i][:2] = node.feature, node.threshold
+            rows[i][2] = add(node.left)
+            rows[i][3] = add(node.right)
+        return i
+
+    roots = [add(t) for t in forest]
+    return np.array(rows, dtype=object).reshape(-1, 5), roots
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(random_trees(CARTPOLE), min_size=0, max_size=6))
+def test_compile_trees_lays_out_every_tree_depth_first_one_after_another(forest):
+    forest = forest + forest[:2]  # repeated trees come from the per-tree cache
+    table = compile_trees(forest)
+    rows, roots = reference_compile(forest)
+    for j, name in enumerate(["feature", "threshold", "left", "right", "action"]):
+        np.testing.assert_array_equal(getattr(table, name), rows[:, j].astype(float))
+    np.testing.assert_array_equal(table.roots, roots)
+    np.testing.assert_array_equal(table.depths, [depth(t) for t in forest])
+    assert table.max_depth == max(map(depth, forest), default=0)
+
+
 def test_bound_policy_ties_go_left_at_every_level():
     tree = Split(2, 0.25, Split(3, -0.5, Leaf(0), Leaf(1)), Split(0, 1.5, Leaf(1), Leaf(0)))
     obs = np.array([[0, 0, 0.25, -0.5], [0, 0, 0.25, -0.25], [1.5, 0, 0.5, 0], [1.75, 0, 0.5, 0]])
