@@ -4,8 +4,8 @@ Common random numbers: episode `i` (counting from `first_episode`) starts from s
 for every tree. CartPole rows start from `np.random.default_rng(seed + i).uniform(-0.05, 0.05,
 4)`, the state `gymnasium.make("CartPole-v1").reset(seed=seed + i)` draws; PotholeWorld rows draw
 their moves from the same generator, as `PotholeWorldEnv.reset(seed=seed + i)` does. An ended
-row adds nothing (the vector envs autoreset it); CartPole batches drop ended rows once fewer than
-half their rows are live, so a few long episodes do not keep every short one stepping.
+row adds nothing (the vector envs autoreset it); CartPole batches drop ended rows once a tenth
+of their rows have ended, so a few long episodes do not keep every short one stepping.
 
 CartPole speed (see docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step costs ~33 us
 whatever the batch, so the loop adds as little as it can per step: the tree policy is bound to
@@ -69,10 +69,11 @@ Binder = Callable[[np.ndarray], Policy]
 """`bind(rows (k,)) -> policy(obs (k, obs_dim)) -> (k,)` actions for the env slots holding original
 rows `rows`; a rollout binds once per set of slots (at the start and after each compaction)."""
 
-COMPACT_BELOW = 0.5
+COMPACT_BELOW = 0.9
 """A CartPole batch moves its live rows into a smaller vector env (of `_size_class` rows) once
 fewer than this share of its rows are live, so ended episodes stop costing steps (the physics is
-gymnasium's either way)."""
+gymnasium's either way). 0.9 from 0.5 once envs were pooled (a compaction then costs ~50 us):
+one EA generation's rollouts 5-8% faster, 512 theta_dot-split episodes unchanged within noise."""
 
 
 _POOL: OrderedDict[int, list[gymnasium.vector.VectorEnv]] = OrderedDict()
