@@ -1,9 +1,10 @@
 """Feature evaluation of many trees at once: batched rollouts, a per-tree cache, adaptive stopping.
 
-Adaptive evaluation (paper Eq. 9-10) rolls out every unfinished tree together in rounds of
-`batch` episodes and stops a tree once the UCB bonus on its [0, 1]-scaled mean return is small
-enough; good trees get more episodes than bad ones. Round `r` plays episodes `r*batch ...` for
-every tree, so comparisons use common random numbers.
+Adaptive evaluation (paper Eq. 9-10) rolls out every unfinished tree together in rounds (a
+first round of `first` episodes, then `batch` each) and stops a tree once the UCB bonus on its
+[0, 1]-scaled mean return is small enough; good trees get more episodes than bad ones. Every
+round plays the same episode numbers for every tree it rolls out, so comparisons use common
+random numbers.
 """
 
 from __future__ import annotations
@@ -39,12 +40,24 @@ class AdaptiveConfig:
     batch: int = 8
     """Episodes per round for every unfinished tree. Tuned from 4: each round is a sequential
     rollout (up to 500 CartPole steps), so 8 halves the rounds for nearly the same saving."""
+    first: int | None = 16
+    """Episodes in the first round (`None`: `batch`); later rounds play `batch`. 16 from 8: a good
+    CartPole tree needs 24 episodes, and every round costs a sequential rollout of up to 500
+    steps (~27 ms however few rows), so 16 + 8 takes 2 rounds instead of 3 for 0.7% more steps
+    (docs/DECISIONS.md, "Adaptive evaluation")."""
 
     def __post_init__(self) -> None:
         if not 3 <= self.n_min <= self.rho:
             raise ValueError(f"need 3 <= n_min <= rho, got n_min={self.n_min}, rho={self.rho}")
         if self.batch < 1 or self.c < 0 or self.eps_base <= 0 or self.eps_scale < 0:
             raise ValueError("need batch >= 1, c >= 0, eps_base > 0 and eps_scale >= 0")
+        if self.first is not None and self.first < 1:
+            raise ValueError(f"need first >= 1 (or None for batch), got first={self.first}")
+
+    def round_size(self, done: int) -> int:
+        """Return the episodes of the round after `done` episodes (the first round, then `batch`)."""
+        size = self.batch if done or self.first is None else self.first
+        return min(size, self.rho - done)
 
 
 def should_stop(scaled_mean: np.ndarray, n: np.ndarray, config: AdaptiveConfig) -> np.ndarray:
@@ -157,7 +170,7 @@ class Evaluator:
         while active.any():
             rows = np.flatnonzero(active)
             done = int(n[rows[0]])  # every active tree has played the same rounds
-            k = min(cfg.batch, cfg.rho - done)
+            k = cfg.round_size(done)
             out = self._rollout([trees[i] for i in rows], k, done)
             for f in dataclasses.fields(out):
                 value = getattr(out, f.name)

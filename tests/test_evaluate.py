@@ -27,6 +27,36 @@ def test_rule_never_stops_before_n_min_and_always_at_rho(mean, n, n_min, rho, c)
         assert stop
 
 
+@settings(max_examples=100, deadline=None)
+@given(first=st.one_of(st.none(), st.integers(1, 40)), batch=st.integers(1, 12), n_min=st.integers(3, 12),
+       rho=st.integers(12, 40))
+def test_rounds_fill_exactly_rho_and_start_with_first(first, batch, n_min, rho):
+    cfg = AdaptiveConfig(first=first, batch=batch, n_min=n_min, rho=rho)
+    done, sizes = 0, []
+    while done < rho:
+        sizes.append(cfg.round_size(done))
+        done += sizes[-1]
+    assert done == rho and all(s >= 1 for s in sizes)
+    assert sizes[0] == min(batch if first is None else first, rho)
+    assert all(s == min(batch, rho - sum(sizes[:i])) for i, s in enumerate(sizes) if i)
+
+
+@pytest.mark.parametrize("first", [None, 4, 6, 16, 40])
+def test_adaptive_episode_counts_are_round_boundaries_between_n_min_and_rho(first):
+    cfg = AdaptiveConfig(first=first, batch=4, rho=16)
+    ev = Evaluator(CARTPOLE, cfg)
+    ev.features(TREES[CARTPOLE])
+    n = ev.episodes_of(TREES[CARTPOLE])
+    boundaries, done = set(), 0
+    while done < cfg.rho:
+        done += cfg.round_size(done)
+        boundaries.add(done)
+    assert set(n.tolist()) <= boundaries
+    # a tree stops at the first boundary where the rule holds, never before n_min, never after rho
+    assert ((n >= cfg.n_min) & (n <= cfg.rho)).all()
+    assert n[TREES[CARTPOLE].index(Leaf(0))] == min(b for b in boundaries if b >= cfg.n_min)
+
+
 def test_rule_matches_eq_9_10_by_hand():
     cfg = AdaptiveConfig(c=0.8, eps_base=0.4, eps_scale=2.0, rho=1000)
     mean, n = np.linspace(0, 1, 11), np.arange(4, 400, 7)
@@ -47,7 +77,7 @@ def test_adaptive_episodes_stay_between_n_min_and_rho_and_the_cache_is_used(env_
     n = ev.episodes_of(TREES[env_id])
     assert F.shape == (3, 4) and ((0 <= F) & (F <= 1)).all()
     assert ((cfg.n_min <= n) & (n <= cfg.rho)).all()
-    assert ev.episodes == n.sum() and ev.rollout_calls == n.max() // cfg.batch
+    assert ev.episodes == n.sum() and ev.rollout_calls == 1 + (n.max() - min(cfg.first, cfg.rho)) // cfg.batch
     before = ev.stats()
     again = ev.features(TREES[env_id][::-1] + TREES[env_id][:1])
     assert np.array_equal(again, np.vstack([F[::-1], F[:1]]))
@@ -63,10 +93,11 @@ def test_adaptive_features_equal_fixed_features_over_the_same_episodes():
 
 
 def test_bad_trees_stop_earlier_than_good_ones():
+    good = Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1)))  # returns 500
     ev = Evaluator(CARTPOLE)
-    f = ev.features([Leaf(0), BALANCER])
-    n = ev.episodes_of([Leaf(0), BALANCER])
-    assert f[0, 0] < f[1, 0] and n[0] < n[1]
+    f = ev.features([Leaf(0), BALANCER, good])
+    n = ev.episodes_of([Leaf(0), BALANCER, good])
+    assert f[0, 0] < f[1, 0] < f[2, 0] and n[0] <= n[1] < n[2]
 
 
 def test_fixed_mode_rolls_out_n_episodes_per_tree():
@@ -81,6 +112,8 @@ def test_bad_inputs():
         AdaptiveConfig(n_min=2)
     with pytest.raises(ValueError, match="n_min"):
         AdaptiveConfig(n_min=8, rho=4)
+    with pytest.raises(ValueError, match="first"):
+        AdaptiveConfig(first=0)
     with pytest.raises(ValueError, match="unknown env id"):
         Evaluator("MountainCar-v0")
     with pytest.raises(ValueError, match="n_episodes"):
