@@ -3,7 +3,10 @@
 Batched: the N EAs' new trees go to the evaluator in one call per generation (one rollout per
 round); unbatched: one `generation` call per estimate. Adaptive vs fixed: the stopping rule vs
 `rho` episodes for every tree. Generation 1 warms the cache; later generations are timed (CPU time of this process, the
-number the one-core target is about, and wall time, which a busy machine inflates).
+number the one-core target is about, and wall time, which a busy machine inflates); "of which
+evaluating" is the CPU time inside `Evaluator.features` (rollouts and features), the rest is the
+EA's operators and bookkeeping. Adaptive rounds: a first round of `AdaptiveConfig.first`
+episodes, then `batch` each (every round is one sequential rollout of up to 500 CartPole steps).
 A second table checks that adaptive evaluation ranks trees like fixed rho-episode evaluation.
 
     .venv/bin/python benchmarks/generation.py [--generations G] [--env CartPole-v1]
@@ -46,6 +49,16 @@ def run(env_id: str, batched: bool, adaptive: bool, n_est: int, generations: int
                 for j, p in enumerate(pops)]
 
     pops = step(pops)  # warm-up: the cache now holds the previous generation
+    spent = [0.0]  # CPU seconds inside the evaluator (rollouts and features)
+    features = ev.features
+
+    def timed_features(trees):
+        start = time.process_time()
+        out = features(trees)
+        spent[0] += time.process_time() - start
+        return out
+
+    ev.features = timed_features
     wall, cpu, before = time.perf_counter(), time.process_time(), ev.stats()
     for _ in range(generations):
         pops = step(pops)
@@ -53,7 +66,7 @@ def run(env_id: str, batched: bool, adaptive: bool, n_est: int, generations: int
     wall = (time.perf_counter() - wall) / generations
     after = ev.stats()
     per = {k: (after[k] - before[k]) / generations for k in ("env_steps", "episodes", "rollout_calls")}
-    return dict(seconds=seconds, wall=wall, **per)
+    return dict(seconds=seconds, wall=wall, evaluation=spent[0] / generations, **per)
 
 
 def ranking(env_id: str, seed: int) -> dict:
@@ -84,14 +97,14 @@ def main() -> None:
     args = parser.parse_args()
     envs = args.env or list(ENV_IDS)
     print(f"### One generation, N = {args.estimates} estimates x K = 16 trees (cache warm)\n")
-    print("| env | batching | evaluation | CPU s / gen | wall s / gen | env-steps / gen | episodes / gen | rollout calls / gen |")
-    print("|---|---|---|---:|---:|---:|---:|---:|")
+    print("| env | batching | evaluation | CPU s / gen | of which evaluating | wall s / gen | env-steps / gen | episodes / gen | rollout calls / gen |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         for batched in (True, False):
             for adaptive in (True, False):
                 r = run(env_id, batched, adaptive, args.estimates, args.generations, args.seed)
                 print(f"| {env_id} | {'across estimates' if batched else 'per estimate'} | "
-                      f"{'adaptive' if adaptive else 'fixed rho'} | {r['seconds']:.3f} | {r['wall']:.3f} | "
+                      f"{'adaptive' if adaptive else 'fixed rho'} | {r['seconds']:.3f} | {r['evaluation']:.3f} | {r['wall']:.3f} | "
                       f"{r['env_steps']:,.0f} | {r['episodes']:,.0f} | {r['rollout_calls']:.1f} |")
     print("\n### Adaptive vs fixed rho = 32 episodes: cost and ranking of the return feature\n")
     print("| env | trees | env-steps fixed | env-steps adaptive | episodes fixed | episodes adaptive | Spearman | Kendall |")
