@@ -191,12 +191,12 @@ class TreeTable:
     action: np.ndarray  # (n_nodes,) int, -1 at splits
     roots: np.ndarray  # (n_trees,) int, node index of each tree's root
     max_depth: int
-    depths: np.ndarray | None = None  # (n_trees,) int, each tree's depth (None: max_depth for all)
+    depths: np.ndarray | None = None  # (n_trees,) int, each tree's exact depth (None: max_depth for all)
 
     def __post_init__(self) -> None:
         # Derived lookup arrays for `bind`, indexed by "edge" 2 i + goes_left of node i: leaves
         # test feature 0 against +inf (always "left"); `_child2` holds 2 * the right / left
-        # child (a leaf: itself), `_action` the action at that child.
+        # child (a leaf: itself), `_action2` the action at that child.
         split = self.feature >= 0
         children = np.empty(2 * len(self.feature), dtype=np.int64)
         children[0::2], children[1::2] = self.right, self.left
