@@ -1,7 +1,10 @@
-"""The ensemble of preference estimates: init, update (paper Eq. 8), query selection (Eq. 7), vote.
+"""The ensemble of preference estimates: init, update (paper Eq. 8), refit, query selection (Eq. 7), vote.
 
 `estimates` is an (N, d) array, one estimate `theta_j` per row. Every estimate sees the same
 answers; they differ by their Xavier initialisation, which is what makes the ensemble diverse.
+`update` is the paper's one stochastic-gradient step per answer; `fit_estimates` refits each
+estimate on all answers so far, anchored to its own initial draw (an anchored ensemble, whose
+members behave like samples of the Bradley–Terry posterior).
 Cosine similarity with a zero vector is defined as 0 (as in scikit-learn's `cosine_similarity`).
 """
 
@@ -61,6 +64,43 @@ def update(
         raise ValueError(f"o must be 1 (a preferred), 0 (b preferred) or 0.5 (about the same), got {o}")
     alpha = _positive(alpha, "alpha")
     return E + alpha * (o - sigmoid(E @ diff))[:, None] * diff
+
+
+def fit_estimates(
+    anchors: ArrayLike, diffs: ArrayLike, answers: ArrayLike, prior_scale: float, nonnegative: bool
+) -> np.ndarray:
+    """Return (n, d) estimates: each the MAP fit of all answers so far, anchored to its row of `anchors`.
+
+    Estimate `j` minimises `sum_t logloss(o_t, sigmoid(theta @ diffs_t)) + |theta - anchors_j|^2
+    / (2 prior_scale^2)`, subject to `theta >= 0` when `nonnegative`; `diffs` (T, d) are the
+    answered pairs' `f_a - f_b` and `answers` (T,) their `o`. The objective is strictly convex,
+    so the fit is unique; with no answers it returns the (clipped) anchors.
+    """
+    from scipy.optimize import minimize
+
+    A = _estimates(anchors)
+    D = as_finite(diffs, "diffs", f"(T, {A.shape[1]})", ndim=2).reshape(-1, A.shape[1])
+    O = as_finite(answers, "answers", "(T,)", ndim=1)
+    if len(O) != len(D) or not np.isin(O, ANSWERS).all():
+        raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for {len(D)} rows")
+    lam = 1.0 / _positive(prior_scale, "prior_scale") ** 2
+    bounds = [(0.0, None)] * A.shape[1] if nonnegative else None
+    out = np.empty_like(A)
+    for j, anchor in enumerate(A):
+        def loss(theta: np.ndarray, anchor: np.ndarray = anchor) -> tuple[float, np.ndarray]:
+            z = D @ theta
+            # logloss(o, sigmoid(z)) = log(1 + e^z) - o z, written without overflow
+            value = np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((theta - anchor) ** 2)
+            return float(value), D.T @ (sigmoid(z) - O) + lam * (theta - anchor)
+
+        start = np.maximum(anchor, 0.0) if nonnegative else anchor
+        if len(D) == 0:
+            out[j] = start
+            continue
+        fit = minimize(loss, start, jac=True, method="L-BFGS-B", bounds=bounds,
+                       options=dict(gtol=1e-10, ftol=1e-14, maxiter=500))
+        out[j] = fit.x
+    return out
 
 
 def _pair_cosines(E: np.ndarray, diff: np.ndarray, eta: float) -> np.ndarray:

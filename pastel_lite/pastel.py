@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Protocol, Sequence
 import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
-from pastel_lite.estimates import ANSWERS, init_estimates, recommend, select_pair, update
+from pastel_lite.estimates import ANSWERS, fit_estimates, init_estimates, recommend, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
 from pastel_lite.pareto import pareto_front
@@ -51,7 +51,7 @@ class PastelConfig:
     n_queries: int | None = None
     """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
     alpha: float = 1.0
-    """Learning rate of the Eq. 8 update. Tuned over 0.25-4 (35 thetas, 1 seed): 1 is best on
+    """Learning rate of the Eq. 8 update (`estimator="sgd"`). Tuned over 0.25-4 (35 thetas, 1 seed): 1 is best on
     CartPole (0.91 vs 0.89 at 0.5, 0.85 at 4) and within noise of the best on PotholeWorld."""
     eta: float = 1.0
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
@@ -69,10 +69,26 @@ class PastelConfig:
     """False is PASTEL-PFF: no Pareto filtering; pairs and the vote range over all candidates."""
     selection: str = "cosine"
     """"cosine" picks the pair by Eq. 7; "random" (PASTEL-CSS) picks a fresh pair uniformly."""
+    estimator: str = "anchored"
+    """How an answer changes the estimates. "sgd" is the paper's Eq. 8, one gradient step per
+    answer; "anchored" refits every estimate on all answers so far, with a Gaussian prior of
+    scale `prior_scale` centred on its own initial draw (`estimates.fit_estimates`). Default
+    "anchored": see docs/DECISIONS.md "Preference estimates in the loop" for the measurements."""
+    prior_scale: float = 3.0
+    """Standard deviation of the anchored estimator's prior (unused by "sgd")."""
+    nonnegative: bool = True
+    """Keep the estimates in theta >= 0: the features are oriented larger-is-better, so every true
+    preference is non-negative (the Pareto filter already assumes it). Initial draws become
+    `|U(-r, r)|`; "sgd" clips after each step, "anchored" fits under the bound. False is the
+    paper's unconstrained estimates."""
 
     def __post_init__(self) -> None:
         if self.selection not in ("cosine", "random"):
             raise ValueError(f'selection must be "cosine" or "random", got {self.selection!r}')
+        if self.estimator not in ("anchored", "sgd"):
+            raise ValueError(f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), got {self.estimator!r}')
+        if not self.prior_scale > 0:
+            raise ValueError(f"prior_scale must be > 0, got {self.prior_scale}")
         if self.n_estimates < 1 or (self.n_queries is not None and self.n_queries < 0):
             raise ValueError(f"need n_estimates >= 1 and n_queries >= 0 (or None), got "
                              f"{self.n_estimates} and {self.n_queries}")
@@ -160,6 +176,25 @@ def _stream(seed: int, purpose: int, t: int = 0) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(purpose, t)))
 
 
+def initial_estimates(config: PastelConfig, d: int, seed: int) -> np.ndarray:
+    """Return the run's (N, d) estimates before any answer (also the anchored estimator's anchors)."""
+    estimates = init_estimates(config.n_estimates, d, _stream(seed, _ESTIMATES))
+    return np.abs(estimates) if config.nonnegative else estimates
+
+
+def _updated_estimates(state: "PastelState", a: int, b: int, o: float) -> np.ndarray:
+    """The estimates after answer `o` on candidates (a, b), by `state.config.estimator`."""
+    config = state.config
+    if config.estimator == "sgd":
+        estimates = update(state.estimates, state.F[a], state.F[b], o, config.alpha)
+        return np.maximum(estimates, 0.0) if config.nonnegative else estimates
+    pairs = np.array([r.pair for r in state.history] + [(a, b)])
+    answers = np.array([r.answer for r in state.history] + [o])
+    diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
+    anchors = initial_estimates(config, state.F.shape[1], state.seed)
+    return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative)
+
+
 def _evolve(state: PastelState, thetas: np.ndarray, rng: np.random.Generator
             ) -> tuple[list[EAPopulation], list[Tree]]:
     populations, best = list(state.populations), []
@@ -199,7 +234,7 @@ def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
     if len(candidates) < 2:
         raise ValueError(f"the initial population needs at least 2 distinct trees, got {len(candidates)}")
     F = evaluator.features(candidates)
-    estimates = init_estimates(config.n_estimates, F.shape[1], _stream(seed, _ESTIMATES))
+    estimates = initial_estimates(config, F.shape[1], seed)
     populations = init_populations(estimates, candidates, F, config.evolve.population) if config.use_ea else []
     state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
                         tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset)
@@ -244,7 +279,8 @@ def check_answer(o: object) -> float:
 def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     """Return the state after answer `o` on candidates `pair = (a, b)`: update, then evolve.
 
-    All N estimates take the Eq. 8 step; with `use_ea` and `iterative`, the N EAs then run
+    All N estimates learn from the answer (`config.estimator`: the Eq. 8 step, or a refit on
+    every answer so far); with `use_ea` and `iterative`, the N EAs then run
     `config.evolve.generations` generations on the updated estimates and each EA's best tree
     joins the candidates if it is new.
     """
@@ -254,7 +290,7 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     if a == b or not (0 <= a < m and 0 <= b < m):
         raise ValueError(f"pair must hold two different candidate indices in 0..{m - 1}, got {pair}")
     start = time.perf_counter()
-    estimates = update(state.estimates, state.F[a], state.F[b], o, state.config.alpha)
+    estimates = _updated_estimates(state, a, b, o)
     state = dataclasses.replace(state, estimates=estimates, t=state.t + 1,
                                 asked=state.asked | {frozenset((a, b))})
     added = 0

@@ -1,4 +1,4 @@
-"""Estimate ensemble: Xavier init, Eq. 8 update, Eq. 7 query selection, vote, diagnostics."""
+"""Estimate ensemble: Xavier init, Eq. 8 update, anchored refit, Eq. 7 query selection, vote, diagnostics."""
 
 import math
 import warnings
@@ -13,6 +13,7 @@ from sklearn.linear_model import LogisticRegression
 from pastel_lite.estimates import (
     cosine_to,
     estimate_spread,
+    fit_estimates,
     init_estimates,
     mean_estimate,
     pair_scores,
@@ -20,7 +21,7 @@ from pastel_lite.estimates import (
     select_pair,
     update,
 )
-from pastel_lite.users import SimulatedUser
+from pastel_lite.users import SimulatedUser, sigmoid
 
 
 def log_likelihood(theta, diff, o):
@@ -194,3 +195,42 @@ def test_diagnostics():
 def test_bad_input_is_explained(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_fit_estimates_without_answers_returns_the_anchors():
+    anchors = np.array([[0.5, -1.0, 0.2], [-0.3, 0.4, 1.0]])
+    empty = np.zeros((0, 3))
+    assert np.array_equal(fit_estimates(anchors, empty, np.zeros(0), 3.0, False), anchors)
+    assert np.array_equal(fit_estimates(anchors, empty, np.zeros(0), 3.0, True), np.maximum(anchors, 0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.booleans())
+def test_fit_estimates_satisfies_the_optimality_conditions(seed, nonnegative):
+    """Gradient ~0 on free coordinates; at a bound theta_i = 0 the gradient points outwards (KKT)."""
+    rng = np.random.default_rng(seed)
+    anchors, D = rng.normal(size=(3, 4)), rng.normal(size=(12, 4))
+    O = rng.choice([0.0, 0.5, 1.0], size=12)
+    E = fit_estimates(anchors, D, O, 2.0, nonnegative)
+    for theta, anchor in zip(E, anchors):
+        grad = D.T @ (sigmoid(D @ theta) - O) + (theta - anchor) / 4.0
+        free = theta > 1e-9 if nonnegative else np.ones(4, dtype=bool)
+        assert np.allclose(grad[free], 0, atol=1e-5)
+        if nonnegative:
+            assert (theta >= 0).all() and (grad[~free] >= -1e-5).all()
+
+
+def test_fit_estimates_with_a_weak_prior_finds_the_users_direction():
+    rng = np.random.default_rng(0)
+    theta = np.array([0.6, 0.2, 0.2, 0.0])
+    D = rng.uniform(-1, 1, size=(2000, 4))
+    O = (rng.random(2000) < sigmoid(10 * D @ theta)).astype(float)
+    E = fit_estimates(rng.uniform(0, 1.2, size=(4, 4)), D, O, 100.0, True)
+    assert (cosine_to(E, theta) > 0.99).all()
+
+
+def test_fit_estimates_explains_bad_answers():
+    with pytest.raises(ValueError, match="one answer in"):
+        fit_estimates(np.zeros((2, 3)), np.ones((2, 3)), np.array([1.0, 0.3]), 1.0, False)
+    with pytest.raises(ValueError, match="prior_scale"):
+        fit_estimates(np.zeros((2, 3)), np.ones((2, 3)), np.array([1.0, 0.0]), 0.0, False)

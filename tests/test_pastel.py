@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pastel_lite.envs import POTHOLE
-from pastel_lite.estimates import select_pair, update
+from pastel_lite.estimates import fit_estimates, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.evolve import EvolveConfig
 from pastel_lite.oracles import get_oracle
@@ -69,12 +69,41 @@ def test_history_has_one_record_per_query(pop):
     assert np.array_equal(result.features, result.state.F[result.index])
 
 
-def test_step_applies_eq8_to_every_estimate(pop):
-    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+def test_paper_estimator_applies_eq8_to_every_estimate(pop):
+    config = dataclasses.replace(CONFIG, estimator="sgd", nonnegative=False)
+    state = init_state(POTHOLE, config, seed=0, population=pop)
+    assert (state.estimates < 0).any()  # the paper's Xavier draws, unconstrained
     a, b = propose(state)
     after = step(state, (a, b), 1)
     assert np.allclose(after.estimates, update(state.estimates, state.F[a], state.F[b], 1, CONFIG.alpha))
     assert after.t == 1 and frozenset((a, b)) in after.asked and state.t == 0  # the old state is untouched
+    clipped = step(init_state(POTHOLE, dataclasses.replace(config, nonnegative=True), seed=0, population=pop),
+                   (a, b), 1)
+    start = np.abs(state.estimates)
+    assert np.allclose(clipped.estimates, np.maximum(update(start, state.F[a], state.F[b], 1, CONFIG.alpha), 0))
+
+
+def test_anchored_estimator_refits_every_answer_so_far(pop):
+    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    assert (state.estimates >= 0).all() and CONFIG.estimator == "anchored" and CONFIG.nonnegative
+    anchors, diffs, answers = state.estimates, [], []
+    for o in (1, 0, 0.5):
+        a, b = propose(state)
+        diffs.append(state.F[a] - state.F[b])
+        answers.append(o)
+        state = step(state, (a, b), o)
+        assert (state.estimates >= 0).all()
+    # each step sees the whole answer log, not just the last answer
+    assert np.allclose(state.estimates, fit_estimates(anchors, np.array(diffs), np.array(answers), CONFIG.prior_scale, True))
+    one = fit_estimates(anchors, np.array(diffs[-1:]), np.array(answers[-1:]), CONFIG.prior_scale, True)
+    assert not np.allclose(state.estimates, one)
+
+
+def test_unknown_estimator_is_explained():
+    with pytest.raises(ValueError, match='estimator must be "anchored" or "sgd"'):
+        PastelConfig(estimator="adam")
+    with pytest.raises(ValueError, match="prior_scale must be > 0"):
+        PastelConfig(prior_scale=0)
 
 
 def test_propose_and_recommend_do_not_consume_randomness(pop):
