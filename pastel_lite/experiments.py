@@ -43,9 +43,11 @@ REFERENCE_SEED = 2_000_000
 
 METHODS: dict[str, dict] = {
     "PASTEL": {}, "PASTEL-DTEA": {"use_ea": False}, "PASTEL-ITER": {"iterative": False},
-    "PASTEL-PFF": {"pareto": False}, "PASTEL-CSS": {"selection": "random"}, "RDPS": {}, "VIPER": {},
+    "PASTEL-PFF": {"pareto": False}, "PASTEL-CSS": {"selection": "random"},
+    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False}, "RDPS": {}, "VIPER": {},
 }
-"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9)."""
+"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9). PASTEL-EQ8 is the
+paper's own estimates (one unconstrained Eq. 8 step per answer), which our default replaces."""
 REGIMES: dict[str, tuple[str, float]] = {"beta10": ("beta", 10.0), "eps0.05": ("eps", 0.05),
                                           "eps0.25": ("eps", 0.25)}
 """User noise: a fixed beta, or the beta at which Π0's best beats its worst w.p. 1 - eps."""
@@ -92,9 +94,24 @@ class ExperimentConfig:
         return sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
 
     def settings(self) -> dict:
-        """The fields the cached references depend on (JSON-able)."""
-        settings = dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes)
+        """The fields the cached references depend on (JSON-able), with a fingerprint of each Π0."""
+        settings = dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes,
+                        reference_seeds=REFERENCE_SEEDS, populations=_population_fingerprints())
         return json.loads(json.dumps(settings))  # tuples -> lists, as they come back from the cache
+
+
+REFERENCE_SEEDS = "pi0+viper+extremes"
+"""What the reference EAs start from (part of the cache key; see `extreme_trees`)."""
+
+
+def _population_fingerprints() -> dict[str, str]:
+    """Short SHA-256 of each shipped population's JSON, so a regenerated Π0 invalidates the cache."""
+    import hashlib
+
+    from pastel_lite.population import population_paths
+
+    return {env_id: hashlib.sha256(population_paths(env_id)[0].read_bytes()).hexdigest()[:16]
+            for env_id in ENV_IDS}
 
 
 # --- per-process caches (each joblib worker builds its own) -----------------------------------
@@ -128,6 +145,36 @@ def _viper_entry(env_id: str, seed: int, settings: dict) -> tuple[str, int, str]
     return env_id, seed, to_json(viper_baseline(env_id, seed=seed, **settings), env_id)
 
 
+def extreme_trees(env_id: str) -> list[Tree]:
+    """Return the structural corner trees the reference EAs also start from.
+
+    Every leaf, and for each observation variable the full tree at the depth cap that splits only
+    on it (thresholds at quantiles of the oracle data, actions cycling through the action set,
+    one tree per rotation). These sit at the extremes of the structural and explanation features
+    (simplicity 0, one variable used) that an EA grown from Π0 rarely reaches in 30 generations,
+    so `v_min` is the minimum it should be, not the value of a leaf.
+    """
+    from pastel_lite.envs import MAX_DEPTH, env_info
+    from pastel_lite.trees import Leaf, Split
+
+    info, data = env_info(env_id), _population(env_id).dataset
+    n_leaves = 2 ** MAX_DEPTH[info.env_id]
+
+    def full(feature: int, thresholds: np.ndarray, shift: int, lo: int, hi: int) -> Tree:
+        if lo == hi:
+            return Leaf((lo + shift) % info.n_actions)
+        mid = (lo + hi) // 2
+        return Split(feature, float(thresholds[mid]), full(feature, thresholds, shift, lo, mid),
+                     full(feature, thresholds, shift, mid + 1, hi))
+
+    trees: list[Tree] = [Leaf(a) for a in range(info.n_actions)]
+    for f in range(info.obs_dim):
+        thresholds = np.unique(np.quantile(data.obs[:, f], np.linspace(0.02, 0.98, n_leaves - 1)))
+        if len(thresholds) == n_leaves - 1:  # distinct thresholds: no split is unreachable
+            trees += [full(f, thresholds, shift, 0, n_leaves - 1) for shift in range(info.n_actions)]
+    return trees
+
+
 def _reference_entry(env_id: str, i: int, config: "ExperimentConfig", known: list[Tree]) -> tuple[int, dict]:
     return i, reference_bounds(env_id, true_preferences()[i], config, known)
 
@@ -136,11 +183,12 @@ def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
                      known: Sequence[Tree] = ()) -> dict:
     """Return `{"v_min", "v_max", ...}` for `theta` from reference EAs with `theta` and `-theta`.
 
-    Both EAs start from Π0 plus `known` (e.g. the VIPER trees); the bounds are the max and min
-    of `theta @ f` (fixed scoring evaluation) over those seeds and both EAs' final populations.
+    Both EAs start from Π0, `known` (e.g. the VIPER trees) and `extreme_trees(env_id)`; the
+    bounds are the max and min of `theta @ f` (fixed scoring evaluation) over those seeds and
+    both EAs' final populations.
     """
     theta = np.asarray(theta, dtype=float)
-    seeds = list(dict.fromkeys(list(_population(env_id).trees) + list(known)))
+    seeds = list(dict.fromkeys(list(_population(env_id).trees) + list(known) + extreme_trees(env_id)))
     evaluator = Evaluator(env_id, seed=REFERENCE_SEED)
     pool = list(seeds)
     for sign in (1.0, -1.0):
@@ -264,7 +312,7 @@ COLUMNS = ["env", "method", "regime", "theta_index", "seed", "theta", "beta", "s
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
     """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
     main = ("PASTEL", "RDPS", "VIPER")
-    ablations = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS")
+    ablations = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ8")
     wanted: dict[str, list[tuple[str, str]]] = {
         "table2": [(m, "beta10") for m in main] + [(m, r) for r in ("eps0.05", "eps0.25") for m in main],
         "table3": [(m, "beta10") for m in ablations],

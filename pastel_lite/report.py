@@ -85,7 +85,9 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
         t2.append("")
     t3 = ["# Table 3: ablations, mean normalised score ± s.e. (β = 10)", "",
           "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |", "|---|" + "---|---|" * len(envs)]
-    for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"):
+    for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ8"):
+        if not any((e, method, "beta10") in stats for e in envs):
+            continue
         t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
                                                f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
     eff = ["# Query efficiency (β = 10): mean score of the current recommendation, and the first query",

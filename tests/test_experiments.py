@@ -24,14 +24,36 @@ def test_score_clips_and_reports_raw_values():
     assert scores.tolist() == [0.0, 0.5, 1.0, 1.0, 0.0] and np.allclose(raw, [0, 0.5, 1, 1.2, -0.1])
 
 
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_extreme_trees_are_valid_full_one_variable_trees(env_id):
+    from pastel_lite.envs import env_info
+    from pastel_lite.features import simplicity
+    from pastel_lite.trees import Leaf, features_used, simplify, validate
+
+    info, trees = env_info(env_id), ex.extreme_trees(env_id)
+    assert trees[: info.n_actions] == [Leaf(a) for a in range(info.n_actions)]
+    full = trees[info.n_actions :]
+    assert len(full) == info.obs_dim * info.n_actions and len(set(full)) == len(full)
+    for tree in full:
+        assert validate(tree, env_id) is tree and simplify(tree) == tree  # no branch is redundant
+        assert simplicity(tree, env_id) == 0.0 and len(features_used(tree)) == 1
+
+
+def test_reference_cache_key_names_the_seeds_and_the_populations():
+    settings = ex.ExperimentConfig().settings()
+    assert settings["reference_seeds"] == ex.REFERENCE_SEEDS
+    assert set(settings["populations"]) == {CARTPOLE, POTHOLE}
+    assert ex.ExperimentConfig.quick().settings() != settings
+
+
 def test_jobs_cover_the_papers_grid():
     config = ex.ExperimentConfig()
     t2 = ex.jobs_for("table2", [POTHOLE, CARTPOLE], config)
     assert {(j.env_id, j.regime) for j in t2} == {(POTHOLE, "beta10"), (POTHOLE, "eps0.05"),
                                                   (POTHOLE, "eps0.25"), (CARTPOLE, "beta10")}
-    assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 5 * 35 * 3
+    assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 6 * 35 * 3
     everything = ex.jobs_for("all", [POTHOLE], config)
-    assert len(everything) == len({j.key for j in everything}) == (7 + 3 * 2) * 105
+    assert len(everything) == len({j.key for j in everything}) == (8 + 3 * 2) * 105
     with pytest.raises(ValueError, match="unknown command 'table9'"):
         ex.jobs_for("table9", [POTHOLE], config)
 
@@ -47,7 +69,8 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
             "--references", str(tmp_path / "ref"), "--no-progress"]
     assert ex.main(argv) == 0
     rows = ex.read_rows(tmp_path / "res" / "runs.csv")
-    assert sorted(r["method"] for r in rows) == sorted(["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS"])
+    assert sorted(r["method"] for r in rows) == sorted(["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS",
+                                                        "PASTEL-EQ8"])
     for r in rows:
         assert 0 <= float(r["score"]) <= 1 and int(r["clipped"]) == (not 0 <= float(r["raw_score"]) <= 1)
         assert len(json.loads(r["curve"])) == int(r["queries"]) == 40 and json.loads(r["tree"])
@@ -62,7 +85,7 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
                       float(chosen["score"]))
     assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
     ex.main(argv)  # everything is cached: no new rows
-    assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 5
+    assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 6
 
 
 def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0) -> dict:
