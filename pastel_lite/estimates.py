@@ -74,33 +74,54 @@ def fit_estimates(
     Estimate `j` minimises `sum_t logloss(o_t, sigmoid(theta @ diffs_t)) + |theta - anchors_j|^2
     / (2 prior_scale^2)`, subject to `theta >= 0` when `nonnegative`; `diffs` (T, d) are the
     answered pairs' `f_a - f_b` and `answers` (T,) their `o`. The objective is strictly convex,
-    so the fit is unique; with no answers it returns the (clipped) anchors.
+    so the fit is unique (projected Newton, to a gradient of 1e-10); with no answers it returns
+    the (clipped) anchors.
     """
-    from scipy.optimize import minimize
-
     A = _estimates(anchors)
-    D = as_finite(diffs, "diffs", f"(T, {A.shape[1]})", ndim=2).reshape(-1, A.shape[1])
+    d = A.shape[1]
+    D = as_finite(diffs, "diffs", f"(T, {d})", ndim=2).reshape(-1, d)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if len(O) != len(D) or not np.isin(O, ANSWERS).all():
         raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for {len(D)} rows")
     lam = 1.0 / _positive(prior_scale, "prior_scale") ** 2
-    bounds = [(0.0, None)] * A.shape[1] if nonnegative else None
-    out = np.empty_like(A)
-    for j, anchor in enumerate(A):
-        def loss(theta: np.ndarray, anchor: np.ndarray = anchor) -> tuple[float, np.ndarray]:
-            z = D @ theta
-            # logloss(o, sigmoid(z)) = log(1 + e^z) - o z, written without overflow
-            value = np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((theta - anchor) ** 2)
-            return float(value), D.T @ (sigmoid(z) - O) + lam * (theta - anchor)
-
-        start = np.maximum(anchor, 0.0) if nonnegative else anchor
-        if len(D) == 0:
-            out[j] = start
-            continue
-        fit = minimize(loss, start, jac=True, method="L-BFGS-B", bounds=bounds,
-                       options=dict(gtol=1e-10, ftol=1e-14, maxiter=500))
-        out[j] = fit.x
+    out = np.maximum(A, 0.0) if nonnegative else A.copy()
+    if len(D):
+        for j in range(len(A)):
+            out[j] = _map_fit(out[j], A[j], D, O, lam, nonnegative)
     return out
+
+
+def _map_fit(theta: np.ndarray, anchor: np.ndarray, D: np.ndarray, O: np.ndarray, lam: float,
+             nonnegative: bool) -> np.ndarray:
+    """Projected Newton (Bertsekas 1982) on the anchored log-loss, from `theta`."""
+
+    def objective(th: np.ndarray) -> float:
+        z = D @ th  # logloss(o, sigmoid(z)) = log(1 + e^z) - o z, without overflow
+        return float(np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((th - anchor) ** 2))
+
+    value = objective(theta)
+    for _ in range(100):
+        p = sigmoid(D @ theta)
+        grad = D.T @ (p - O) + lam * (theta - anchor)
+        free = ~((theta <= 0.0) & (grad > 0.0)) if nonnegative else np.ones(len(theta), dtype=bool)
+        if not free.any() or np.max(np.abs(grad[free])) < 1e-10:
+            break
+        hess = (D[:, free] * (p * (1.0 - p))[:, None]).T @ D[:, free] + lam * np.eye(int(free.sum()))
+        direction = np.zeros_like(theta)
+        direction[free] = np.linalg.solve(hess, grad[free])
+        step = 1.0
+        while True:  # Armijo backtracking along the projected arc
+            candidate = theta - step * direction
+            if nonnegative:
+                candidate = np.maximum(candidate, 0.0)
+            new_value = objective(candidate)
+            if new_value <= value - 1e-4 * grad @ (theta - candidate) or step < 1e-12:
+                break
+            step *= 0.5
+        if new_value >= value and step < 1e-12:
+            break
+        theta, value = candidate, new_value
+    return theta
 
 
 def _pair_cosines(E: np.ndarray, diff: np.ndarray, eta: float) -> np.ndarray:
