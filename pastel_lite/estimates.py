@@ -82,7 +82,8 @@ def fit_estimates(
     D = as_finite(diffs, "diffs", f"(T, {d})", ndim=2).reshape(-1, d)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if len(O) != len(D) or not np.isin(O, ANSWERS).all():
-        raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for {len(D)} rows")
+        raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for "
+                         f"{len(D)} rows")
     lam = 1.0 / _positive(prior_scale, "prior_scale") ** 2
     out = np.maximum(A, 0.0) if nonnegative else A.copy()
     if len(D):

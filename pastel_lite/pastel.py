@@ -51,8 +51,8 @@ class PastelConfig:
     n_queries: int | None = None
     """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
     alpha: float = 1.0
-    """Learning rate of the Eq. 8 update (`estimator="sgd"`). Tuned over 0.25-4 (35 thetas, 1 seed): 1 is best on
-    CartPole (0.91 vs 0.89 at 0.5, 0.85 at 4) and within noise of the best on PotholeWorld."""
+    """Learning rate of the Eq. 8 update (`estimator="sgd"`). Tuned over 0.25-4 (35 thetas, 1 seed):
+    1 is best on CartPole (0.91 vs 0.89 at 0.5, 0.85 at 4), within noise of the best on PotholeWorld."""
     eta: float = 1.0
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
     evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
@@ -86,7 +86,8 @@ class PastelConfig:
         if self.selection not in ("cosine", "random"):
             raise ValueError(f'selection must be "cosine" or "random", got {self.selection!r}')
         if self.estimator not in ("anchored", "sgd"):
-            raise ValueError(f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), got {self.estimator!r}')
+            raise ValueError(f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), '
+                             f'got {self.estimator!r}')
         if not self.prior_scale > 0:
             raise ValueError(f"prior_scale must be > 0, got {self.prior_scale}")
         if self.n_estimates < 1 or (self.n_queries is not None and self.n_queries < 0):
