@@ -73,14 +73,6 @@ def should_stop(scaled_mean: np.ndarray, n: np.ndarray, config: AdaptiveConfig) 
     return (settled & (n >= config.n_min)) | (n >= config.rho)
 
 
-def _take(rollouts: Rollouts, rows: np.ndarray, n: int) -> Rollouts:
-    """The first `n` episodes of rows `rows` of every per-episode array in `rollouts`."""
-    return dataclasses.replace(rollouts, **{
-        f.name: None if getattr(rollouts, f.name) is None else getattr(rollouts, f.name)[rows, :n]
-        for f in dataclasses.fields(rollouts)
-    })
-
-
 class Evaluator:
     """Feature vectors of trees in one env, cached per tree; counts the episodes it spends.
 
@@ -155,7 +147,7 @@ class Evaluator:
             n, everything = self._adaptive_rollouts(trees, self.adaptive)
         for count in np.unique(n):
             rows = np.flatnonzero(n == count)
-            F = features_from_rollouts([trees[i] for i in rows], _take(everything, rows, count), self.env_id)
+            F = features_from_rollouts([trees[i] for i in rows], everything.take(rows, count), self.env_id)
             for i, f in zip(rows, F):
                 self._features[trees[i]], self._n[trees[i]] = f, int(count)
 

@@ -48,6 +48,14 @@ class Rollouts:
         m, n = self.returns.shape
         return f"Rollouts({m} policies x {n} episodes, mean return {self.returns.mean():.4g})"
 
+    def take(self, rows: np.ndarray, n_episodes: int | None = None) -> "Rollouts":
+        """Return policies `rows` of every per-episode array, their first `n_episodes` (None: all)."""
+        episodes = slice(n_episodes)
+        return dataclasses.replace(self, **{
+            f.name: getattr(self, f.name)[rows, episodes] for f in dataclasses.fields(self)
+            if getattr(self, f.name) is not None
+        })
+
 
 @lru_cache(maxsize=1 << 16)
 def _cartpole_start(seed: int) -> tuple[float, ...]:
@@ -307,12 +315,7 @@ def rollout_trees(
     seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
     obs_dim = env_info(env_id).obs_dim
     merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False)
-    rollouts = _to_rollouts(merged, len(trees), n_episodes)
-    back = np.argsort(order)  # row k of the result is tree k again
-    return dataclasses.replace(rollouts, **{
-        f.name: getattr(rollouts, f.name)[back] for f in dataclasses.fields(rollouts)
-        if getattr(rollouts, f.name) is not None
-    })
+    return _to_rollouts(merged, len(trees), n_episodes).take(np.argsort(order))  # row k is tree k again
 
 
 def rollout_policy(
