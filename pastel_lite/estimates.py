@@ -79,7 +79,7 @@ def fit_estimates(
     """
     A = _estimates(anchors)
     d = A.shape[1]
-    D = as_finite(diffs, "diffs", f"(T, {d})", ndim=2).reshape(-1, d)
+    D = _features(diffs, "diffs", d)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if len(O) != len(D) or not np.isin(O, ANSWERS).all():
         raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for "

@@ -234,3 +234,5 @@ def test_fit_estimates_explains_bad_answers():
         fit_estimates(np.zeros((2, 3)), np.ones((2, 3)), np.array([1.0, 0.3]), 1.0, False)
     with pytest.raises(ValueError, match="prior_scale"):
         fit_estimates(np.zeros((2, 3)), np.ones((2, 3)), np.array([1.0, 0.0]), 0.0, False)
+    with pytest.raises(ValueError, match=r"diffs must have shape \(m, 3\)"):
+        fit_estimates(np.zeros((2, 3)), np.ones((3, 2)), np.array([1.0, 0.0, 1.0]), 1.0, False)
