@@ -142,15 +142,27 @@ def read_log(path: str | os.PathLike) -> tuple[dict, list[dict], str]:
     return header, records[1:], dropped
 
 
+ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
+    "PastelConfig": {"estimator": "sgd", "prior_scale": 3.0, "nonnegative": False},
+    "AdaptiveConfig": {"first": None},
+}
+"""Config fields added after logs of schema version 1 were first written, with the value that
+reproduces such a log (the behaviour before the field existed), by config class name."""
+
+
 def config_from_dict(cls: type, data: dict) -> typing.Any:
-    """Rebuild a (nested) frozen config dataclass from `dataclasses.asdict` output."""
+    """Rebuild a (nested) frozen config dataclass from `dataclasses.asdict` output.
+
+    A field the log predates (`ADDED_FIELDS`) takes the value that reproduces the log, not the
+    current default, so an older session replays exactly.
+    """
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
         raise ValueError(f"{cls.__name__} has no field(s) {sorted(unknown)}; the log was written "
                          "by a different pastel_lite version")
-    kwargs = {}
+    kwargs = {k: v for k, v in ADDED_FIELDS.get(cls.__name__, {}).items() if k not in data}
     for name, value in data.items():
         inner = [t for t in typing.get_args(hints[name]) or (hints[name],) if dataclasses.is_dataclass(t)]
         if isinstance(value, dict) and inner:

@@ -228,6 +228,16 @@ def test_the_shipped_example_log_is_a_valid_session_log() -> None:
     assert all(a.pair[0] != a.pair[1] and a.choice in ("left", "right") for a in answers)
 
 
+def test_a_log_written_before_the_anchored_estimator_still_resumes(tmp_path: Path) -> None:
+    """The shipped example predates `estimator`, `nonnegative`, `prior_scale` and `first`."""
+    log = tmp_path / "example.jsonl"
+    log.write_bytes((Path(__file__).parents[1] / "data" / "sessions" / "example-PotholeWorld-v0.jsonl").read_bytes())
+    assert "estimator" not in read_log(log)[0]["config"]
+    resumed = LabelingSession.resume(log)
+    assert resumed.t == 5
+    assert (resumed.config.estimator, resumed.config.nonnegative, resumed.config.adaptive.first) == ("sgd", False, None)
+
+
 def test_session_log_writes_reads_and_drops_a_cut_off_line(tmp_path: Path) -> None:
     from pastel_lite import session, session_log
 
