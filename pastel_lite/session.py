@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from pastel_lite.envs import ACTION_NAMES, OBS_NAMES, env_info
-from pastel_lite.pastel import PastelConfig, PastelState, init_state, propose, recommend_tree, step
+from pastel_lite.pastel import PastelConfig, PastelState, _stream, init_state, propose, recommend_tree, step
 from pastel_lite.session_log import (  # the log format, re-exported for existing imports
     CHOICES, SCHEMA, SCHEMA_VERSION, Answer, append_record, config_from_dict,  # noqa: F401
     library_version, new_header, read_log, rewrite_log,
@@ -33,8 +33,7 @@ def left_is_a(seed: int, t: int) -> bool:
 
     Pure in `(seed, t)` like PASTEL's own streams, so a replay or an undo places trees identically.
     """
-    coin = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_DISPLAY, t)))
-    return bool(coin.random() < 0.5)
+    return bool(_stream(seed, _DISPLAY, t).random() < 0.5)
 
 
 # --- the session ---------------------------------------------------------------------------------
