@@ -83,6 +83,12 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     if weights.sum() <= 0:  # no state where the choice matters: every state counts the same
         weights = np.ones_like(weights)
     clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
+    # sklearn's input check converts X to float32 and scans it for NaN / inf (a third of a
+    # 1,000-state fit). Doing the conversion here and skipping the check fits the same tree;
+    # data whose float32 sum is not finite (NaN, inf, overflow) takes sklearn's checked path.
+    X = np.asarray(dataset.obs, dtype=np.float32)
+    if np.isfinite(X.sum()):
+        return from_sklearn(clf.fit(X, dataset.actions, sample_weight=weights, check_input=False))
     return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
 
 
