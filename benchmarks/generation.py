@@ -6,7 +6,9 @@ round); unbatched: one `generation` call per estimate. Adaptive vs fixed: the st
 number the one-core target is about, and wall time, which a busy machine inflates); "of which
 evaluating" is the CPU time inside `Evaluator.features` (rollouts and features), the rest is the
 EA's operators and bookkeeping. Adaptive rounds: a first round of `AdaptiveConfig.first`
-episodes, then `batch` each (every round is one sequential rollout of up to 500 CartPole steps).
+episodes, then `batch` each; the evaluator plays each round together with the next one
+(speculation: one sequential rollout of up to 500 CartPole steps for two rounds), and "discarded"
+counts the env-steps of speculative episodes no feature uses (included in env-steps).
 A second table checks that adaptive evaluation ranks trees like fixed rho-episode evaluation.
 
     .venv/bin/python benchmarks/generation.py [--generations G] [--env CartPole-v1]
@@ -65,7 +67,8 @@ def run(env_id: str, batched: bool, adaptive: bool, n_est: int, generations: int
     seconds = (time.process_time() - cpu) / generations
     wall = (time.perf_counter() - wall) / generations
     after = ev.stats()
-    per = {k: (after[k] - before[k]) / generations for k in ("env_steps", "episodes", "rollout_calls")}
+    per = {k: (after[k] - before[k]) / generations
+           for k in ("env_steps", "discarded_steps", "episodes", "rollout_calls")}
     return dict(seconds=seconds, wall=wall, evaluation=spent[0] / generations, **per)
 
 
@@ -82,6 +85,7 @@ def ranking(env_id: str, seed: int) -> dict:
     fixed, adaptive = Evaluator(env_id, None, n_episodes=rho), Evaluator(env_id, AdaptiveConfig())
     r_fixed, r_adapt = fixed.features(trees)[:, 0], adaptive.features(trees)[:, 0]
     return dict(trees=len(trees), fixed_steps=fixed.env_steps, adaptive_steps=adaptive.env_steps,
+                adaptive_discarded=adaptive.discarded_steps,
                 fixed_episodes=fixed.episodes, adaptive_episodes=adaptive.episodes,
                 spearman=spearmanr(r_fixed, r_adapt).statistic,
                 kendall=kendalltau(r_fixed, r_adapt).statistic)
@@ -97,21 +101,21 @@ def main() -> None:
     args = parser.parse_args()
     envs = args.env or list(ENV_IDS)
     print(f"### One generation, N = {args.estimates} estimates x K = 16 trees (cache warm)\n")
-    print("| env | batching | evaluation | CPU s / gen | of which evaluating | wall s / gen | env-steps / gen | episodes / gen | rollout calls / gen |")
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| env | batching | evaluation | CPU s / gen | of which evaluating | wall s / gen | env-steps / gen | of which discarded | episodes / gen | rollout calls / gen |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         for batched in (True, False):
             for adaptive in (True, False):
                 r = run(env_id, batched, adaptive, args.estimates, args.generations, args.seed)
                 print(f"| {env_id} | {'across estimates' if batched else 'per estimate'} | "
                       f"{'adaptive' if adaptive else 'fixed rho'} | {r['seconds']:.3f} | {r['evaluation']:.3f} | {r['wall']:.3f} | "
-                      f"{r['env_steps']:,.0f} | {r['episodes']:,.0f} | {r['rollout_calls']:.1f} |")
+                      f"{r['env_steps']:,.0f} | {r['discarded_steps']:,.0f} | {r['episodes']:,.0f} | {r['rollout_calls']:.1f} |")
     print("\n### Adaptive vs fixed rho = 32 episodes: cost and ranking of the return feature\n")
-    print("| env | trees | env-steps fixed | env-steps adaptive | episodes fixed | episodes adaptive | Spearman | Kendall |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("| env | trees | env-steps fixed | env-steps adaptive | of which discarded | episodes fixed | episodes adaptive | Spearman | Kendall |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         r = ranking(env_id, args.seed)
-        print(f"| {env_id} | {r['trees']} | {r['fixed_steps']:,} | {r['adaptive_steps']:,} | "
+        print(f"| {env_id} | {r['trees']} | {r['fixed_steps']:,} | {r['adaptive_steps']:,} | {r['adaptive_discarded']:,} | "
               f"{r['fixed_episodes']:,} | {r['adaptive_episodes']:,} | {r['spearman']:.3f} | {r['kendall']:.3f} |")
 
 

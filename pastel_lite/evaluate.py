@@ -4,7 +4,11 @@ Adaptive evaluation (paper Eq. 9-10) rolls out every unfinished tree together in
 first round of `first` episodes, then `batch` each) and stops a tree once the UCB bonus on its
 [0, 1]-scaled mean return is small enough; good trees get more episodes than bad ones. Every
 round plays the same episode numbers for every tree it rolls out, so comparisons use common
-random numbers.
+random numbers. By default (`Evaluator(speculate=True)`) each rollout also plays the next round's
+episodes and stops a tree's extra episodes as soon as the rule, applied to its finished round,
+says stop: the same episodes decide, so the features are the same, in one sequential rollout
+instead of two (a good CartPole tree plays 16 + 8 episodes of 500 steps), for a few discarded
+env-steps (`Evaluator.discarded_steps`).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 
 from pastel_lite.envs import env_info
 from pastel_lite.features import features_from_rollouts, return_score
-from pastel_lite.rollout import Rollouts, rollout_trees
+from pastel_lite.rollout import EpisodeWatch, Rollouts, rollout_trees_watched
 from pastel_lite.trees import Tree
 
 
@@ -77,7 +81,8 @@ class Evaluator:
     """Feature vectors of trees in one env, cached per tree; counts the episodes it spends.
 
     `adaptive=None` rolls out `n_episodes` for every tree; otherwise the adaptive rule decides
-    (between `n_min` and `rho` episodes per tree).
+    (between `n_min` and `rho` episodes per tree). `speculate` plays each adaptive round together
+    with the next one (same features, fewer sequential rollouts, some discarded env-steps).
     """
 
     def __init__(
@@ -86,11 +91,13 @@ class Evaluator:
         adaptive: AdaptiveConfig | None = AdaptiveConfig(),
         seed: int = 0,
         n_episodes: int = 32,
+        speculate: bool = True,
     ) -> None:
         env_info(env_id)
         if n_episodes < 1:
             raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
         self.env_id, self.adaptive, self.seed, self.n_episodes = env_id, adaptive, seed, n_episodes
+        self.speculate = speculate
         self._features: dict[Tree, np.ndarray] = {}
         self._n: dict[Tree, int] = {}
         # The labelling session evaluates speculatively on a second thread; one lock keeps the
@@ -99,7 +106,9 @@ class Evaluator:
         self.episodes = 0
         """Episodes rolled out so far (summed over trees)."""
         self.env_steps = 0
-        """Environment steps taken so far (summed over trees and episodes)."""
+        """Environment steps taken so far (summed over trees and episodes, discarded ones included)."""
+        self.discarded_steps = 0
+        """Of `env_steps`, those of speculative episodes whose outcome no feature uses."""
         self.cache_hits = 0
         """Requested trees that were already evaluated."""
         self.rollout_calls = 0
@@ -128,21 +137,25 @@ class Evaluator:
         return np.array([self._n[t] for t in trees], dtype=int)
 
     def stats(self) -> dict[str, int]:
-        """Return the counters as a dict (trees, episodes, env_steps, cache_hits, rollout_calls)."""
+        """Return the counters (trees, episodes, env_steps, discarded_steps, cache_hits, rollout_calls)."""
         return dict(trees=len(self._features), episodes=self.episodes, env_steps=self.env_steps,
-                    cache_hits=self.cache_hits, rollout_calls=self.rollout_calls)
+                    discarded_steps=self.discarded_steps, cache_hits=self.cache_hits,
+                    rollout_calls=self.rollout_calls)
 
-    def _rollout(self, trees: list[Tree], n_episodes: int, first_episode: int) -> Rollouts:
-        out = rollout_trees(trees, self.env_id, n_episodes, seed=self.seed, first_episode=first_episode)
+    def _rollout(self, trees: list[Tree], n_episodes: int, first_episode: int,
+                 watch: EpisodeWatch | None = None) -> tuple[Rollouts, np.ndarray]:
+        """Roll out and count the call and its env-steps (the caller counts the episodes it uses)."""
+        out, stopped = rollout_trees_watched(trees, self.env_id, n_episodes, seed=self.seed,
+                                             first_episode=first_episode, watch=watch)
         self.rollout_calls += 1
-        self.episodes += out.returns.size
         self.env_steps += int(out.lengths.sum())
-        return out
+        return out, stopped
 
     def _evaluate(self, trees: list[Tree]) -> None:
         if self.adaptive is None:
             n = np.full(len(trees), self.n_episodes)
-            everything = self._rollout(trees, self.n_episodes, 0)
+            everything, _ = self._rollout(trees, self.n_episodes, 0)
+            self.episodes += everything.returns.size
         else:
             n, everything = self._adaptive_rollouts(trees, self.adaptive)
         for count in np.unique(n):
@@ -154,26 +167,83 @@ class Evaluator:
     def _adaptive_rollouts(self, trees: list[Tree], cfg: AdaptiveConfig) -> tuple[np.ndarray, Rollouts]:
         """Roll out in rounds until every tree stops; return episodes per tree and all rollouts.
 
-        The returned arrays have `rho` episode columns; row `i` is filled up to `n[i]`.
+        The returned arrays have `rho` episode columns; row `i` is filled up to `n[i]`. With
+        `speculate`, each rollout plays a round and the next (`ahead`) episodes; the rule is applied
+        exactly as without (to the round, then to the trees it keeps, on the next round), and the
+        `_watch` stops a tree's `ahead` episodes once its round says stop.
         """
         n = np.zeros(len(trees), dtype=int)
         active = np.ones(len(trees), dtype=bool)
         store: dict[str, np.ndarray | None] = {}
+        shape = (len(trees), cfg.rho)
         while active.any():
             rows = np.flatnonzero(active)
             done = int(n[rows[0]])  # every active tree has played the same rounds
             k = cfg.round_size(done)
-            out = self._rollout([trees[i] for i in rows], k, done)
-            for f in dataclasses.fields(out):
-                value = getattr(out, f.name)
-                if value is None:
-                    store[f.name] = None
-                    continue
-                if f.name not in store:
-                    store[f.name] = np.zeros((len(trees), cfg.rho) + value.shape[2:], value.dtype)
-                store[f.name][rows, done : done + k] = value
+            ahead = cfg.round_size(done + k) if self.speculate and done + k < cfg.rho else 0
+            watch = self._watch(store, rows, done, k, ahead, cfg) if ahead else None
+            out, stopped = self._rollout([trees[i] for i in rows], k + ahead, done, watch)
+            assert not stopped[:, :k].any(), "the watch stops only the next round's episodes"
+            _keep(store, out, rows, np.arange(len(rows)), 0, k, done, shape)
             n[rows] += k
-            mean = store["returns"][rows, : done + k].mean(axis=1)
-            scaled = return_score(mean, self.env_id)  # the return feature's own [0, 1] scaling
-            active[rows] = ~should_stop(scaled, n[rows], cfg)
+            self.episodes += len(rows) * k
+            go_on = ~self._stops(store["returns"][rows, : done + k], n[rows], cfg)
+            active[rows] = go_on
+            used = np.zeros(len(rows), dtype=bool)  # whose `ahead` episodes a feature uses
+            if ahead and go_on.any() and not stopped[go_on].any():
+                more = np.flatnonzero(go_on)
+                _keep(store, out, rows[more], more, k, ahead, done + k, shape)
+                n[rows[more]] += ahead
+                self.episodes += len(more) * ahead
+                active[rows[more]] = ~self._stops(store["returns"][rows[more], : done + k + ahead],
+                                                  n[rows[more]], cfg)
+                used[more] = True
+            # else a kept tree's `ahead` episode was stopped (the watch's rounding differed from
+            # the rule's): every kept tree plays that round again in the next rollout
+            if ahead:
+                self.discarded_steps += int(out.lengths[~used, k:].sum())
         return n, dataclasses.replace(out, **store)
+
+    def _stops(self, returns: np.ndarray, n: np.ndarray, cfg: AdaptiveConfig) -> np.ndarray:
+        """`should_stop` on the mean return feature scale of `returns` `(m, n)`."""
+        scaled = return_score(returns.mean(axis=1), self.env_id)  # the return feature's own [0, 1] scaling
+        return should_stop(scaled, n, cfg)
+
+    def _watch(self, store: dict, rows: np.ndarray, done: int, k: int, ahead: int,
+               cfg: AdaptiveConfig) -> EpisodeWatch:
+        """Return the rollout's watch: once all `k` round episodes of a tree have ended, apply the
+        rule to its `done + k` episodes, and if it stops, stop the tree's `ahead` episodes."""
+        seen = np.zeros((len(rows), k))
+        left = np.full(len(rows), k)
+        before = store["returns"][rows, :done] if done else None
+        width = k + ahead
+
+        def watch(tree: np.ndarray, episode: np.ndarray, returns: np.ndarray) -> np.ndarray | None:
+            in_round = episode < k
+            if not in_round.any():
+                return None
+            tree, episode = tree[in_round], episode[in_round]
+            seen[tree, episode] = returns[in_round]
+            left[:] -= np.bincount(tree, minlength=len(left))
+            complete = np.unique(tree[left[tree] == 0])
+            if not len(complete):
+                return None
+            block = seen[complete] if before is None else np.hstack([before[complete], seen[complete]])
+            stop = complete[self._stops(block, np.full(len(complete), done + k), cfg)]
+            return (stop[:, None] * width + np.arange(k, width)).ravel() if len(stop) else None
+
+        return watch
+
+
+def _keep(store: dict, out: Rollouts, rows: np.ndarray, took: np.ndarray, start: int, k: int,
+          done: int, shape: tuple[int, int]) -> None:
+    """Copy episodes `start .. start + k - 1` of rollout rows `took` into `store` rows `rows`, columns
+    `done .. done + k - 1` (each field's array, `shape` = (trees, rho), is made on first use)."""
+    for f in dataclasses.fields(out):
+        value = getattr(out, f.name)
+        if value is None:
+            store[f.name] = None
+            continue
+        if f.name not in store:
+            store[f.name] = np.zeros(shape + value.shape[2:], value.dtype)
+        store[f.name][rows, done : done + k] = value[took, start : start + k]

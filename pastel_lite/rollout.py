@@ -77,6 +77,12 @@ Binder = Callable[[np.ndarray], Policy]
 """`bind(rows (k,)) -> policy(obs (k, obs_dim)) -> (k,)` actions for the env slots holding original
 rows `rows`; a rollout binds once per set of slots (at the start and after each compaction)."""
 
+RowWatch = Callable[[np.ndarray, np.ndarray], bool]
+"""`watch(rows (k,), returns (k,)) -> changed`, called on each step where rows `rows` ended their
+episode with `returns`; it may set entries of the rollout's `cancel` mask (one bool per row, shared
+with the caller) and says whether it did. A cancelled live row stops at once: its `lengths` entry
+is the steps it took, its other totals are partial."""
+
 COMPACT_BELOW = 0.9
 """A CartPole batch moves its live rows into a smaller vector env (of `_size_class` rows) once
 fewer than this share of its rows are live, so ended episodes stop costing steps (the physics is
@@ -165,18 +171,22 @@ def _grouped_states(seen_obs: list[np.ndarray], seen_rows: list[np.ndarray]) -> 
 
 
 def _cartpole_rows(
-    bind: Binder, seeds: np.ndarray, record_states: bool
+    bind: Binder, seeds: np.ndarray, record_states: bool,
+    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` for CartPole: one pass over the rows per step only when some episode ended.
 
     CartPole-v1 pays 1 per live step, so a row's return is its length, and its length is the
-    step on which it first reports `terminated | truncated` (all rows start at step 0).
+    step on which it first reports `terminated | truncated` (all rows start at step 0). With
+    `watch`, rows whose `cancel` entry it sets stop (see `RowWatch`).
     """
     n = len(seeds)
-    env, obs = _start(CARTPOLE, seeds)
     rows = np.arange(n)  # the original row of each env slot
-    alive = np.ones(n, dtype=bool)
+    alive = np.ones(n, dtype=bool) if cancel is None else ~cancel
     lengths = np.zeros(n, dtype=np.int64)
+    if not alive.any():
+        return {"returns": lengths.astype(float), "lengths": lengths}, None  # only rollout_trees_watched cancels
+    env, obs = _start(CARTPOLE, seeds)
     policy = bind(rows)
     seen_obs, seen_rows = [], []
     t = 0
@@ -193,6 +203,10 @@ def _cartpole_rows(
         ended = done & alive  # ended rows autoreset and may end again: only the first end counts
         lengths[rows[ended]] = t
         alive &= ~done
+        if watch is not None and ended.any() and watch(rows[ended], np.full(np.count_nonzero(ended), float(t))):
+            stopped = alive & cancel.take(rows)
+            lengths[rows[stopped]] = t
+            alive &= ~stopped
         n_alive = np.count_nonzero(alive)
         if n_alive == 0:
             break
@@ -208,14 +222,17 @@ def _cartpole_rows(
 
 
 def _pothole_rows(
-    bind: Binder, seeds: np.ndarray, record_states: bool
+    bind: Binder, seeds: np.ndarray, record_states: bool,
+    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` for PotholeWorld: masked whole-array totals (cheaper than indexing live rows)."""
     n = len(seeds)
-    env, obs = _start(POTHOLE, seeds)
     rows = np.arange(n)
-    alive = np.ones(n, dtype=bool)
+    alive = np.ones(n, dtype=bool) if cancel is None else ~cancel
     acc = _totals(POTHOLE, n)
+    if not alive.any():
+        return acc, None  # only rollout_trees_watched cancels, and it records no states
+    env, obs = _start(POTHOLE, seeds)
     policy = bind(rows)
     previous = np.full(n, -1)
     seen_obs, seen_rows = [], []
@@ -231,7 +248,10 @@ def _pothole_rows(
         moved = np.where(alive, next_obs[:, 0] - obs[:, 0], 0.0)
         acc["lane_distance"][np.arange(len(actions)), actions] += moved
         previous = actions
-        alive &= ~(terminated | truncated)
+        ended = alive & (terminated | truncated)
+        alive &= ~ended
+        if watch is not None and ended.any() and watch(rows[ended], acc["returns"][ended]):
+            alive &= ~cancel
         if not alive.any():
             break
         obs = next_obs
@@ -253,21 +273,31 @@ def rollout_rows(
 
 
 def _rollout_bound(
-    bind: Binder, env_id: str, seeds: np.ndarray, record_states: bool = False
+    bind: Binder, env_id: str, seeds: np.ndarray, record_states: bool = False,
+    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` acting through `bind(rows)(obs)`, bound again only when the slots change."""
     seeds = np.asarray(seeds, dtype=np.int64)
     rows_of = _cartpole_rows if env_id == CARTPOLE else _pothole_rows
-    return rows_of(bind, seeds, record_states)
+    return rows_of(bind, seeds, record_states, watch, cancel)
 
 
 def _rollout(
-    env_id: str, seeds: np.ndarray, bind: Binder, record_states: bool
+    env_id: str, seeds: np.ndarray, bind: Binder, record_states: bool,
+    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
 ) -> tuple[dict, np.ndarray | None]:
-    """Run the rows in chunks of `MAX_ROWS` (results do not depend on the chunking)."""
+    """Run the rows in chunks of `MAX_ROWS` (results do not depend on the chunking).
+
+    With `watch`, `cancel` `(len(seeds),)` is the shared cancel mask; each chunk sees its slice.
+    """
     chunks = []
     for rows in np.array_split(np.arange(len(seeds)), -(-len(seeds) // MAX_ROWS)):
-        chunks.append(_rollout_bound(lambda r, base=rows: bind(base[r]), env_id, seeds[rows], record_states))
+        local_watch = local_cancel = None
+        if watch is not None:
+            local_cancel = cancel[rows[0] : rows[-1] + 1]  # a view: the watch's updates show through
+            local_watch = lambda r, ret, base=rows: watch(base[r], ret)  # noqa: E731
+        chunks.append(_rollout_bound(lambda r, base=rows: bind(base[r]), env_id, seeds[rows], record_states,
+                                     local_watch, local_cancel))
     merged = {k: np.concatenate([c[0][k] for c in chunks]) for k in chunks[0][0]}
     states = np.concatenate([c[1] for c in chunks]) if record_states else None
     return merged, states
@@ -291,6 +321,13 @@ def _to_rollouts(merged: dict, m: int, n_episodes: int) -> Rollouts:
     return Rollouts(**shaped)
 
 
+EpisodeWatch = Callable[[np.ndarray, np.ndarray, np.ndarray], "np.ndarray | None"]
+"""`watch(tree (k,), episode (k,), returns (k,)) -> cancel`, called on each step where episodes
+ended: tree `tree[i]`'s episode `episode[i]` (counted from the rollout's first) returned
+`returns[i]`. It returns the episodes to stop as flat indices `tree * n_episodes + episode`
+(or None)."""
+
+
 def rollout_trees(
     trees: Sequence[Tree], env_id: str, n_episodes: int, seed: int = 0, first_episode: int = 0
 ) -> Rollouts:
@@ -298,6 +335,21 @@ def rollout_trees(
 
     All `m × n_episodes` rows (tree-major, deepest tree first) share one vector env and one
     compiled node table.
+    """
+    return rollout_trees_watched(trees, env_id, n_episodes, seed, first_episode)[0]
+
+
+def rollout_trees_watched(
+    trees: Sequence[Tree], env_id: str, n_episodes: int, seed: int = 0, first_episode: int = 0,
+    watch: EpisodeWatch | None = None,
+) -> tuple[Rollouts, np.ndarray]:
+    """`rollout_trees` that may stop episodes mid-rollout; also returns the `(m, n_episodes)` stop mask.
+
+    `watch` sees every episode as it ends and names episodes to stop (see `EpisodeWatch`); the
+    mask marks every episode it named (some may have ended before). A stopped episode's `lengths`
+    entry is the steps it took (so `lengths.sum()` stays the env-steps spent); its other entries
+    are partial, to be discarded. Every episode it did not name has the outcome `rollout_trees`
+    gives: rows do not interact.
     """
     _check_episodes(env_id, n_episodes)
     trees = list(trees)
@@ -314,8 +366,21 @@ def rollout_trees(
     tree_index = np.repeat(order, n_episodes)
     seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
     obs_dim = env_info(env_id).obs_dim
-    merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False)
-    return _to_rollouts(merged, len(trees), n_episodes).take(np.argsort(order))  # row k is tree k again
+    position = np.argsort(order)  # position[k]: where tree k's rows start, in units of n_episodes
+    cancel = np.zeros(len(seeds), dtype=bool)
+    row_watch = None
+    if watch is not None:
+        def row_watch(rows: np.ndarray, returns: np.ndarray) -> bool:
+            stop = watch(tree_index[rows], rows % n_episodes, returns)
+            if stop is None or not len(stop):
+                return False
+            stop = np.asarray(stop, dtype=np.int64)
+            cancel[position[stop // n_episodes] * n_episodes + stop % n_episodes] = True
+            return True
+    merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False,
+                         row_watch, cancel)
+    stopped = cancel.reshape(len(trees), n_episodes)[position]
+    return _to_rollouts(merged, len(trees), n_episodes).take(position), stopped  # row k is tree k again
 
 
 def rollout_policy(

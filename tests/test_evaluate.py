@@ -118,3 +118,43 @@ def test_bad_inputs():
         Evaluator("MountainCar-v0")
     with pytest.raises(ValueError, match="n_episodes"):
         Evaluator(CARTPOLE, adaptive=None, n_episodes=0)
+
+
+MIXED = {  # short, medium and 500-step CartPole trees; PotholeWorld trees of different returns
+    CARTPOLE: [Leaf(0), BALANCER, Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1))),
+               Split(2, 0.02, Leaf(0), Leaf(1))],
+    POTHOLE: TREES[POTHOLE] + [Split(0, 40.0, Leaf(2), Leaf(1))],
+}
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+@pytest.mark.parametrize("cfg", [AdaptiveConfig(), AdaptiveConfig(first=4, batch=4, rho=16, c=1.0),
+                                 AdaptiveConfig(first=None, batch=3, rho=12, n_min=3)])
+def test_speculative_evaluation_gives_the_same_features_in_fewer_rollouts(env_id, cfg):
+    plain, fast = Evaluator(env_id, cfg, speculate=False), Evaluator(env_id, cfg)
+    F_plain, F_fast = plain.features(MIXED[env_id]), fast.features(MIXED[env_id])
+    assert np.array_equal(F_plain, F_fast)
+    assert np.array_equal(plain.episodes_of(MIXED[env_id]), fast.episodes_of(MIXED[env_id]))
+    assert fast.episodes == plain.episodes and plain.discarded_steps == 0
+    # every step is counted: the used ones are exactly the plain evaluator's
+    assert fast.env_steps - fast.discarded_steps == plain.env_steps
+    rounds = plain.rollout_calls
+    assert fast.rollout_calls == -(-rounds // 2)  # a round and the next one per rollout
+
+
+def test_speculation_replays_a_round_the_watch_stopped_wrongly(monkeypatch):
+    """If the watch stops episodes the rule then needs, the round is played again: same features."""
+    cfg = AdaptiveConfig(first=4, batch=4, rho=16, c=1.0)
+    plain, fast = Evaluator(CARTPOLE, cfg, speculate=False), Evaluator(CARTPOLE, cfg)
+    watch = fast._watch
+
+    def stop_everything(store, rows, done, k, ahead, cfg):
+        inner = watch(store, rows, done, k, ahead, cfg)
+        every_ahead = (np.arange(len(rows))[:, None] * (k + ahead) + np.arange(k, k + ahead)).ravel()
+        return lambda tree, episode, returns: (inner(tree, episode, returns), every_ahead)[1]
+
+    monkeypatch.setattr(fast, "_watch", stop_everything)
+    assert np.array_equal(plain.features(MIXED[CARTPOLE]), fast.features(MIXED[CARTPOLE]))
+    assert np.array_equal(plain.episodes_of(MIXED[CARTPOLE]), fast.episodes_of(MIXED[CARTPOLE]))
+    assert fast.env_steps - fast.discarded_steps == plain.env_steps
+    assert fast.rollout_calls == plain.rollout_calls  # nothing speculative was usable

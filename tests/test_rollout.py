@@ -183,3 +183,30 @@ def test_rollouts_on_two_threads_equal_sequential_ones():
         got = list(pool.map(lambda job: rollout_trees(job[0], CART, job[1], seed=job[2]).lengths, jobs))
     for e, g in zip(expected, got):
         np.testing.assert_array_equal(e, g)
+
+
+@pytest.mark.parametrize("env_id, trees", [(CART, [WOBBLY, Leaf(1), BALANCER]),
+                                           (POT, [Leaf(0), oracle_tree(), Leaf(2)])])
+def test_watched_rollout_stops_named_episodes_and_leaves_the_others_alone(env_id, trees):
+    n_ep = 6
+    plain = rollout_trees(trees, env_id, n_ep, seed=2, first_episode=3)
+    seen = {}
+
+    def watch(tree, episode, returns):
+        for t, e, r in zip(tree, episode, returns):
+            assert (t, e) not in seen  # each episode is reported once, when it ends
+            seen[t, e] = r
+        # once tree k's episode 0 ends, stop its episodes 3.. (those still running stop at once)
+        ended_first = tree[episode == 0]
+        return (ended_first[:, None] * n_ep + np.arange(3, n_ep)).ravel() if len(ended_first) else None
+
+    out, stopped = rollout.rollout_trees_watched(trees, env_id, n_ep, seed=2, first_episode=3, watch=watch)
+    assert stopped.shape == (len(trees), n_ep) and stopped[:, 3:].all() and not stopped[:, :3].any()
+    np.testing.assert_array_equal(out.returns[:, :3], plain.returns[:, :3])
+    np.testing.assert_array_equal(out.lengths[:, :3], plain.lengths[:, :3])
+    # a stopped episode took no more steps than the full one, and no fewer than episode 0's
+    assert (out.lengths[:, 3:] <= plain.lengths[:, 3:]).all()
+    assert (out.lengths[:, 3:] >= np.minimum(plain.lengths[:, :1], plain.lengths[:, 3:])).all()
+    for (t, e), r in seen.items():
+        assert r == plain.returns[t, e]
+    assert {(t, e) for t in range(len(trees)) for e in range(3)} <= set(seen)
