@@ -7,13 +7,14 @@ visible loop over `generation` for one `theta`.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from pastel_lite.envs import MAX_DEPTH, env_info
-from pastel_lite.trees import Leaf, Path, Split, Tree, depth, nodes, reaches, replace_at, simplify
+from pastel_lite.trees import Leaf, Path, Split, Tree, depth, nodes, path_conditions, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
 from pastel_lite.viper import Dataset, fit_tree
 
@@ -30,6 +31,46 @@ def _check_cap(max_depth: int, *trees: Tree) -> None:
     for tree in trees:
         if depth(tree) > max_depth:
             raise ValueError(f"input tree has depth {depth(tree)}, above max_depth={max_depth}")
+
+
+_COLUMNS: "weakref.WeakKeyDictionary[Dataset, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
+
+
+def _columns(dataset: Dataset) -> np.ndarray:
+    """Return `dataset.obs` as float64, one contiguous row per feature (made once per dataset)."""
+    try:
+        hit = _COLUMNS.get(dataset)
+    except TypeError:  # a duck-typed dataset without weak references: no cache
+        return np.ascontiguousarray(np.asarray(dataset.obs, dtype=float).T)
+    if hit is None or hit[0] is not dataset.obs:
+        hit = (dataset.obs, np.ascontiguousarray(np.asarray(dataset.obs, dtype=float).T))
+        _COLUMNS[dataset] = hit
+    return hit[1]
+
+
+def _reaching(tree: Tree, path: Path, dataset: Dataset) -> np.ndarray:
+    """`reaches(tree, path, dataset.obs)`, on the dataset's cached float64 feature columns."""
+    columns = _columns(dataset)
+    mask = np.ones(columns.shape[1], dtype=bool)
+    for feature, threshold, goes_left in path_conditions(tree, path):
+        below = columns[feature] <= threshold
+        mask &= below if goes_left else ~below
+    return mask
+
+
+def _heights(tree: Tree) -> list[tuple[Path, Tree, int]]:
+    """Return `(path, subtree, depth(subtree))` for every node in preorder, in one pass."""
+    out: list = []
+
+    def visit(node: Tree, path: Path) -> int:
+        i = len(out)
+        out.append(None)
+        h = 0 if isinstance(node, Leaf) else 1 + max(visit(node.left, path + (0,)), visit(node.right, path + (1,)))
+        out[i] = (path, node, h)
+        return h
+
+    visit(tree, ())
+    return out
 
 
 def _random_node(tree: Tree, rng: np.random.Generator) -> Path:
@@ -52,16 +93,18 @@ def crossover(
     The swap points are drawn uniformly among the pairs `(node of a, node of b)` for which both
     children stay within `max_depth` (swapping the roots always qualifies).
     """
-    _check_cap(max_depth, a, b)
-    na, nb = list(nodes(a)), list(nodes(b))
+    na, nb = _heights(a), _heights(b)
+    for tree, (_, _, height) in ((a, na[0]), (b, nb[0])):  # `_check_cap`, with the heights at hand
+        if max_depth < 1 or height > max_depth:
+            _check_cap(max_depth, tree)
     # level of each node and height of the subtree below it
-    level_a, height_a = np.array([[len(p), depth(s)] for p, s in na]).T
-    level_b, height_b = np.array([[len(p), depth(s)] for p, s in nb]).T
+    level_a, height_a = np.array([[len(p), h] for p, _, h in na]).T
+    level_b, height_b = np.array([[len(p), h] for p, _, h in nb]).T
     ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (
         level_b[None, :] + height_a[:, None] <= max_depth
     )
     i, k = np.argwhere(ok)[rng.integers(ok.sum())]
-    (pa, sa), (pb, sb) = na[i], nb[k]
+    (pa, sa, _), (pb, sb, _) = na[i], nb[k]
     return simplify(replace_at(a, pa, sb)), simplify(replace_at(b, pb, sa))
 
 
@@ -79,12 +122,14 @@ def mutate_random(
     path = _random_node(tree, rng)
     node = subtree_at(tree, path)
 
-    here = reaches(tree, path, dataset.obs)
-    states = dataset.obs[here] if here.any() else dataset.obs
+    here = _reaching(tree, path, dataset)
+    if not here.any():
+        here = slice(None)
 
     def random_test() -> tuple[int, float]:
         feature = int(rng.integers(info.obs_dim))
-        return feature, float(rng.uniform(states[:, feature].min(), states[:, feature].max()))
+        values = np.asarray(dataset.obs)[here, feature]
+        return feature, float(rng.uniform(values.min(), values.max()))
 
     if isinstance(node, Split):
         new: Tree = Split(*random_test(), node.left, node.right)
@@ -117,7 +162,7 @@ def mutate_rebuild(
     labels = np.asarray(dataset.actions if oracle_actions is None else oracle_actions)
     weights = np.asarray(dataset.weights, dtype=float)
     path = _random_node(tree, rng)
-    rows = np.flatnonzero(reaches(tree, path, dataset.obs))
+    rows = np.flatnonzero(_reaching(tree, path, dataset))
     budget = max_depth - len(path)
     if len(rows) == 0:
         new: Tree = Leaf(_majority(labels, weights))
@@ -139,7 +184,7 @@ def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tre
     """
     splits = [path for path, node in nodes(tree) if isinstance(node, Split)]
     path = splits[rng.integers(len(splits))] if splits else ()
-    mask = reaches(tree, path, dataset.obs)
+    mask = _reaching(tree, path, dataset)
     if not mask.any():
         mask = np.ones(len(mask), dtype=bool)
     weights = np.asarray(dataset.weights, dtype=float)

@@ -35,14 +35,37 @@ class Leaf:
         return svg_or_none(self)
 
 
-@dataclass(frozen=True, slots=True)
+_SPLIT_FIELDS = ("feature", "threshold", "left", "right")
+
+
+@dataclass(frozen=True)
 class Split:
     """An axis-aligned split: `obs[feature] <= threshold` goes `left`, otherwise `right`."""
+
+    # Slots by hand (not `slots=True`) to add `_hash`: the dataclass hash of the fields, kept after
+    # its first use. Trees are dict keys and set members everywhere (the evaluator's cache, the
+    # EA's bookkeeping), and the generated hash walks the whole tree each time.
+    __slots__ = (*_SPLIT_FIELDS, "_hash")
 
     feature: int
     threshold: float
     left: "Tree"
     right: "Tree"
+
+    def __hash__(self) -> int:
+        try:
+            return self._hash
+        except AttributeError:
+            value = hash((self.feature, self.threshold, self.left, self.right))  # the dataclass hash
+            object.__setattr__(self, "_hash", value)
+            return value
+
+    def __getstate__(self) -> list:
+        return [self.feature, self.threshold, self.left, self.right]  # as `slots=True` pickles
+
+    def __setstate__(self, state: list) -> None:
+        for name, value in zip(_SPLIT_FIELDS, state):
+            object.__setattr__(self, name, value)
 
     def __repr__(self) -> str:
         return f"Split({self.feature}, {self.threshold:.6g}, {self.left!r}, {self.right!r})"
@@ -101,10 +124,13 @@ def leaf_actions(tree: Tree) -> list[int]:
 
 def nodes(tree: Tree, path: Path = ()) -> Iterator[tuple[Path, Tree]]:
     """Yield `(path, subtree)` for every node, in preorder."""
-    yield path, tree
-    if isinstance(tree, Split):
-        yield from nodes(tree.left, path + (0,))
-        yield from nodes(tree.right, path + (1,))
+    stack = [(path, tree)]  # a stack, not nested generators: each node is yielded once, not once per level
+    while stack:
+        path, node = stack.pop()
+        yield path, node
+        if isinstance(node, Split):
+            stack.append((path + (1,), node.right))
+            stack.append((path + (0,), node.left))
 
 
 def subtree_at(tree: Tree, path: Path) -> Tree:
@@ -170,6 +196,8 @@ def _simplify(tree: Tree, bounds: dict[int, tuple[float, float]]) -> Tree:
     right = _simplify(tree.right, {**bounds, tree.feature: (tree.threshold, hi)})
     if isinstance(left, Leaf) and left == right:
         return left
+    if left is tree.left and right is tree.right:
+        return tree  # unchanged: keep the node (and its remembered hash)
     return Split(tree.feature, tree.threshold, left, right)
 
 
