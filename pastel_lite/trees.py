@@ -277,13 +277,22 @@ class TreeTable:
         else:
             deeper = [len(root)] * (self.max_depth - 1)
         levels = [(k, base[:k]) for k in deeper if k]
+        by_column: list = []  # the same offsets for an F-ordered obs (what gymnasium's CartPole returns)
 
         def policy(obs: np.ndarray) -> np.ndarray:
-            flat = np.asarray(obs).ravel()
-            edge = root2 + (flat.take(at_root) <= root_threshold)  # 2 node + goes_left
-            for k, base_k in levels:
+            obs = np.asarray(obs)
+            if obs.flags.c_contiguous or not obs.flags.f_contiguous:
+                flat, start, feature_at, steps = obs.ravel(), at_root, feature2, levels
+            else:  # row r, feature f sits at f * n + r of `obs.T.ravel()`, a view: no copy
+                if not by_column:
+                    n, rows = len(root), np.arange(len(root), dtype=np.int64)
+                    by_column.extend([rows + n * self._feature0.take(root), n * feature2,
+                                      [(k, rows[:k]) for k, _ in levels]])
+                flat, (start, feature_at, steps) = obs.T.ravel(), by_column
+            edge = root2 + (flat.take(start) <= root_threshold)  # 2 node + goes_left
+            for k, base_k in steps:
                 node2 = child2.take(edge[:k])
-                goes_left = flat.take(base_k + feature2.take(node2)) <= threshold2.take(node2)
+                goes_left = flat.take(base_k + feature_at.take(node2)) <= threshold2.take(node2)
                 np.add(node2, goes_left, out=edge[:k])
             return action2.take(edge)
 
