@@ -9,11 +9,14 @@ Each iteration keeps at most `STATES_PER_ITERATION` of the visited states (unifo
 
 from __future__ import annotations
 
+import numbers
+import threading
 from dataclasses import dataclass
 from functools import partial
 from typing import Callable, Sequence
 
 import numpy as np
+import sklearn
 from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import env_info
@@ -82,14 +85,28 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     weights = np.asarray(dataset.weights, float)
     if weights.sum() <= 0:  # no state where the choice matters: every state counts the same
         weights = np.ones_like(weights)
-    clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
-    # sklearn's input check converts X to float32 and scans it for NaN / inf (a third of a
-    # 1,000-state fit). Doing the conversion here and skipping the check fits the same tree;
-    # data whose float32 sum is not finite (NaN, inf, overflow) takes sklearn's checked path.
+    # sklearn's input check converts X to float32 and scans it for NaN / inf, its parameter check
+    # inspects the estimator's signature, and `random_state=int` seeds a new RandomState from OS
+    # entropy first: ~40% of a 1,000-state fit. Converting X here, skipping both checks and
+    # re-seeding this thread's RandomState with `random_state` fits the same tree (the builder
+    # sees the same float32 data and the same RandomState state). Data whose float32 sum is not
+    # finite (NaN, inf, overflow) and unusual arguments take sklearn's checked path.
     X = np.asarray(dataset.obs, dtype=np.float32)
-    if np.isfinite(X.sum()):
+    plain = isinstance(max_depth, numbers.Integral) and max_depth >= 1 and isinstance(random_state, numbers.Integral)
+    if not (plain and np.isfinite(X.sum())):
+        clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
+        return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
+    state = getattr(_RANDOM, "state", None)
+    if state is None:
+        state = _RANDOM.state = np.random.RandomState()
+    state.seed(random_state)  # the state `np.random.RandomState(random_state)` starts in
+    with sklearn.config_context(skip_parameter_validation=True):
+        clf = DecisionTreeClassifier(max_depth=int(max_depth), random_state=state)
         return from_sklearn(clf.fit(X, dataset.actions, sample_weight=weights, check_input=False))
-    return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
+
+
+_RANDOM = threading.local()
+"""Each thread's RandomState for `fit_tree` (re-seeded for every fit)."""
 
 
 @dataclass(frozen=True, eq=False)
