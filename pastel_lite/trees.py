@@ -277,22 +277,40 @@ class TreeTable:
         else:
             deeper = [len(root)] * (self.max_depth - 1)
         levels = [(k, base[:k]) for k in deeper if k]
-        by_column: list = []  # the same offsets for an F-ordered obs (what gymnasium's CartPole returns)
+        n = len(root)
+        by_column: list = []  # offsets and buffers for an F-ordered obs (what gymnasium's CartPole returns)
+
+        def column_policy(obs: np.ndarray) -> np.ndarray:
+            # Row r, feature f sits at f * n + r of `obs.T.ravel()`, a view: no copy. Every level
+            # writes into preallocated buffers (indices are valid by construction, so "clip"
+            # never clips; it only spares `take` its buffered "raise" path).
+            if not by_column:
+                rows = np.arange(n, dtype=np.int64)
+                buffers = [np.empty(n, dtype) for dtype in (np.int64, np.int64, float, float, bool, np.int64)]
+                by_column.extend([rows + n * self._feature0.take(root), n * feature2, buffers[-1],
+                                  [(rows[:k], *(b[:k] for b in buffers)) for k, _ in levels]])
+            start, feature_at, edge, steps = by_column
+            flat = obs.T.ravel().astype(float)  # float32 -> float64 is exact, so are the comparisons
+            np.add(root2, flat.take(start) <= root_threshold, out=edge)  # 2 node + goes_left
+            for rows_k, node2, at, value, threshold, goes_left, edge_k in steps:
+                np.take(child2, edge_k, out=node2, mode="clip")
+                np.take(feature_at, node2, out=at, mode="clip")
+                np.add(at, rows_k, out=at)
+                np.take(flat, at, out=value, mode="clip")
+                np.take(threshold2, node2, out=threshold, mode="clip")
+                np.less_equal(value, threshold, out=goes_left)
+                np.add(node2, goes_left, out=edge_k)
+            return action2.take(edge)
 
         def policy(obs: np.ndarray) -> np.ndarray:
             obs = np.asarray(obs)
-            if obs.flags.c_contiguous or not obs.flags.f_contiguous:
-                flat, start, feature_at, steps = obs.ravel(), at_root, feature2, levels
-            else:  # row r, feature f sits at f * n + r of `obs.T.ravel()`, a view: no copy
-                if not by_column:
-                    n, rows = len(root), np.arange(len(root), dtype=np.int64)
-                    by_column.extend([rows + n * self._feature0.take(root), n * feature2,
-                                      [(k, rows[:k]) for k, _ in levels]])
-                flat, (start, feature_at, steps) = obs.T.ravel(), by_column
-            edge = root2 + (flat.take(start) <= root_threshold)  # 2 node + goes_left
-            for k, base_k in steps:
+            if obs.flags.f_contiguous and not obs.flags.c_contiguous and obs.shape == (n, obs_dim):
+                return column_policy(obs)
+            flat = obs.ravel()
+            edge = root2 + (flat.take(at_root) <= root_threshold)  # 2 node + goes_left
+            for k, base_k in levels:
                 node2 = child2.take(edge[:k])
-                goes_left = flat.take(base_k + feature_at.take(node2)) <= threshold2.take(node2)
+                goes_left = flat.take(base_k + feature2.take(node2)) <= threshold2.take(node2)
                 np.add(node2, goes_left, out=edge[:k])
             return action2.take(edge)
 
