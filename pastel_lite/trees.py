@@ -400,6 +400,8 @@ def validate(tree: Tree, env_id: str, max_depth: int | None = None) -> Tree:
     """
     info = env_info(env_id)
     cap = info.max_depth if max_depth is None else max_depth
+    if _plainly_valid(tree, info.n_actions, info.obs_dim, cap):
+        return tree
     for path, node in nodes(tree):
         where = f"node at path {path}" if path else "the root"
         if isinstance(node, Leaf):
@@ -430,6 +432,25 @@ def validate(tree: Tree, env_id: str, max_depth: int | None = None) -> Tree:
     if d > cap:
         raise ValueError(f"tree has depth {d}, above the cap of {cap} for {env_id}")
     return tree
+
+
+def _plainly_valid(tree: Tree, n_actions: int, obs_dim: int, cap: int) -> bool:
+    """True if every node has plain int / finite float fields in range and the depth is within
+    `cap`: `validate`'s checks in one pass, for the common case (anything else takes the long way)."""
+
+    def height(node: Tree) -> int:  # -1: not plainly valid
+        if type(node) is Leaf:
+            return 0 if type(node.action) is int and 0 <= node.action < n_actions else -1
+        if type(node) is not Split or type(node.feature) is not int or not 0 <= node.feature < obs_dim:
+            return -1
+        if type(node.threshold) is not float or not math.isfinite(node.threshold):
+            return -1
+        left = height(node.left)
+        right = height(node.right) if left >= 0 else -1
+        return -1 if right < 0 else 1 + max(left, right)
+
+    h = height(tree)
+    return 0 <= h <= cap
 
 
 # --- conversions (tree_formats imports this module, so they are re-exported lazily) ----------
