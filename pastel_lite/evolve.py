@@ -98,12 +98,13 @@ def crossover(
         if max_depth < 1 or height > max_depth:
             _check_cap(max_depth, tree)
     # level of each node and height of the subtree below it
-    level_a, height_a = np.array([[len(p), h] for p, _, h in na]).T
-    level_b, height_b = np.array([[len(p), h] for p, _, h in nb]).T
+    level_a, height_a = np.array([(len(p), h) for p, _, h in na], dtype=np.int64).T
+    level_b, height_b = np.array([(len(p), h) for p, _, h in nb], dtype=np.int64).T
     ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (
         level_b[None, :] + height_a[:, None] <= max_depth
     )
-    i, k = np.argwhere(ok)[rng.integers(ok.sum())]
+    pairs = np.flatnonzero(ok)  # the pairs in np.argwhere's (row-major) order
+    i, k = divmod(int(pairs[rng.integers(len(pairs))]), ok.shape[1])
     (pa, sa, _), (pb, sb, _) = na[i], nb[k]
     return simplify(replace_at(a, pa, sb)), simplify(replace_at(b, pb, sa))
 
