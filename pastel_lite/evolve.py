@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from pastel_lite.envs import MAX_DEPTH, env_info
-from pastel_lite.trees import Leaf, Path, Split, Tree, depth, nodes, path_conditions, replace_at, simplify
+from pastel_lite.trees import Leaf, Path, Split, Tree, depth, path_conditions, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
 from pastel_lite.viper import Dataset, fit_tree
 
@@ -29,7 +30,7 @@ def _check_cap(max_depth: int, *trees: Tree) -> None:
     if max_depth < 1:
         raise ValueError(f"max_depth must be at least 1, got {max_depth}; use e.g. MAX_DEPTH[env_id]")
     for tree in trees:
-        if depth(tree) > max_depth:
+        if _heights(tree)[0][2] > max_depth:
             raise ValueError(f"input tree has depth {depth(tree)}, above max_depth={max_depth}")
 
 
@@ -58,8 +59,10 @@ def _reaching(tree: Tree, path: Path, dataset: Dataset) -> np.ndarray:
     return mask
 
 
-def _heights(tree: Tree) -> list[tuple[Path, Tree, int]]:
-    """Return `(path, subtree, depth(subtree))` for every node in preorder, in one pass."""
+@lru_cache(maxsize=1 << 12)
+def _heights(tree: Tree) -> tuple[tuple[Path, Tree, int], ...]:
+    """Return `(path, subtree, depth(subtree))` for every node in preorder, in one pass (remembered:
+    tournaments draw the same parents again and again)."""
     out: list = []
 
     def visit(node: Tree, path: Path) -> int:
@@ -70,12 +73,12 @@ def _heights(tree: Tree) -> list[tuple[Path, Tree, int]]:
         return h
 
     visit(tree, ())
-    return out
+    return tuple(out)
 
 
 def _random_node(tree: Tree, rng: np.random.Generator) -> Path:
-    paths = [path for path, _ in nodes(tree)]
-    return paths[rng.integers(len(paths))]
+    paths = _heights(tree)
+    return paths[rng.integers(len(paths))][0]
 
 
 def _majority(actions: np.ndarray, weights: np.ndarray) -> int:
@@ -183,7 +186,7 @@ def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tre
     A leaf input is relabelled with the majority of all data. Without data reaching the chosen
     node, the majority of all data is used.
     """
-    splits = [path for path, node in nodes(tree) if isinstance(node, Split)]
+    splits = [path for path, node, _ in _heights(tree) if isinstance(node, Split)]
     path = splits[rng.integers(len(splits))] if splits else ()
     mask = _reaching(tree, path, dataset)
     if not mask.any():
