@@ -1,0 +1,211 @@
+"""The generation-speed work changed how trees are hashed, walked, fitted and rolled out, not what
+comes out: the operators below are the code as it was before (plain sklearn fit, recursive walks,
+`reaches` on `dataset.obs`) and must give the same trees and leave the rng in the same state."""
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from sklearn.tree import DecisionTreeClassifier
+
+from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
+from pastel_lite.evolve import crossover, mutate_random, mutate_rebuild, mutate_remove
+from pastel_lite.population import load_population
+from pastel_lite.trees import Leaf, Split, compile_trees, depth, from_sklearn, nodes, reaches
+from pastel_lite.trees import replace_at, simplify, subtree_at
+from pastel_lite.viper import Dataset, fit_tree
+from tests.strategies import random_trees
+
+# --- the code before -------------------------------------------------------------------------
+
+
+def old_fit_tree(dataset, max_depth, random_state):
+    weights = np.asarray(dataset.weights, float)
+    if weights.sum() <= 0:
+        weights = np.ones_like(weights)
+    clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
+    return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
+
+
+def old_nodes(tree, path=()):
+    yield path, tree
+    if isinstance(tree, Split):
+        yield from old_nodes(tree.left, path + (0,))
+        yield from old_nodes(tree.right, path + (1,))
+
+
+def old_simplify(tree, bounds=None):
+    bounds = bounds or {}
+    if isinstance(tree, Leaf):
+        return tree
+    lo, hi = bounds.get(tree.feature, (-math.inf, math.inf))
+    if hi <= tree.threshold:
+        return old_simplify(tree.left, bounds)
+    if lo >= tree.threshold:
+        return old_simplify(tree.right, bounds)
+    left = old_simplify(tree.left, {**bounds, tree.feature: (lo, tree.threshold)})
+    right = old_simplify(tree.right, {**bounds, tree.feature: (tree.threshold, hi)})
+    if isinstance(left, Leaf) and left == right:
+        return left
+    return Split(tree.feature, tree.threshold, left, right)
+
+
+def old_random_node(tree, rng):
+    paths = [path for path, _ in old_nodes(tree)]
+    return paths[rng.integers(len(paths))]
+
+
+def old_majority(actions, weights):
+    if weights.sum() <= 0:
+        weights = np.ones(len(actions))
+    return int(np.argmax(np.bincount(actions, weights=weights)))
+
+
+def old_crossover(a, b, rng, max_depth):
+    na, nb = list(old_nodes(a)), list(old_nodes(b))
+    level_a, height_a = np.array([[len(p), depth(s)] for p, s in na]).T
+    level_b, height_b = np.array([[len(p), depth(s)] for p, s in nb]).T
+    ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (level_b[None, :] + height_a[:, None] <= max_depth)
+    i, k = np.argwhere(ok)[rng.integers(ok.sum())]
+    (pa, sa), (pb, sb) = na[i], nb[k]
+    return old_simplify(replace_at(a, pa, sb)), old_simplify(replace_at(b, pb, sa))
+
+
+def old_mutate_random(tree, rng, env_id, dataset, max_depth):
+    info = env_info(env_id)
+    path = old_random_node(tree, rng)
+    node = subtree_at(tree, path)
+    here = reaches(tree, path, dataset.obs)
+    states = dataset.obs[here] if here.any() else dataset.obs
+
+    def random_test():
+        feature = int(rng.integers(info.obs_dim))
+        return feature, float(rng.uniform(states[:, feature].min(), states[:, feature].max()))
+
+    if isinstance(node, Split):
+        new = Split(*random_test(), node.left, node.right)
+    elif len(path) < max_depth and rng.random() < 0.5:
+        left, right = rng.choice(info.n_actions, size=2, replace=False)
+        new = Split(*random_test(), Leaf(int(left)), Leaf(int(right)))
+    else:
+        others = [a for a in range(info.n_actions) if a != node.action]
+        new = Leaf(int(rng.choice(others)))
+    return old_simplify(replace_at(tree, path, new))
+
+
+def old_mutate_rebuild(tree, dataset, rng, max_depth, max_states=1000):
+    labels, weights = np.asarray(dataset.actions), np.asarray(dataset.weights, dtype=float)
+    path = old_random_node(tree, rng)
+    rows = np.flatnonzero(reaches(tree, path, dataset.obs))
+    budget = max_depth - len(path)
+    if len(rows) == 0:
+        new = Leaf(old_majority(labels, weights))
+    elif budget == 0 or (labels[rows] == labels[rows[0]]).all():
+        new = Leaf(old_majority(labels[rows], weights[rows]))
+    else:
+        if len(rows) > max_states:
+            rows = np.sort(rng.choice(rows, size=max_states, replace=False))
+        local = Dataset(dataset.obs[rows], labels[rows], weights[rows])
+        new = old_fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
+    return old_simplify(replace_at(tree, path, new))
+
+
+def old_mutate_remove(tree, dataset, rng):
+    splits = [path for path, node in old_nodes(tree) if isinstance(node, Split)]
+    path = splits[rng.integers(len(splits))] if splits else ()
+    mask = reaches(tree, path, dataset.obs)
+    if not mask.any():
+        mask = np.ones(len(mask), dtype=bool)
+    weights = np.asarray(dataset.weights, dtype=float)
+    leaf = Leaf(old_majority(np.asarray(dataset.actions)[mask], weights[mask]))
+    return old_simplify(replace_at(tree, path, leaf))
+
+
+# --- the same results ------------------------------------------------------------------------
+
+SHIPPED = {env: load_population(env) for env in (CARTPOLE, POTHOLE)}
+
+
+def same_draws(new, old, seed):
+    """Run `new(rng)` and `old(rng)` from the same seed; both the outputs and the rng states agree."""
+    r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+    assert new(r1) == old(r2)
+    assert r1.bit_generator.state == r2.bit_generator.state
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
+    pop = SHIPPED[env_id]
+    trees, data, cap = list(dict.fromkeys(pop.trees))[:30], pop.dataset, MAX_DEPTH[env_id]
+    for i, tree in enumerate(trees):
+        other = trees[(7 * i + 3) % len(trees)]
+        same_draws(lambda r: crossover(tree, other, r, cap), lambda r: old_crossover(tree, other, r, cap), i)
+        same_draws(lambda r: mutate_random(tree, r, env_id, data, cap),
+                   lambda r: old_mutate_random(tree, r, env_id, data, cap), i)
+        same_draws(lambda r: mutate_rebuild(tree, data, r, cap), lambda r: old_mutate_rebuild(tree, data, r, cap), i)
+        same_draws(lambda r: mutate_remove(tree, data, r), lambda r: old_mutate_remove(tree, data, r), i)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), env_id=st.sampled_from([CARTPOLE, POTHOLE]), seed=st.integers(0, 2**16))
+def test_operators_on_random_trees_match_the_code_before(data, env_id, seed):
+    cap = MAX_DEPTH[env_id]
+    a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
+    ds = SHIPPED[env_id].dataset
+    same_draws(lambda r: crossover(a, b, r, cap), lambda r: old_crossover(a, b, r, cap), seed)
+    same_draws(lambda r: mutate_random(a, r, env_id, ds, cap), lambda r: old_mutate_random(a, r, env_id, ds, cap), seed)
+    same_draws(lambda r: mutate_rebuild(b, ds, r, cap), lambda r: old_mutate_rebuild(b, ds, r, cap), seed)
+    same_draws(lambda r: mutate_remove(b, ds, r), lambda r: old_mutate_remove(b, ds, r), seed)
+    assert list(nodes(a)) == list(old_nodes(a)) and simplify(a) == old_simplify(a)
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_fit_tree_equals_the_checked_sklearn_fit(env_id):
+    full = SHIPPED[env_id].dataset
+    rng = np.random.default_rng(0)
+    for i in range(40):
+        rows = np.sort(rng.choice(len(full), int(rng.integers(2, 1500)), replace=False))
+        weights = np.asarray(full.weights)[rows] * (i % 5 != 0)  # every fifth: all weights zero
+        ds = Dataset(full.obs[rows], np.asarray(full.actions)[rows], weights)
+        depth_, seed = int(rng.integers(1, 7)), int(rng.integers(2**31 - 1))
+        assert fit_tree(ds, depth_, seed) == old_fit_tree(ds, depth_, seed)
+    # data sklearn's check would reject still goes through it
+    bad = Dataset(np.array([[0.0], [np.inf]]), np.array([0, 1]), np.ones(2))
+    with pytest.raises(ValueError, match="infinity"):
+        fit_tree(bad, 2, 0)
+
+
+def test_split_hash_is_the_dataclass_hash_and_pickles_as_before():
+    tree = next(t for t in SHIPPED[CARTPOLE].trees if isinstance(t, Split))
+    for _, node in nodes(tree):
+        if isinstance(node, Split):
+            assert hash(node) == hash((node.feature, node.threshold, node.left, node.right))
+    # the state `dataclass(slots=True)` pickled: a list of the fields
+    assert tree.__getstate__() == [tree.feature, tree.threshold, tree.left, tree.right]
+    again = pickle.loads(pickle.dumps(tree))
+    assert again == tree and hash(again) == hash(tree)
+    # a fresh copy built field by field hashes and compares the same as the original
+    copy = Split(tree.feature, tree.threshold, tree.left, tree.right)
+    assert copy == tree and hash(copy) == hash(tree) and len({copy, tree}) == 1
+
+
+def test_simplify_keeps_an_already_simple_tree_as_the_same_object():
+    tree = simplify(SHIPPED[CARTPOLE].trees[1])
+    assert simplify(tree) is tree
+
+
+@settings(max_examples=60, deadline=None)
+@given(forest=st.lists(random_trees(CARTPOLE), min_size=1, max_size=6), seed=st.integers(0, 2**16))
+def test_bound_policy_reads_f_and_c_ordered_obs_the_same(forest, seed):
+    rng = np.random.default_rng(seed)
+    table = compile_trees(forest)
+    rows = rng.integers(len(forest), size=int(rng.integers(1, 40)))
+    rows = rows[np.argsort(-table.depths[rows], kind="stable")]  # as the rollouts order them
+    obs = (rng.normal(size=(len(rows), 4)) * 1.5).astype(np.float32)
+    policy = table.bind(rows, 4)
+    expected = table.act(rows, np.ascontiguousarray(obs))
+    for _ in range(2):  # the F-ordered path reuses its buffers
+        assert np.array_equal(policy(np.asfortranarray(obs)), expected)
+        assert np.array_equal(policy(np.ascontiguousarray(obs)), expected)
