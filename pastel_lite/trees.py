@@ -292,12 +292,12 @@ class TreeTable:
             start, feature_at, edge, steps = by_column
             flat = obs.T.ravel().astype(float)  # float32 -> float64 is exact, so are the comparisons
             np.add(root2, flat.take(start) <= root_threshold, out=edge)  # 2 node + goes_left
-            for rows_k, node2, at, value, threshold, goes_left, edge_k in steps:
-                np.take(child2, edge_k, out=node2, mode="clip")
-                np.take(feature_at, node2, out=at, mode="clip")
+            for rows_k, node2, at, value, threshold, goes_left, edge_k in steps:  # methods: no np.take wrapper
+                child2.take(edge_k, out=node2, mode="clip")
+                feature_at.take(node2, out=at, mode="clip")
                 np.add(at, rows_k, out=at)
-                np.take(flat, at, out=value, mode="clip")
-                np.take(threshold2, node2, out=threshold, mode="clip")
+                flat.take(at, out=value, mode="clip")
+                threshold2.take(node2, out=threshold, mode="clip")
                 np.less_equal(value, threshold, out=goes_left)
                 np.add(node2, goes_left, out=edge_k)
             return action2.take(edge)
