@@ -11,6 +11,8 @@ CartPole speed (see docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step
 whatever the batch, so the loop adds as little as it can per step: the tree policy is bound to
 the env slots once (`TreeTable.bind`), lengths are written only on steps where some row ended,
 and vector envs are pooled instead of created for every batch and compaction.
+`rollout_trees_watched` also reports each episode as it ends and stops the episodes its watch
+names (the adaptive evaluator's speculative next round); the other rows are unaffected.
 """
 
 from __future__ import annotations
