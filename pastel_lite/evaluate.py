@@ -48,7 +48,8 @@ class AdaptiveConfig:
     """Episodes in the first round (`None`: `batch`); later rounds play `batch`. 16 from 8: a good
     CartPole tree needs 24 episodes, and every round costs a sequential rollout of up to 500
     steps (~27 ms however few rows), so 16 + 8 takes 2 rounds instead of 3 for 0.7% more steps
-    (docs/DECISIONS.md, "Adaptive evaluation")."""
+    (docs/DECISIONS.md, "Adaptive evaluation"). The speculative `Evaluator` plays both of those
+    rounds in one rollout."""
 
     def __post_init__(self) -> None:
         if not 3 <= self.n_min <= self.rho:
