@@ -230,10 +230,15 @@ def from_sklearn(clf: Any) -> Tree:
     if classes.dtype.kind not in "iuf" or not np.all(classes == np.round(classes)) or classes.min() < 0:
         raise ValueError(f"class labels must be non-negative integer actions, got {classes.tolist()}")
 
+    # Each `tree_` attribute access builds a new array: read every node array once.
+    left, right = t.children_left.tolist(), t.children_right.tolist()
+    feature, threshold = t.feature.tolist(), t.threshold.tolist()
+    action = [int(c) for c in classes[np.argmax(t.value[:, 0, :], axis=1)]]
+
     def build(i: int) -> Tree:
-        if t.children_left[i] == t.children_right[i]:  # sklearn marks leaves with -1 for both
-            return Leaf(int(classes[np.argmax(t.value[i][0])]))
-        return Split(int(t.feature[i]), float(t.threshold[i]), build(t.children_left[i]), build(t.children_right[i]))
+        if left[i] == right[i]:  # sklearn marks leaves with -1 for both
+            return Leaf(action[i])
+        return Split(feature[i], threshold[i], build(left[i]), build(right[i]))
 
     return build(0)
 

@@ -23,7 +23,7 @@ from pastel_lite.envs import env_info
 from pastel_lite.oracles import Oracle, get_oracle
 from pastel_lite.rollout import rollout_rows, rollout_trees
 from pastel_lite.tree_formats import from_sklearn
-from pastel_lite.trees import Leaf, Split, Tree, TreeTable, compile_trees
+from pastel_lite.trees import Tree, TreeTable, compile_trees
 
 _SEED_BOUND = 2**31 - 1
 STATES_PER_ITERATION = 1000
@@ -102,26 +102,7 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     state.seed(random_state)  # the state `np.random.RandomState(random_state)` starts in
     with sklearn.config_context(skip_parameter_validation=True):
         clf = DecisionTreeClassifier(max_depth=int(max_depth), random_state=state)
-        return _from_fitted(clf.fit(X, dataset.actions, sample_weight=weights, check_input=False))
-
-
-def _from_fitted(clf: DecisionTreeClassifier) -> Tree:
-    """`from_sklearn(clf)`, reading each of sklearn's node arrays once (each `tree_` attribute
-    access builds a new array, and `from_sklearn` reads several per node: ~5x slower)."""
-    classes = np.asarray(clf.classes_)
-    t = clf.tree_
-    if t.n_outputs != 1 or classes.dtype.kind not in "iu" or classes.min() < 0:
-        return from_sklearn(clf)  # its checks and messages
-    left, right = t.children_left.tolist(), t.children_right.tolist()
-    feature, threshold = t.feature.tolist(), t.threshold.tolist()
-    action = classes[np.argmax(t.value[:, 0, :], axis=1)].tolist()  # argmax per node, as `from_sklearn`
-
-    def build(i: int) -> Tree:
-        if left[i] == right[i]:  # sklearn marks leaves with -1 for both
-            return Leaf(action[i])
-        return Split(feature[i], threshold[i], build(left[i]), build(right[i]))
-
-    return build(0)
+        return from_sklearn(clf.fit(X, dataset.actions, sample_weight=weights, check_input=False))
 
 
 _RANDOM = threading.local()
