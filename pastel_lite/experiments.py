@@ -30,7 +30,7 @@ from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EvolveConfig, generation, init_populations
 from pastel_lite.pastel import PastelConfig, run_pastel
 from pastel_lite.report import (  # noqa: F401  (re-exported: notebooks and tests use ex.markdown_tables etc.)
-    PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_report)
+    ABLATIONS, PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_report)
 from pastel_lite.trees import Tree, from_json, to_json
 from pastel_lite.users import SimulatedUser, noise_beta
 
@@ -41,13 +41,18 @@ SCORE_SEED = 1_000_000
 REFERENCE_SEED = 2_000_000
 """Base episode seed and stream seed of the reference EAs."""
 
+_PAPER_ELICITATION = {"selection": "cosine", "recommendation": "vote"}
 METHODS: dict[str, dict] = {
     "PASTEL": {}, "PASTEL-DTEA": {"use_ea": False}, "PASTEL-ITER": {"iterative": False},
     "PASTEL-PFF": {"pareto": False}, "PASTEL-CSS": {"selection": "random"},
-    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False}, "RDPS": {}, "VIPER": {},
+    "PASTEL-EQ7": _PAPER_ELICITATION,
+    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION}, "RDPS": {}, "VIPER": {},
 }
-"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9). PASTEL-EQ8 is the
-paper's own estimates (one unconstrained Eq. 8 step per answer), which our default replaces."""
+"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9). Two rows undo our
+defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
+particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
+own estimates (one unconstrained Eq. 8 step per answer)."""
+
 REGIMES: dict[str, tuple[str, float]] = {"beta10": ("beta", 10.0), "eps0.05": ("eps", 0.05),
                                           "eps0.25": ("eps", 0.25)}
 """User noise: a fixed beta, or the beta at which Π0's best beats its worst w.p. 1 - eps."""
@@ -312,7 +317,7 @@ COLUMNS = ["env", "method", "regime", "theta_index", "seed", "theta", "beta", "s
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
     """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
     main = ("PASTEL", "RDPS", "VIPER")
-    ablations = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ8")
+    ablations = ABLATIONS
     wanted: dict[str, list[tuple[str, str]]] = {
         "table2": [(m, "beta10") for m in main] + [(m, r) for r in ("eps0.05", "eps0.25") for m in main],
         "table3": [(m, "beta10") for m in ablations],

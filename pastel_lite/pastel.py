@@ -23,6 +23,8 @@ from pastel_lite.estimates import ANSWERS, fit_estimates, init_estimates, recomm
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
 from pastel_lite.pareto import pareto_front
+from pastel_lite.posterior import Particles, draw_particles, log_likelihood, normalise, recommend_expected
+from pastel_lite.posterior import select_pair_information
 from pastel_lite.trees import Tree
 
 if TYPE_CHECKING:
@@ -31,7 +33,7 @@ if TYPE_CHECKING:
 PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
 
-_ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE = range(5)  # purposes of the random streams
+_ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE, _PARTICLES = range(6)  # purposes of the random streams
 
 
 class User(Protocol):
@@ -67,8 +69,18 @@ class PastelConfig:
     """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
     pareto: bool = True
     """False is PASTEL-PFF: no Pareto filtering; pairs and the vote range over all candidates."""
-    selection: str = "cosine"
-    """"cosine" picks the pair by Eq. 7; "random" (PASTEL-CSS) picks a fresh pair uniformly."""
+    selection: str = "information"
+    """How the next pair is chosen from the front. "information": the pair whose answer is most
+    informative about theta under the particle posterior (`posterior.select_pair_information`);
+    "cosine": the paper's Eq. 7 on the estimates; "random" (PASTEL-CSS): a fresh pair uniformly.
+    Default "information": see docs/DECISIONS.md "Asking and recommending with a posterior"."""
+    recommendation: str = "expected"
+    """How the tree to recommend is chosen from the front. "expected": the highest posterior mean
+    of the normalised utility (`posterior.expected_scores`); "vote": the paper's vote, the tree most
+    estimates rank first."""
+    particles: int = 32768
+    """Particles of the posterior that "information" and "expected" use (unused otherwise). 4,096
+    were too coarse on PotholeWorld's 40 answers (0.984 vs 0.996, 35 theta, seed 0)."""
     estimator: str = "anchored"
     """How an answer changes the estimates. "sgd" is the paper's Eq. 8, one gradient step per
     answer; "anchored" refits every estimate on all answers so far, with a Gaussian prior of
@@ -83,8 +95,14 @@ class PastelConfig:
     paper's unconstrained estimates."""
 
     def __post_init__(self) -> None:
-        if self.selection not in ("cosine", "random"):
-            raise ValueError(f'selection must be "cosine" or "random", got {self.selection!r}')
+        if self.selection not in ("information", "cosine", "random"):
+            raise ValueError(f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
+                             f'got {self.selection!r}')
+        if self.recommendation not in ("expected", "vote"):
+            raise ValueError(f'recommendation must be "expected" or "vote" (the paper\'s), '
+                             f'got {self.recommendation!r}')
+        if self.particles < 1:
+            raise ValueError(f"particles must be at least 1, got {self.particles}")
         if self.estimator not in ("anchored", "sgd"):
             raise ValueError(f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), '
                              f'got {self.estimator!r}')
@@ -96,11 +114,16 @@ class PastelConfig:
         if not (self.alpha > 0 and self.eta > 0):
             raise ValueError(f"alpha and eta must be > 0, got alpha={self.alpha}, eta={self.eta}")
 
+    @property
+    def uses_posterior(self) -> bool:
+        """Whether pair choice or recommendation needs the particle posterior."""
+        return self.selection == "information" or self.recommendation == "expected"
+
     @classmethod
     def quick(cls) -> "PastelConfig":
-        """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes)."""
+        """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes and particles)."""
         return cls(evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
-                   adaptive=AdaptiveConfig(n_min=4, rho=8))
+                   adaptive=AdaptiveConfig(n_min=4, rho=8), particles=4096)
 
     def queries(self, env_id: str) -> int:
         """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
@@ -150,6 +173,10 @@ class PastelState:
     evaluator: Evaluator = field(repr=False)
     dataset: object = field(repr=False)
     """The oracle data (`viper.Dataset`) the EA's subtree operators fit to."""
+    particles: Particles | None = field(default=None, repr=False)
+    """The prior draws of the particle posterior (None when the config does not use it)."""
+    log_weights: np.ndarray | None = field(default=None, repr=False)
+    """(P,) log-likelihood of every answer so far under each particle (None without particles)."""
 
     def __repr__(self) -> str:
         return (f"PastelState({self.env_id!r}, t={self.t}/{self.config.queries(self.env_id)}, "
@@ -181,6 +208,14 @@ def initial_estimates(config: PastelConfig, d: int, seed: int) -> np.ndarray:
     """Return the run's (N, d) estimates before any answer (also the anchored estimator's anchors)."""
     estimates = init_estimates(config.n_estimates, d, _stream(seed, _ESTIMATES))
     return np.abs(estimates) if config.nonnegative else estimates
+
+
+def weights(state: PastelState) -> np.ndarray:
+    """Return the (P,) posterior weights of `state.particles` given every answer so far."""
+    if state.log_weights is None:
+        raise ValueError("this run keeps no particle posterior: its config uses neither "
+                         'selection="information" nor recommendation="expected"')
+    return normalise(state.log_weights)
 
 
 def _updated_estimates(state: "PastelState", a: int, b: int, o: float) -> np.ndarray:
@@ -237,8 +272,11 @@ def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
     F = evaluator.features(candidates)
     estimates = initial_estimates(config, F.shape[1], seed)
     populations = init_populations(estimates, candidates, F, config.evolve.population) if config.use_ea else []
+    particles = (draw_particles(config.particles, F.shape[1], _stream(seed, _PARTICLES))
+                 if config.uses_posterior else None)
     state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
-                        tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset)
+                        tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset,
+                        particles, None if particles is None else np.zeros(len(particles)))
     if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
         populations, best = _evolve(state, estimates, _stream(seed, _ITER_PASS))
         candidates, F, _ = _with_trees(state, best)
@@ -251,14 +289,17 @@ def propose(state: PastelState) -> tuple[int, int]:
     """Return the candidate indices `(a, b)` of the next query.
 
     The pool is the Pareto front (all candidates if `pareto=False`, or if the front is a single
-    tree). `selection="cosine"` minimises Eq. 7, preferring pairs not asked yet;
-    `"random"` draws a fresh pair uniformly (any pair once all were asked).
+    tree). `selection="information"` maximises the answer's information about theta and
+    `"cosine"` minimises Eq. 7, both preferring pairs not asked yet; `"random"` draws a fresh
+    pair uniformly (any pair once all were asked).
     """
     m = len(state.candidates)
     pool = state.front if state.config.pareto and len(state.front) >= 2 else np.arange(m)
     local = {int(c): j for j, c in enumerate(pool)}
     asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
-    if state.config.selection == "cosine":
+    if state.config.selection == "information":
+        i, k = select_pair_information(state.particles, weights(state), state.F[pool], asked)
+    elif state.config.selection == "cosine":
         i, k = select_pair(state.estimates, state.F[pool], state.config.eta, asked)
     else:
         pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
@@ -281,7 +322,8 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     """Return the state after answer `o` on candidates `pair = (a, b)`: update, then evolve.
 
     All N estimates learn from the answer (`config.estimator`: the Eq. 8 step, or a refit on
-    every answer so far); with `use_ea` and `iterative`, the N EAs then run
+    every answer so far), and so does the particle posterior if the run keeps one; with `use_ea`
+    and `iterative`, the N EAs then run
     `config.evolve.generations` generations on the updated estimates and each EA's best tree
     joins the candidates if it is new.
     """
@@ -292,7 +334,10 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
         raise ValueError(f"pair must hold two different candidate indices in 0..{m - 1}, got {pair}")
     start = time.perf_counter()
     estimates = _updated_estimates(state, a, b, o)
-    state = dataclasses.replace(state, estimates=estimates, t=state.t + 1,
+    log_weights = state.log_weights
+    if state.particles is not None:
+        log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
+    state = dataclasses.replace(state, estimates=estimates, t=state.t + 1, log_weights=log_weights,
                                 asked=state.asked | {frozenset((a, b))})
     added = 0
     if state.config.use_ea and state.config.iterative:
@@ -307,14 +352,19 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
 
 
 def recommend_tree(state: PastelState) -> tuple[int, Tree]:
-    """Return `(index, tree)`: the front tree most estimates rank first (ties: the run's vote stream).
+    """Return `(index, tree)`: the front tree of highest expected score, or most votes.
 
-    The vote is over the Pareto front (all candidates if `pareto=False`): a dominated tree is
-    worse under every non-negative preference, but an estimate with a negative weight can rank
-    it first. On PotholeWorld this raised the mean score from 0.90 to 0.94 (7 thetas x 2 seeds).
+    `recommendation="expected"`: the highest posterior mean of the normalised utility among the
+    front. `"vote"`: the tree most estimates rank first (ties: the run's vote stream). Both run over
+    the Pareto front (all candidates if `pareto=False`): a dominated tree is worse under every
+    non-negative preference, but an estimate with a negative weight can rank it first; on
+    PotholeWorld this raised the vote's mean score from 0.90 to 0.94 (7 thetas x 2 seeds).
     """
     pool = state.front if state.config.pareto else np.arange(len(state.candidates))
-    index = int(pool[recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))])
+    if state.config.recommendation == "expected":
+        index = int(pool[recommend_expected(state.particles, weights(state), state.F[pool])])
+    else:
+        index = int(pool[recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))])
     return index, state.candidates[index]
 
 

@@ -28,6 +28,9 @@ PAPER = {
 }
 """The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 08)."""
 
+ABLATIONS = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ7", "PASTEL-EQ8")
+"""The rows of Table 3, in order (their flags: `experiments.METHODS`)."""
+
 REGIME_LABELS = {"beta10": "β = 10 (paper: \"easy\")", "eps0.05": "ε = 0.05", "eps0.25": "ε = 0.25 (paper: \"medium\")"}
 """Regime name (`experiments.REGIMES`, same keys and order) -> its row label in Table 2."""
 
@@ -85,7 +88,7 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
         t2.append("")
     t3 = ["# Table 3: ablations, mean normalised score ± s.e. (β = 10)", "",
           "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |", "|---|" + "---|---|" * len(envs)]
-    for method in ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ8"):
+    for method in ABLATIONS:
         if not any((e, method, "beta10") in stats for e in envs):
             continue
         t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "

@@ -214,7 +214,7 @@ class LabelingSession:
         self._next_pair()
 
     def recommendation(self) -> Tree:
-        """The tree the estimates vote for now."""
+        """The tree PASTEL recommends now (`pastel.recommend_tree`)."""
         return recommend_tree(self.state)[1]
 
     def export(self) -> tuple[Path, Path]:

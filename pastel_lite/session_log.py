@@ -143,7 +143,7 @@ def read_log(path: str | os.PathLike) -> tuple[dict, list[dict], str]:
 
 
 ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
-    "PastelConfig": {"estimator": "sgd", "prior_scale": 3.0, "nonnegative": False},
+    "PastelConfig": {"estimator": "sgd", "prior_scale": 3.0, "nonnegative": False, "recommendation": "vote"},
     "AdaptiveConfig": {"first": None},
 }
 """Config fields added after logs of schema version 1 were first written, with the value that

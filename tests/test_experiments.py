@@ -51,9 +51,9 @@ def test_jobs_cover_the_papers_grid():
     t2 = ex.jobs_for("table2", [POTHOLE, CARTPOLE], config)
     assert {(j.env_id, j.regime) for j in t2} == {(POTHOLE, "beta10"), (POTHOLE, "eps0.05"),
                                                   (POTHOLE, "eps0.25"), (CARTPOLE, "beta10")}
-    assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 6 * 35 * 3
+    assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 7 * 35 * 3
     everything = ex.jobs_for("all", [POTHOLE], config)
-    assert len(everything) == len({j.key for j in everything}) == (8 + 3 * 2) * 105
+    assert len(everything) == len({j.key for j in everything}) == (9 + 3 * 2) * 105
     with pytest.raises(ValueError, match="unknown command 'table9'"):
         ex.jobs_for("table9", [POTHOLE], config)
 
@@ -70,7 +70,7 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     assert ex.main(argv) == 0
     rows = ex.read_rows(tmp_path / "res" / "runs.csv")
     assert sorted(r["method"] for r in rows) == sorted(["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS",
-                                                        "PASTEL-EQ8"])
+                                                        "PASTEL-EQ7", "PASTEL-EQ8"])
     for r in rows:
         assert 0 <= float(r["score"]) <= 1 and int(r["clipped"]) == (not 0 <= float(r["raw_score"]) <= 1)
         assert len(json.loads(r["curve"])) == int(r["queries"]) == 40 and json.loads(r["tree"])
@@ -85,7 +85,7 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
                       float(chosen["score"]))
     assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
     ex.main(argv)  # everything is cached: no new rows
-    assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 6
+    assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 7
 
 
 def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0) -> dict:

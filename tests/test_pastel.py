@@ -1,4 +1,5 @@
-"""The PASTEL loop: determinism, purity of propose/recommend, Eq. 8 in the loop, the four ablation flags."""
+"""The PASTEL loop: determinism, purity of propose/recommend, the estimators and the particle posterior
+in the loop, pair choice and recommendation by each rule, the four ablation flags."""
 
 import dataclasses
 
@@ -6,12 +7,14 @@ import numpy as np
 import pytest
 
 from pastel_lite.envs import POTHOLE
-from pastel_lite.estimates import fit_estimates, select_pair, update
+from pastel_lite.estimates import fit_estimates, recommend, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.evolve import EvolveConfig
 from pastel_lite.oracles import get_oracle
 from pastel_lite.pareto import pareto_front
-from pastel_lite.pastel import PastelConfig, check_answer, init_state, propose, recommend_tree, run_pastel, step
+from pastel_lite.pastel import PastelConfig, _stream, _VOTE, check_answer, init_state, propose, recommend_tree
+from pastel_lite.pastel import run_pastel, step, weights
+from pastel_lite.posterior import posterior_weights, recommend_expected, select_pair_information
 from pastel_lite.population import Population, random_tree
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
@@ -19,7 +22,7 @@ from pastel_lite.viper import Dataset
 
 THETA = np.array([0.5, 0.25, 0.25, 0.0])
 CONFIG = PastelConfig(n_estimates=4, n_queries=6, evolve=EvolveConfig(population=6, elitism=2, generations=1),
-                      adaptive=AdaptiveConfig(n_min=4, rho=8))
+                      adaptive=AdaptiveConfig(n_min=4, rho=8), particles=2048)
 
 
 @pytest.fixture(scope="module")
@@ -112,18 +115,58 @@ def test_propose_and_recommend_do_not_consume_randomness(pop):
 
 
 def test_pairs_come_from_the_front_by_eq7(pop):
-    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    state = init_state(POTHOLE, dataclasses.replace(CONFIG, selection="cosine"), seed=0, population=pop)
     a, b = propose(state)
     front = list(state.front)
     i, k = select_pair(state.estimates, state.F[front], CONFIG.eta)
     assert (a, b) == (front[i], front[k])
 
 
-def test_use_ea_false_never_adds_a_tree(pop):
-    result = run_pastel(POTHOLE, user(), dataclasses.replace(CONFIG, use_ea=False), seed=0, population=pop)
+def test_pairs_come_from_the_front_by_information_under_the_posterior(pop):
+    state = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop).state  # 6 answers in
+    front = list(state.front)
+    asked = [tuple(front.index(c) for c in pair) for pair in state.asked if pair <= set(front)]
+    i, k = select_pair_information(state.particles, weights(state), state.F[front], asked)
+    assert propose(state) == (front[i], front[k])
+
+
+def test_the_posterior_has_learnt_from_every_answer(pop):
+    state = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop).state
+    pairs = np.array([r.pair for r in state.history])
+    diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
+    expected = posterior_weights(state.particles, diffs, [r.answer for r in state.history])
+    assert np.allclose(weights(state), expected)
+    assert not np.allclose(weights(state), 1 / CONFIG.particles)
+
+
+def test_recommendation_by_expected_score_or_by_vote(pop):
+    state = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop).state
+    front = state.front
+    index, tree = recommend_tree(state)
+    assert index == front[recommend_expected(state.particles, weights(state), state.F[front])]
+    assert tree == state.candidates[index] and state.history[-1].recommendation == index
+    voted = dataclasses.replace(state, config=dataclasses.replace(CONFIG, recommendation="vote"))
+    vote = recommend(state.estimates, state.F[front], _stream(state.seed, _VOTE, state.t))
+    assert recommend_tree(voted)[0] == front[vote]
+
+
+def test_a_run_without_posterior_keeps_no_particles(pop):
+    config = dataclasses.replace(CONFIG, selection="cosine", recommendation="vote")
+    state = run_pastel(POTHOLE, user(), config, seed=0, population=pop).state
+    assert state.particles is None and state.log_weights is None
+    with pytest.raises(ValueError, match="keeps no particle posterior"):
+        weights(state)
+
+
+@pytest.mark.parametrize("selection", ["information", "cosine"])
+def test_use_ea_false_never_adds_a_tree(pop, selection):
+    config = dataclasses.replace(CONFIG, selection=selection)
+    result = run_pastel(POTHOLE, user(), dataclasses.replace(config, use_ea=False), seed=0, population=pop)
     assert result.state.candidates == tuple(pop.trees) and result.state.populations == ()
     assert all(r.new_trees == 0 for r in result.history)
-    with_ea = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop)
+    # the flag has something to stop: on this tiny Π0 the EAs beat it under Eq. 7's answers
+    # (information's pairs lead the estimates to leaves, which Π0 already holds)
+    with_ea = run_pastel(POTHOLE, user(), dataclasses.replace(CONFIG, selection="cosine"), seed=0, population=pop)
     assert len(with_ea.state.candidates) > len(pop.trees)
 
 
@@ -140,7 +183,10 @@ def test_iterative_false_evolves_once_before_the_first_query(pop):
 def test_pareto_false_selects_among_all_candidates(pop):
     state = init_state(POTHOLE, dataclasses.replace(CONFIG, pareto=False), seed=0, population=pop)
     assert len(state.front) < len(state.candidates)  # the flag has something to change
-    assert propose(state) == select_pair(state.estimates, state.F, CONFIG.eta)
+    i, k = select_pair_information(state.particles, weights(state), state.F)
+    assert propose(state) == (i, k)
+    cosine = dataclasses.replace(state, config=dataclasses.replace(CONFIG, pareto=False, selection="cosine"))
+    assert propose(cosine) == select_pair(state.estimates, state.F, CONFIG.eta)
 
 
 def test_random_selection_draws_fresh_front_pairs(pop):
@@ -173,6 +219,10 @@ def test_bad_pairs_and_configs_are_refused(pop):
         step(state, (1, 1), 1)
     with pytest.raises(ValueError, match="two different candidate indices"):
         step(state, (0, len(state.candidates)), 1)
-    with pytest.raises(ValueError, match='selection must be "cosine" or "random"'):
+    with pytest.raises(ValueError, match='selection must be "information", "cosine"'):
         PastelConfig(selection="greedy")
+    with pytest.raises(ValueError, match='recommendation must be "expected" or "vote"'):
+        PastelConfig(recommendation="best")
+    with pytest.raises(ValueError, match="particles must be at least 1"):
+        PastelConfig(particles=0)
     assert PastelConfig().queries(POTHOLE) == 40 and PastelConfig().queries("CartPole-v1") == 20

@@ -1,0 +1,155 @@
+"""A particle approximation of the Bradley–Terry posterior over the user's preference.
+
+The ensemble of `estimates.py` steers the EAs; this module decides which pair to ask and which tree
+to recommend. Each particle is a preference `theta = scale * direction`: the direction is uniform
+on the simplex (true preferences are non-negative, and only their direction ranks trees), the
+scale is log-uniform (it is the user's consistency: `beta * |theta|_1` of `users.SimulatedUser`,
+unknown to the learner). An answer `o` on a pair with feature difference `f_a - f_b` multiplies
+each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
+
+- `select_pair_information` asks the pair whose answer tells most about `theta`: the mutual
+  information between the answer and the particle (BALD, Houlsby et al. 2011).
+- `expected_scores` is each tree's posterior mean of its normalised utility among the candidates,
+  `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
+  candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pastel_lite.users import as_finite, sigmoid
+
+_CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
+
+
+@dataclass(frozen=True, eq=False)
+class Particles:
+    """Prior draws `thetas[p] = scales[p] * directions[p]`: (P, d) directions, (P,) scales."""
+
+    directions: np.ndarray
+    scales: np.ndarray
+    thetas: np.ndarray = field(init=False, repr=False)
+    """The (P, d) particles themselves."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "thetas", self.directions * self.scales[:, None])
+
+    def __len__(self) -> int:
+        return len(self.scales)
+
+    def __repr__(self) -> str:
+        return f"Particles({len(self)} x {self.directions.shape[1]})"
+
+
+def draw_particles(n: int, d: int, rng: np.random.Generator, scales: tuple[float, float] = (1.0, 100.0)
+                   ) -> Particles:
+    """Return `n` prior particles in `d` dimensions: directions Dirichlet(1), scales log-uniform on `scales`.
+
+    With features in [0, 1], scale 1 is a user who barely prefers the better of two trees, scale
+    100 one who never errs; a `SimulatedUser` with `beta = 10` and `sum(theta) = 1` has scale 10.
+    """
+    if n < 1 or d < 1:
+        raise ValueError(f"need n >= 1 particles and d >= 1 features, got n={n}, d={d}")
+    lo, hi = (float(s) for s in scales)
+    if not 0 < lo <= hi:
+        raise ValueError(f"scales must be (low, high) with 0 < low <= high, got {scales}")
+    directions = rng.dirichlet(np.ones(d), size=n)
+    return Particles(directions, np.exp(rng.uniform(np.log(lo), np.log(hi), size=n)))
+
+
+def log_likelihood(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -> np.ndarray:
+    """Return the (P,) log-likelihood of the answers `answers` (T,) on pairs with `diffs` (T, d)."""
+    D = as_finite(diffs, "diffs", "(T, d)", ndim=2)
+    O = as_finite(answers, "answers", "(T,)", ndim=1)
+    if D.shape != (len(O), particles.directions.shape[1]):
+        raise ValueError(f"need diffs of shape (T, {particles.directions.shape[1]}) and T answers, "
+                         f"got diffs {D.shape} and {len(O)} answers")
+    z = particles.thetas @ D.T  # (P, T); log-likelihood of o is o z - log(1 + e^z)
+    return np.sum(O * z - np.logaddexp(0.0, z), axis=1)
+
+
+def normalise(log_weights: ArrayLike) -> np.ndarray:
+    """Return weights proportional to `exp(log_weights)` that sum to 1."""
+    log_w = np.asarray(log_weights, dtype=float)
+    w = np.exp(log_w - log_w.max())
+    return w / w.sum()
+
+
+def posterior_weights(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -> np.ndarray:
+    """Return the (P,) normalised posterior weights after the answers `answers` (T,) on `diffs` (T, d)."""
+    return normalise(log_likelihood(particles, diffs, answers))
+
+
+def _top(particles: Particles, weights: np.ndarray, top: int) -> tuple[np.ndarray, np.ndarray]:
+    """The `top` heaviest particles (P', d) and their renormalised weights (P',)."""
+    keep = np.argsort(-weights, kind="stable")[:top]
+    return particles.thetas[keep], weights[keep] / weights[keep].sum()
+
+
+def _entropy(p: np.ndarray) -> np.ndarray:
+    q = np.clip(p, 1e-12, 1.0 - 1e-12)
+    return -(q * np.log(q) + (1.0 - q) * np.log1p(-q))
+
+
+def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = 512) -> np.ndarray:
+    """Return the (P_pairs,) mutual information (nats) between the answer on each `diffs` row and theta.
+
+    `H(E[p]) - E[H(p)]` with `p = sigmoid(theta @ diff)`, over the `top` heaviest particles
+    (renormalised; before any answer, the first `top` draws). Memory is bounded by scoring ~4e6
+    pair x particle entries at a time.
+    """
+    D = as_finite(diffs, "diffs", "(pairs, d)", ndim=2)
+    thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
+    out = np.empty(len(D))
+    step = max(1, _CHUNK // len(w))
+    for lo in range(0, len(D), step):
+        p = sigmoid(D[lo : lo + step] @ thetas.T)  # (chunk, P')
+        out[lo : lo + step] = _entropy(p @ w) - _entropy(p) @ w
+    return out
+
+
+def select_pair_information(particles: Particles, weights: ArrayLike, F: ArrayLike,
+                            asked: Iterable[tuple[int, int]] = (), top: int = 512) -> tuple[int, int]:
+    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer is most informative.
+
+    Pairs in `asked` (unordered) come only after every fresh pair, and pairs of identical rows
+    last; ties go to the lexicographically smallest pair (as `estimates.select_pair`).
+    """
+    F = as_finite(F, "F", "(m, d)", ndim=2)
+    if F.shape[0] < 2:
+        raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
+    m = F.shape[0]
+    pairs = np.stack(np.triu_indices(m, k=1), axis=1)
+    info = answer_information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
+    keys = [min(int(a), int(b)) * m + max(int(a), int(b)) for a, b in asked]
+    tier = np.isin(pairs[:, 0] * m + pairs[:, 1], keys).astype(int)  # 0 fresh, 1 asked before
+    tier[np.all(F[pairs[:, 0]] == F[pairs[:, 1]], axis=1)] = 2  # identical rows: no information
+    best = np.where(tier == tier.min(), -info, np.inf)
+    i, k = pairs[int(np.argmin(best))]
+    return int(i), int(k)
+
+
+def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = 4096) -> np.ndarray:
+    """Return the (m,) posterior mean of each row's normalised utility among the rows of `F` (m, d).
+
+    Per particle (the `top` heaviest) the utilities `F @ theta` are rescaled to [0, 1] between the
+    worst and the best row (0 for every row when all are equal).
+    """
+    F = as_finite(F, "F", "(m, d)", ndim=2)
+    if F.shape[0] == 0:
+        raise ValueError("F must have at least one row, got shape (0, d)")
+    thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
+    V = F @ thetas.T  # (m, P')
+    lo, span = V.min(axis=0), V.max(axis=0) - V.min(axis=0)
+    U = np.divide(V - lo, span, out=np.zeros_like(V), where=span > 0)
+    return U @ w
+
+
+def recommend_expected(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = 4096) -> int:
+    """Return the row of `F` (m, d) with the highest `expected_scores` (ties: the first)."""
+    return int(np.argmax(expected_scores(particles, weights, F, top)))

@@ -1,0 +1,128 @@
+"""The particle posterior: prior draws, Bradley–Terry weights, answer information, expected scores."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pastel_lite.posterior import (
+    Particles, answer_information, draw_particles, expected_scores, log_likelihood, normalise,
+    posterior_weights, recommend_expected, select_pair_information,
+)
+from pastel_lite.users import SimulatedUser
+
+
+def particles(n=2000, d=4, seed=0):
+    return draw_particles(n, d, np.random.default_rng(seed))
+
+
+def test_draws_are_simplex_directions_with_log_uniform_scales_and_seeded():
+    p = particles(5000)
+    assert p.directions.shape == (5000, 4) and (p.directions >= 0).all()
+    assert np.allclose(p.directions.sum(axis=1), 1.0)
+    assert p.scales.min() >= 1.0 and p.scales.max() <= 100.0
+    # log-uniform: about half the scales below the geometric middle, 10
+    assert abs(np.mean(p.scales < 10.0) - 0.5) < 0.03
+    assert np.array_equal(p.thetas, p.directions * p.scales[:, None])
+    assert np.array_equal(particles(50).thetas, particles(50).thetas)
+    assert not np.array_equal(particles(50).thetas, particles(50, seed=1).thetas)
+
+
+def test_weights_are_the_normalised_bradley_terry_likelihood():
+    p = particles(300)
+    rng = np.random.default_rng(1)
+    diffs, answers = rng.uniform(-1, 1, size=(5, 4)), np.array([1.0, 0.0, 0.5, 1.0, 0.0])
+    w = posterior_weights(p, diffs, answers)
+    prob = 1 / (1 + np.exp(-(p.thetas @ diffs.T)))  # (P, T)
+    brute = np.prod(prob ** answers * (1 - prob) ** (1 - answers), axis=1)
+    assert np.allclose(w, brute / brute.sum()) and np.isclose(w.sum(), 1.0)
+    assert np.allclose(posterior_weights(p, np.zeros((0, 4)), []), 1 / 300)  # no answer: the prior
+    assert np.allclose(normalise(log_likelihood(p, diffs, answers)), w)
+
+
+def test_weights_concentrate_on_the_users_direction():
+    p = particles(20000)
+    theta = np.array([0.25, 0.25, 0.5, 0.0])
+    user = SimulatedUser(theta, 10.0, np.random.default_rng(3))
+    F = np.random.default_rng(4).uniform(size=(60, 4))
+    pairs = np.random.default_rng(5).integers(60, size=(80, 2))
+    answers = [user.answer(F[a], F[b]) for a, b in pairs]
+    w = posterior_weights(p, F[pairs[:, 0]] - F[pairs[:, 1]], answers)
+    mean = w @ p.directions
+    assert mean @ theta / np.linalg.norm(mean) / np.linalg.norm(theta) > 0.95
+    prior_mean = p.directions.mean(axis=0)
+    assert prior_mean @ theta / np.linalg.norm(prior_mean) / np.linalg.norm(theta) < 0.85
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_answer_information_matches_its_definition(seed):
+    rng = np.random.default_rng(seed)
+    p = Particles(rng.dirichlet(np.ones(3), size=40), rng.uniform(1, 30, size=40))
+    w = rng.dirichlet(np.ones(40))
+    diffs = rng.uniform(-1, 1, size=(7, 3))
+    info = answer_information(p, w, diffs, top=40)
+
+    def H(q):
+        return -(q * np.log(q) + (1 - q) * np.log(1 - q))
+
+    for row, value in zip(diffs, info):
+        q = 1 / (1 + np.exp(-(p.thetas @ row)))
+        q = np.clip(q, 1e-12, 1 - 1e-12)
+        assert np.isclose(value, H(w @ q) - w @ H(q), atol=1e-9)
+    assert (info >= -1e-12).all()
+    assert np.allclose(answer_information(p, w, np.zeros((2, 3)), top=40), 0.0)  # a tie tells nothing
+
+
+def test_answer_information_uses_the_heaviest_particles():
+    p = particles(100)
+    w = np.zeros(100)
+    w[[3, 7]] = 0.5
+    diffs = np.random.default_rng(0).uniform(-1, 1, size=(4, 4))
+    two = Particles(p.directions[[3, 7]], p.scales[[3, 7]])
+    assert np.allclose(answer_information(p, w, diffs, top=2), answer_information(two, [0.5, 0.5], diffs, top=2))
+
+
+def test_select_pair_takes_the_most_informative_fresh_pair():
+    p = particles(500)
+    w = np.full(500, 1 / 500)
+    F = np.random.default_rng(2).uniform(size=(6, 4))
+    pairs = np.stack(np.triu_indices(6, k=1), axis=1)
+    info = answer_information(p, w, F[pairs[:, 0]] - F[pairs[:, 1]])
+    best = tuple(pairs[np.argmax(info)])
+    assert select_pair_information(p, w, F) == best
+    second = tuple(pairs[np.argsort(-info)[1]])
+    assert select_pair_information(p, w, F, asked=[best[::-1]]) == second  # asked pairs go last
+    everything = [tuple(x) for x in pairs]
+    assert select_pair_information(p, w, F, asked=everything) == best  # all asked: best again
+    same = np.vstack([F[:2], F[:1]])  # rows 0 and 2 identical: that pair never comes first
+    assert select_pair_information(p, w, same, asked=[(0, 1), (1, 2)]) in {(0, 1), (1, 2)}
+
+
+def test_expected_scores_are_normalised_utilities_under_the_posterior():
+    p = particles(300)
+    F = np.random.default_rng(6).uniform(size=(9, 4))
+    point = np.zeros(300)
+    point[11] = 1.0
+    v = F @ p.thetas[11]
+    assert np.allclose(expected_scores(p, point, F), (v - v.min()) / (v.max() - v.min()))
+    assert recommend_expected(p, point, F) == int(np.argmax(v))
+    scores = expected_scores(p, np.full(300, 1 / 300), F, top=300)
+    assert (scores >= 0).all() and (scores <= 1).all()
+    dominated = np.vstack([F, F[0] - 0.1])  # worse in every feature than row 0
+    assert recommend_expected(p, np.full(300, 1 / 300), dominated) != len(F)
+    assert np.allclose(expected_scores(p, point, np.ones((3, 4))), 0.0)  # all equal: no NaN
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda p: posterior_weights(p, np.zeros((2, 3)), [1, 0]), r"diffs of shape \(T, 4\)"),
+    (lambda p: posterior_weights(p, np.zeros((2, 4)), [1]), "2 answers|1 answers"),
+    (lambda p: posterior_weights(p, np.full((1, 4), np.nan), [1]), "diffs must be finite"),
+    (lambda p: select_pair_information(p, np.ones(len(p)) / len(p), np.zeros((1, 4))), "m >= 2 rows"),
+    (lambda p: expected_scores(p, np.ones(len(p)) / len(p), np.zeros((0, 4))), "at least one row"),
+    (lambda p: draw_particles(0, 4, np.random.default_rng(0)), "n >= 1 particles"),
+    (lambda p: draw_particles(5, 4, np.random.default_rng(0), scales=(3.0, 1.0)), "0 < low <= high"),
+])
+def test_bad_input_is_explained(call, match):
+    with pytest.raises(ValueError, match=match):
+        call(particles(10))
