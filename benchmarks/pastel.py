@@ -1,6 +1,10 @@
 """Benchmark: seconds per PASTEL run (default config, fresh caches), where the time goes, and the
 reproduction's wall time. Run: `.venv/bin/python benchmarks/pastel.py [--seeds N]`.
 
+"posterior" is the particle posterior's pair choice and recommendation (`posterior.py`), "EA
+operators" the generations' time outside rollouts, "other" the rest (estimate refits, Pareto fronts,
+bookkeeping).
+
 Targets (2-core machine): CartPole-v1 (T = 20) <= 10 s, PotholeWorld-v0 (T = 40) <= 5 s per run;
 `python -m pastel_lite.experiments all --jobs 2` <= 45 min.
 """
@@ -47,8 +51,9 @@ def timed(function, key):
     return wrapper
 
 
-evaluate.rollout_trees = timed(evaluate.rollout_trees, "rollouts")
-pastel.select_pair = timed(pastel.select_pair, "selection")
+evaluate.rollout_trees_watched = timed(evaluate.rollout_trees_watched, "rollouts")
+pastel.select_pair_information = timed(pastel.select_pair_information, "posterior")
+pastel.recommend_expected = timed(pastel.recommend_expected, "posterior")
 pastel.generation = timed(pastel.generation, "generation")
 
 
@@ -62,9 +67,9 @@ def bench(env_id: str, seeds: int) -> None:
         times.append(result.seconds)
         total = result.seconds
         ea_ops = clock["generation"] - clock["rollouts in generation"]
-        other = total - clock["rollouts"] - clock["selection"] - ea_ops
+        other = total - clock["rollouts"] - clock["posterior"] - ea_ops
         print(f"  seed {seed}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
-              f"selection {clock['selection'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
+              f"posterior {clock['posterior'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
               f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes")
     mean = float(np.mean(times))
     verdict = "meets" if mean <= TARGET[env_id] else "MISSES"
