@@ -16,7 +16,7 @@ import ipywidgets as widgets
 import numpy as np
 from matplotlib.figure import Figure
 
-from pastel_lite.estimates import estimate_spread, mean_estimate
+from pastel_lite.pastel import PastelState, weights
 from pastel_lite.features import FEATURE_NAMES
 from pastel_lite.render import tree_svg
 from pastel_lite.session import LabelingSession
@@ -54,17 +54,29 @@ def _tree_html(tree: Tree, env_id: str, caption: str, max_height: int = 320) -> 
             f'<div style="text-align:center;min-height:60px">{svg}</div>')
 
 
-def estimates_png(estimates: np.ndarray, names: tuple[str, ...]) -> bytes:
-    """PNG bar chart of the estimates (N, d): mean per feature with ± spread, estimates as dots."""
+def weight_shares(thetas: np.ndarray) -> np.ndarray:
+    """Return each row of `thetas` (n, d) divided by its sum of absolute weights (zero rows stay 0)."""
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    total = np.abs(thetas).sum(axis=1, keepdims=True)
+    return np.divide(thetas, total, out=np.zeros_like(thetas), where=total > 0)
+
+
+def estimates_png(estimates: np.ndarray, names: tuple[str, ...], posterior: np.ndarray | None = None) -> bytes:
+    """PNG bar chart of what PASTEL believes: each estimate's share of weight per feature (dots),
+    their mean ± spread (bars) and, if given, the posterior mean `posterior` (d,) (diamonds)."""
+    shares = weight_shares(estimates)
     fig = Figure(figsize=(4.2, 2.6), dpi=100)
     ax = fig.add_subplot()
     x = np.arange(len(names))
-    ax.bar(x, mean_estimate(estimates), yerr=estimate_spread(estimates), color=_BAR, alpha=0.7,
-           capsize=4, label="mean ± spread")
-    ax.plot(np.repeat(x, len(estimates)), estimates.T.ravel(), "k.", ms=3, alpha=0.5, label="estimates")
+    ax.bar(x, shares.mean(axis=0), yerr=shares.std(axis=0), color=_BAR, alpha=0.7, capsize=4,
+           label="estimates: mean ± spread")
+    ax.plot(np.repeat(x, len(shares)), shares.T.ravel(), "k.", ms=3, alpha=0.5, label="estimates")
+    if posterior is not None:
+        ax.plot(x, weight_shares(posterior)[0], "D", color="#c0392b", ms=6, label="posterior (asks, recommends)")
     ax.axhline(0, color="gray", lw=0.8)
     ax.set_xticks(x, [n.replace("_", " ") for n in names], fontsize=8)
-    ax.set_title("what the estimates think you value", fontsize=9)
+    ax.set_ylabel("share of weight", fontsize=8)
+    ax.set_title("what PASTEL thinks you value", fontsize=9)
     ax.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.tight_layout()
     buf = io.BytesIO()
@@ -178,7 +190,7 @@ class ComparisonWidget(widgets.VBox):
             (left, right), (f_left, f_right) = s.pair, s.pair_features
             self.left.value = _tree_html(left, s.env_id, "Left") + feature_table(f_left, self.names, f_right)
             self.right.value = _tree_html(right, s.env_id, "Right") + feature_table(f_right, self.names, f_left)
-        self.plot.value = estimates_png(s.state.estimates, self.names)
+        self.plot.value = estimates_png(s.state.estimates, self.names, _posterior_mean(s.state))
         self.recommended.value = _tree_html(s.recommendation(), s.env_id, "Recommended now")
 
     def _finish(self) -> None:
@@ -187,6 +199,11 @@ class ComparisonWidget(widgets.VBox):
                                f"<code>{html.escape(str(json_path))}</code> and "
                                f"<code>{html.escape(str(py_path))}</code>"
                                + _tree_html(self.session.recommendation(), self.session.env_id, ""))
+
+
+def _posterior_mean(state: PastelState) -> np.ndarray | None:
+    """The posterior mean direction (d,), or None if the run keeps no particle posterior."""
+    return None if state.particles is None else weights(state) @ state.particles.directions
 
 
 def comparison_widget(session: LabelingSession, background: bool = True) -> ComparisonWidget:

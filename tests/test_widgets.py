@@ -14,7 +14,8 @@ import pytest
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.session import LabelingSession
-from pastel_lite.widgets import BUTTONS, ComparisonWidget, comparison_widget, feature_table, fit_svg
+from pastel_lite.widgets import BUTTONS, ComparisonWidget, _posterior_mean, comparison_widget, estimates_png
+from pastel_lite.widgets import feature_table, fit_svg, weight_shares
 
 CONFIG = dataclasses.replace(PastelConfig.quick(), n_queries=3)
 
@@ -26,6 +27,20 @@ def choices(path: Path) -> list[str]:
 @pytest.fixture
 def session(tmp_path: Path) -> LabelingSession:
     return LabelingSession(POTHOLE, tmp_path / "w.jsonl", seed=1, config=CONFIG)
+
+
+def test_the_plot_shows_shares_of_weight_and_the_posterior(session: LabelingSession) -> None:
+    shares = weight_shares(np.array([[1.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [-1.0, 1.0, 0.0, 2.0]]))
+    assert np.allclose(shares, [[0.25, 0.75, 0, 0], [0, 0, 0, 0], [-0.25, 0.25, 0, 0.5]])
+    session.answer("left")
+    mean = _posterior_mean(session.state)
+    assert mean.shape == (4,) and np.isclose(mean.sum(), 1.0) and (mean >= 0).all()
+    without = estimates_png(session.state.estimates, ("a", "b", "c", "d"))
+    with_posterior = estimates_png(session.state.estimates, ("a", "b", "c", "d"), mean)
+    assert without[:8] == with_posterior[:8] == b"\x89PNG\r\n\x1a\n" and without != with_posterior
+    paper = dataclasses.replace(CONFIG, selection="cosine", recommendation="vote")
+    assert _posterior_mean(LabelingSession(POTHOLE, session.log_path.with_name("p.jsonl"), seed=1,
+                                           config=paper).state) is None
 
 
 def test_layout_shows_the_pair_progress_and_buttons(session: LabelingSession) -> None:
