@@ -170,6 +170,16 @@ def select_pair(
     if F.ndim != 2 or F.shape[0] < 2:
         raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
     pairs, scores = pair_scores(estimates, F, eta)
+    return lowest_fresh_pair(pairs, scores, F, asked)
+
+
+def lowest_fresh_pair(pairs: np.ndarray, scores: np.ndarray, F: np.ndarray,
+                      asked: Iterable[tuple[int, int]] = ()) -> tuple[int, int]:
+    """Return the pair `(i, k)` of `pairs` (P, 2) with the lowest `scores` (P,) among the best tier.
+
+    Tiers: pairs not in `asked` (unordered), then asked ones, then pairs of identical rows of `F`
+    (no information). Ties go to the first pair.
+    """
     m = F.shape[0]
     tier = np.zeros(len(pairs), dtype=int)  # 0 fresh, 1 asked before, 2 identical rows
     asked_keys = []

@@ -22,6 +22,7 @@ from typing import Iterable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pastel_lite.estimates import lowest_fresh_pair
 from pastel_lite.users import as_finite, sigmoid
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
@@ -123,15 +124,9 @@ def select_pair_information(particles: Particles, weights: ArrayLike, F: ArrayLi
     F = as_finite(F, "F", "(m, d)", ndim=2)
     if F.shape[0] < 2:
         raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
-    m = F.shape[0]
-    pairs = np.stack(np.triu_indices(m, k=1), axis=1)
+    pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
     info = answer_information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
-    keys = [min(int(a), int(b)) * m + max(int(a), int(b)) for a, b in asked]
-    tier = np.isin(pairs[:, 0] * m + pairs[:, 1], keys).astype(int)  # 0 fresh, 1 asked before
-    tier[np.all(F[pairs[:, 0]] == F[pairs[:, 1]], axis=1)] = 2  # identical rows: no information
-    best = np.where(tier == tier.min(), -info, np.inf)
-    i, k = pairs[int(np.argmin(best))]
-    return int(i), int(k)
+    return lowest_fresh_pair(pairs, -info, F, asked)
 
 
 def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = 4096) -> np.ndarray:
