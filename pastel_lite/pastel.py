@@ -48,11 +48,8 @@ class User(Protocol):
 class PastelConfig:
     """Hyperparameters of a PASTEL run; ablations are `dataclasses.replace(config, flag=...)`."""
 
-    n_estimates: int = 16
-    """N, preference estimates in the ensemble (one EA each). 16, not SPEC's 8: with the particle
-    posterior, 8 more EAs add better candidates (CartPole, 35 theta: best front tree 0.986 -> 0.991,
-    score 0.974 -> 0.979 over seeds 0-2; PotholeWorld level) for ~1 s more per run
-    (docs/DECISIONS.md, "Asking and recommending with a posterior"). `quick()` keeps 8."""
+    n_estimates: int = 8
+    """N, preference estimates in the ensemble (one EA each)."""
     n_queries: int | None = None
     """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
     alpha: float = 1.0
@@ -62,7 +59,7 @@ class PastelConfig:
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
     evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
     """EA settings; `evolve.generations` is the generations run after each query: 1, because the
-    populations persist across queries (40 / 20 generations per run) and one generation for 8
+    populations persist across queries (40 / 20 generations per run) and one generation for all 8
     EAs already costs ~0.1 s (PotholeWorld) / ~0.5 s (CartPole) of the speed targets."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
@@ -125,7 +122,7 @@ class PastelConfig:
     @classmethod
     def quick(cls) -> "PastelConfig":
         """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes and particles)."""
-        return cls(n_estimates=8, evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
+        return cls(evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
                    adaptive=AdaptiveConfig(n_min=4, rho=8), particles=4096)
 
     def queries(self, env_id: str) -> int:
