@@ -59,8 +59,8 @@ class PastelConfig:
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
     evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
     """EA settings; `evolve.generations` is the generations run after each query: 1, because the
-    populations persist across queries (40 / 20 generations per run) and one generation for all 8
-    EAs already costs ~0.1 s (PotholeWorld) / ~0.5 s (CartPole) of the speed targets."""
+    populations persist across queries (40 / 20 generations per run); five per query made a
+    CartPole run take ~25 s (docs/DECISIONS.md, "The PASTEL loop")."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
     use_ea: bool = True
@@ -68,7 +68,7 @@ class PastelConfig:
     iterative: bool = True
     """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
     pareto: bool = True
-    """False is PASTEL-PFF: no Pareto filtering; pairs and the vote range over all candidates."""
+    """False is PASTEL-PFF: no Pareto filtering; pairs and the recommendation range over all candidates."""
     selection: str = "information"
     """How the next pair is chosen from the front. "information": the pair whose answer is most
     informative about theta under the particle posterior (`posterior.select_pair_information`);
