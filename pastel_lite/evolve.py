@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from pastel_lite.envs import MAX_DEPTH, env_info
-from pastel_lite.trees import Leaf, Path, Split, Tree, depth, path_conditions, replace_at, simplify
+from pastel_lite.trees import Leaf, Path, Split, Tree, depth, reaches, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
 from pastel_lite.viper import Dataset, fit_tree
 
@@ -34,29 +34,25 @@ def _check_cap(max_depth: int, *trees: Tree) -> None:
             raise ValueError(f"input tree has depth {depth(tree)}, above max_depth={max_depth}")
 
 
-_COLUMNS: "weakref.WeakKeyDictionary[Dataset, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
+_OBS64: "weakref.WeakKeyDictionary[Dataset, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
 
 
-def _columns(dataset: Dataset) -> np.ndarray:
-    """Return `dataset.obs` as float64, one contiguous row per feature (made once per dataset)."""
+def _obs64(dataset: Dataset) -> np.ndarray:
+    """Return `dataset.obs` as float64 in column-major order (made once per dataset), so that each
+    feature column `reaches` tests is contiguous."""
     try:
-        hit = _COLUMNS.get(dataset)
+        hit = _OBS64.get(dataset)
     except TypeError:  # a duck-typed dataset without weak references: no cache
-        return np.ascontiguousarray(np.asarray(dataset.obs, dtype=float).T)
+        return np.asfortranarray(dataset.obs, dtype=float)
     if hit is None or hit[0] is not dataset.obs:
-        hit = (dataset.obs, np.ascontiguousarray(np.asarray(dataset.obs, dtype=float).T))
-        _COLUMNS[dataset] = hit
+        hit = (dataset.obs, np.asfortranarray(dataset.obs, dtype=float))
+        _OBS64[dataset] = hit
     return hit[1]
 
 
 def _reaching(tree: Tree, path: Path, dataset: Dataset) -> np.ndarray:
-    """`reaches(tree, path, dataset.obs)`, on the dataset's cached float64 feature columns."""
-    columns = _columns(dataset)
-    mask = np.ones(columns.shape[1], dtype=bool)
-    for feature, threshold, goes_left in path_conditions(tree, path):
-        below = columns[feature] <= threshold
-        mask &= below if goes_left else ~below
-    return mask
+    """`reaches(tree, path, dataset.obs)`, on the dataset's cached float64 copy."""
+    return reaches(tree, path, _obs64(dataset))
 
 
 @lru_cache(maxsize=1 << 12)
@@ -96,10 +92,8 @@ def crossover(
     The swap points are drawn uniformly among the pairs `(node of a, node of b)` for which both
     children stay within `max_depth` (swapping the roots always qualifies).
     """
+    _check_cap(max_depth, a, b)
     na, nb = _heights(a), _heights(b)
-    for tree, (_, _, height) in ((a, na[0]), (b, nb[0])):  # `_check_cap`, with the heights at hand
-        if max_depth < 1 or height > max_depth:
-            _check_cap(max_depth, tree)
     # level of each node and height of the subtree below it
     level_a, height_a = np.array([(len(p), h) for p, _, h in na], dtype=np.int64).T
     level_b, height_b = np.array([(len(p), h) for p, _, h in nb], dtype=np.int64).T

@@ -317,12 +317,11 @@ COLUMNS = ["env", "method", "regime", "theta_index", "seed", "theta", "beta", "s
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
     """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
     main = ("PASTEL", "RDPS", "VIPER")
-    ablations = ABLATIONS
     wanted: dict[str, list[tuple[str, str]]] = {
         "table2": [(m, "beta10") for m in main] + [(m, r) for r in ("eps0.05", "eps0.25") for m in main],
-        "table3": [(m, "beta10") for m in ablations],
+        "table3": [(m, "beta10") for m in ABLATIONS],
         "figure2": [(m, "beta10") for m in ("PASTEL", "VIPER")],
-        "curves": [(m, "beta10") for m in ablations + main],
+        "curves": [(m, "beta10") for m in ABLATIONS + main],
     }
     if command not in (*wanted, "all"):
         raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all'])}")
