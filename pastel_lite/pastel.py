@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 
 PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
+GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
+"""EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
 
 _ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE, _PARTICLES = range(6)  # purposes of the random streams
 
@@ -57,10 +59,11 @@ class PastelConfig:
     1 is best on CartPole (0.91 vs 0.89 at 0.5, 0.85 at 4), within noise of the best on PotholeWorld."""
     eta: float = 1.0
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
-    evolve: EvolveConfig = field(default_factory=lambda: EvolveConfig(generations=1))
-    """EA settings; `evolve.generations` is the generations run after each query: 1, because the
-    populations persist across queries (40 / 20 generations per run); five per query made a
-    CartPole run take ~25 s (docs/DECISIONS.md, "The PASTEL loop")."""
+    evolve: EvolveConfig | None = None
+    """EA settings; `evolve.generations` is the generations run after each query. None is SPEC §8's
+    EA (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations: 2 on CartPole-v1,
+    1 on PotholeWorld-v0, so a run gets 40 on both (`ea(env_id)`). One on CartPole left its best
+    front tree at 0.984 and its score at 0.974 (docs/DECISIONS.md, "EA generations per query")."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
     use_ea: bool = True
@@ -124,6 +127,11 @@ class PastelConfig:
         """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes and particles)."""
         return cls(evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
                    adaptive=AdaptiveConfig(n_min=4, rho=8), particles=4096)
+
+    def ea(self, env_id: str) -> EvolveConfig:
+        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
+        env_info(env_id)
+        return self.evolve or EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
 
     def queries(self, env_id: str) -> int:
         """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
@@ -233,10 +241,9 @@ def _updated_estimates(state: "PastelState", a: int, b: int, o: float) -> np.nda
 
 def _evolve(state: PastelState, thetas: np.ndarray, rng: np.random.Generator
             ) -> tuple[list[EAPopulation], list[Tree]]:
-    populations, best = list(state.populations), []
-    for _ in range(state.config.evolve.generations):
-        populations, best = generation(thetas, populations, state.evaluator, state.dataset, rng,
-                                       state.config.evolve)
+    populations, best, ea = list(state.populations), [], state.config.ea(state.env_id)
+    for _ in range(ea.generations):
+        populations, best = generation(thetas, populations, state.evaluator, state.dataset, rng, ea)
     return populations, best
 
 
@@ -271,7 +278,7 @@ def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
         raise ValueError(f"the initial population needs at least 2 distinct trees, got {len(candidates)}")
     F = evaluator.features(candidates)
     estimates = initial_estimates(config, F.shape[1], seed)
-    populations = init_populations(estimates, candidates, F, config.evolve.population) if config.use_ea else []
+    populations = init_populations(estimates, candidates, F, config.ea(env_id).population) if config.use_ea else []
     particles = (draw_particles(config.particles, F.shape[1], _stream(seed, _PARTICLES))
                  if config.uses_posterior else None)
     state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
@@ -324,7 +331,7 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     All N estimates learn from the answer (`config.estimator`: the Eq. 8 step, or a refit on
     every answer so far), and so does the particle posterior if the run keeps one; with `use_ea`
     and `iterative`, the N EAs then run
-    `config.evolve.generations` generations on the updated estimates and each EA's best tree
+    `config.ea(env_id).generations` generations on the updated estimates and each EA's best tree
     joins the candidates if it is new.
     """
     o = check_answer(o)

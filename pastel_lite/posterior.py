@@ -26,6 +26,10 @@ from pastel_lite.estimates import lowest_fresh_pair
 from pastel_lite.users import as_finite, sigmoid
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
+TOP = 512
+"""Heaviest particles that pair choice and recommendation average over. Recommending over the top
+4,096 instead scored lower in every paired comparison (docs/DECISIONS.md, "Asking and recommending
+with a posterior"); the information over all 32,768 made a CartPole run ~4x slower."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +101,7 @@ def _entropy(p: np.ndarray) -> np.ndarray:
     return -(q * np.log(q) + (1.0 - q) * np.log1p(-q))
 
 
-def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = 512) -> np.ndarray:
+def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = TOP) -> np.ndarray:
     """Return the (P_pairs,) mutual information (nats) between the answer on each `diffs` row and theta.
 
     `H(E[p]) - E[H(p)]` with `p = sigmoid(theta @ diff)`, over the `top` heaviest particles
@@ -115,7 +119,7 @@ def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLik
 
 
 def select_pair_information(particles: Particles, weights: ArrayLike, F: ArrayLike,
-                            asked: Iterable[tuple[int, int]] = (), top: int = 512) -> tuple[int, int]:
+                            asked: Iterable[tuple[int, int]] = (), top: int = TOP) -> tuple[int, int]:
     """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer is most informative.
 
     Pairs in `asked` (unordered) come only after every fresh pair, and pairs of identical rows
@@ -129,7 +133,7 @@ def select_pair_information(particles: Particles, weights: ArrayLike, F: ArrayLi
     return lowest_fresh_pair(pairs, -info, F, asked)
 
 
-def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = 4096) -> np.ndarray:
+def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> np.ndarray:
     """Return the (m,) posterior mean of each row's normalised utility among the rows of `F` (m, d).
 
     Per particle (the `top` heaviest) the utilities `F @ theta` are rescaled to [0, 1] between the
@@ -145,6 +149,6 @@ def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top:
     return U @ w
 
 
-def recommend_expected(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = 4096) -> int:
+def recommend_expected(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> int:
     """Return the row of `F` (m, d) with the highest `expected_scores` (ties: the first)."""
     return int(np.argmax(expected_scores(particles, weights, F, top)))
