@@ -105,8 +105,9 @@ class ExperimentConfig:
         return json.loads(json.dumps(settings))  # tuples -> lists, as they come back from the cache
 
 
-REFERENCE_SEEDS = "pi0+viper+extremes"
-"""What the reference EAs start from (part of the cache key; see `extreme_trees`)."""
+REFERENCE_SEEDS = "pi0+viper+extremes|pi0+viper"
+"""What the reference EAs start from, one EA pair per seeding (part of the cache key; see
+`extreme_trees` and `reference_bounds`)."""
 
 
 def _population_fingerprints() -> dict[str, str]:
@@ -188,22 +189,27 @@ def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
                      known: Sequence[Tree] = ()) -> dict:
     """Return `{"v_min", "v_max", ...}` for `theta` from reference EAs with `theta` and `-theta`.
 
-    Both EAs start from Π0, `known` (e.g. the VIPER trees) and `extreme_trees(env_id)`; the
-    bounds are the max and min of `theta @ f` (fixed scoring evaluation) over those seeds and
-    both EAs' final populations.
+    Two pairs of EAs (for `theta` and `-theta`): one starts from Π0, `known` (e.g. the VIPER
+    trees) and `extreme_trees(env_id)`, the other from Π0 and `known` alone, because the corner
+    trees can hold an EA in place (CartPole theta = (0.25, 0, 0.75, 0): v_max 0.771 with them,
+    0.882 without). The bounds are the max and min of `theta @ f` (fixed scoring evaluation) over
+    the seeds and all four EAs' final populations.
     """
     theta = np.asarray(theta, dtype=float)
-    seeds = list(dict.fromkeys(list(_population(env_id).trees) + list(known) + extreme_trees(env_id)))
+    plain = list(dict.fromkeys(list(_population(env_id).trees) + list(known)))
+    cornered = list(dict.fromkeys(plain + extreme_trees(env_id)))
     evaluator = Evaluator(env_id, seed=REFERENCE_SEED)
-    pool = list(seeds)
-    for sign in (1.0, -1.0):
-        entropy = [REFERENCE_SEED, *np.round(theta * 1e6).astype(int).tolist(), int(sign > 0)]
-        rng = np.random.default_rng(np.random.SeedSequence(entropy))
-        pops = init_populations(sign * theta[None], seeds, evaluator.features(seeds), config.reference.population)
-        for _ in range(config.reference.generations):
-            pops, _best = generation(sign * theta[None], pops, evaluator, _population(env_id).dataset, rng,
-                                     config.reference)
-        pool.extend(pops[0])
+    pool = list(cornered)
+    for seeding, seeds in enumerate((cornered, plain)):
+        for sign in (1.0, -1.0):
+            entropy = [REFERENCE_SEED, *np.round(theta * 1e6).astype(int).tolist(), int(sign > 0)]
+            entropy += [seeding] * seeding  # the first pair's streams are those of a single pair
+            rng = np.random.default_rng(np.random.SeedSequence(entropy))
+            pops = init_populations(sign * theta[None], seeds, evaluator.features(seeds), config.reference.population)
+            for _ in range(config.reference.generations):
+                pops, _best = generation(sign * theta[None], pops, evaluator, _population(env_id).dataset, rng,
+                                         config.reference)
+            pool.extend(pops[0])
     pool = list(dict.fromkeys(pool))
     v = score_features(env_id, pool, config.score_episodes) @ theta
     hi, lo = int(np.argmax(v)), int(np.argmin(v))
@@ -233,7 +239,7 @@ def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: Experim
     """Return `tree`'s score in [0, 1] under `theta` (d,): `(v - v_min) / (v_max - v_min)`, clipped.
 
     Bounds come from the cache in `references` when `theta` is one of `true_preferences()` and the
-    cache matches `config`; otherwise the reference EAs run now (seeded with Π0 only).
+    cache matches `config`; otherwise the reference EAs run now (without the VIPER trees among their seeds).
     """
     config = config or ExperimentConfig()
     theta = np.asarray(theta, dtype=float)

@@ -28,8 +28,8 @@ from pastel_lite.users import as_finite, sigmoid
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512
 """Heaviest particles that pair choice and recommendation average over. Recommending over the top
-4,096 instead scored lower in every paired comparison (docs/DECISIONS.md, "Asking and recommending
-with a posterior"); the information over all 32,768 made a CartPole run ~4x slower."""
+4,096 never scored higher in six paired comparisons (docs/DECISIONS.md, "EA generations per
+query"); the information over all 32,768 made a CartPole run ~4x slower."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -54,6 +54,24 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
     return out
 
 
+def best_known_scores(rows: Sequence[dict]) -> np.ndarray:
+    """Return each row's score with bounds widened to the best and worst utility any row reached.
+
+    Per (env, true preference), `v_max` becomes the larger of the reference EAs' and every chosen
+    tree's utility (`v_min` likewise), so no run scores above 1: the sensitivity of the tables to a
+    reference EA that a run beat.
+    """
+    hi: dict[tuple[str, str], float] = {}
+    lo: dict[tuple[str, str], float] = {}
+    for r in rows:
+        key, u = (r["env"], r["theta_index"]), float(r["utility"])
+        hi[key] = max(hi.get(key, -np.inf), u, float(r["v_max"]))
+        lo[key] = min(lo.get(key, np.inf), u, float(r["v_min"]))
+    keys = [(r["env"], r["theta_index"]) for r in rows]
+    return np.array([(float(r["utility"]) - lo[k]) / (hi[k] - lo[k]) if hi[k] > lo[k] else 1.0
+                     for r, k in zip(rows, keys)])
+
+
 def _cell(stats: dict | None) -> str:
     if stats is None:
         return "–"
@@ -93,6 +111,17 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
             continue
         t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
                                                f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
+    known = summarize([dict(r, score=s) for r, s in zip(rows, best_known_scores(rows))])
+    beaten = {e: len({r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
+              for e in envs}
+    t3 += ["", "## The same runs scored with best-known bounds", "",
+           "v_max (v_min) raised (lowered) to the best (worst) utility any run reached for that true",
+           "preference, so no run is clipped; true preferences whose reference v_max a run beat: "
+           + ", ".join(f"{e} {beaten[e]}" for e in envs) + ".", "",
+           "| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |", "|---|" + "---|" * len(envs)]
+    for method in ("PASTEL", "RDPS", "VIPER") + ABLATIONS[1:]:
+        if any((e, method, "beta10") in known for e in envs):
+            t3.append(f"| {method} | " + " | ".join(_cell(known.get((e, method, "beta10"))) for e in envs) + " |")
     eff = ["# Query efficiency (β = 10): mean score of the current recommendation, and the first query",
            "from which it stays >= 0.95, or >= the score RDPS ends with after all T queries", "",
            "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",

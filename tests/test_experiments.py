@@ -88,13 +88,16 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 7
 
 
-def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0) -> dict:
+def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0,
+         utility: float | None = None, theta_index: int = 0) -> dict:
     return dict(env=POTHOLE, method=method, regime=regime, score=str(score), clipped=str(clipped),
-                curve=json.dumps(curve), cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]))
+                curve=json.dumps(curve), cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]),
+                theta_index=str(theta_index), v_min="0.0", v_max="1.0", utility=str(score if utility is None else utility))
 
 
 def test_report_summarises_rows_into_tables_beside_the_paper():
-    rows = [_row("PASTEL", 0.9, [0.5, 0.9]), _row("PASTEL", 1.0, [0.7, 1.0], clipped=1), _row("RDPS", 0.8, [0.6, 0.8])]
+    rows = [_row("PASTEL", 0.9, [0.5, 0.9]), _row("PASTEL", 1.0, [0.7, 1.0], clipped=1, utility=1.2),
+            _row("RDPS", 0.8, [0.6, 0.8])]
     stats = report.summarize(rows)
     pastel = stats[(POTHOLE, "PASTEL", "beta10")]
     assert pastel["n"] == 2 and pastel["clipped"] == 1 and np.isclose(pastel["mean"], 0.95)
@@ -105,3 +108,12 @@ def test_report_summarises_rows_into_tables_beside_the_paper():
         in tables["table2.md"]
     assert f"| {POTHOLE} | PASTEL | 0.600 | 0.600 | 0.950 | 2 | 2 |" in tables["curves.md"]
     assert list(report.REGIME_LABELS) == list(ex.REGIMES) and ex.markdown_tables is report.markdown_tables
+
+
+def test_best_known_bounds_widen_to_the_best_run_per_true_preference():
+    rows = [_row("PASTEL", 1.0, [1.0], clipped=1, utility=1.2), _row("RDPS", 0.6, [0.6]),
+            _row("PASTEL", 0.5, [0.5], theta_index=1), _row("RDPS", 0.0, [0.0], clipped=1, utility=-0.5, theta_index=1)]
+    assert np.allclose(report.best_known_scores(rows), [1.0, 0.5, 1 / 1.5, 0.0])  # v_max 1.2; v_min -0.5
+    table = report.markdown_tables(rows)["table3.md"]
+    assert f"true preferences whose reference v_max a run beat: {POTHOLE} 1." in table
+    assert "| PASTEL | 0.8333 ± 0.1667 |" in table and "| RDPS | 0.2500 ± 0.2500 |" in table

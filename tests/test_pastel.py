@@ -226,3 +226,28 @@ def test_bad_pairs_and_configs_are_refused(pop):
     with pytest.raises(ValueError, match="particles must be at least 1"):
         PastelConfig(particles=0)
     assert PastelConfig().queries(POTHOLE) == 40 and PastelConfig().queries("CartPole-v1") == 20
+
+
+def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
+    assert PastelConfig().ea("CartPole-v1") == EvolveConfig(generations=2)  # 40 per run at T = 20
+    assert PastelConfig().ea(POTHOLE) == EvolveConfig(generations=1)  # 40 per run at T = 40
+    assert CONFIG.ea("CartPole-v1") is CONFIG.evolve  # an explicit EA is used as given
+    with pytest.raises(ValueError, match="MountainCar-v0"):
+        PastelConfig().ea("MountainCar-v0")
+    import pastel_lite.pastel as pastel
+
+    calls = []
+
+    def counting(*args, **kwargs):
+        calls.append(len(args[0]))
+        return generation(*args, **kwargs)
+
+    generation = pastel.generation
+    monkeypatch.setattr(pastel, "generation", counting)
+    config = PastelConfig(n_estimates=2, n_queries=3, adaptive=AdaptiveConfig(n_min=4, rho=8), particles=256)
+    result = run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)), config, seed=0)
+    assert calls == [2] * 6 and len(result.history) == 3
+    calls.clear()
+    run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)),
+               dataclasses.replace(config, evolve=EvolveConfig(generations=1)), seed=0)
+    assert calls == [2] * 3

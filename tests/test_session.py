@@ -259,3 +259,6 @@ def test_session_log_writes_reads_and_drops_a_cut_off_line(tmp_path: Path) -> No
     assert [p.name for p in tmp_path.iterdir()] == ["log.jsonl"]  # no temp file left behind
     with pytest.raises(ValueError, match="has no field"):
         session_log.config_from_dict(PastelConfig, {**read_header["config"], "bogus": 1})
+    default = json.loads(json.dumps(session_log.new_header(POTHOLE, 4, PastelConfig())))
+    assert default["config"]["evolve"] is None  # the env's default EA, logged as such
+    assert session_log.config_from_dict(PastelConfig, default["config"]) == PastelConfig()
