@@ -192,7 +192,7 @@ def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
     Two pairs of EAs (for `theta` and `-theta`): one starts from Π0, `known` (e.g. the VIPER
     trees) and `extreme_trees(env_id)`, the other from Π0 and `known` alone, because the corner
     trees can hold an EA in place (CartPole theta = (0.25, 0, 0.75, 0): v_max 0.771 with them,
-    0.882 without). The bounds are the max and min of `theta @ f` (fixed scoring evaluation) over
+    0.889 without). The bounds are the max and min of `theta @ f` (fixed scoring evaluation) over
     the seeds and all four EAs' final populations.
     """
     theta = np.asarray(theta, dtype=float)
@@ -239,7 +239,8 @@ def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: Experim
     """Return `tree`'s score in [0, 1] under `theta` (d,): `(v - v_min) / (v_max - v_min)`, clipped.
 
     Bounds come from the cache in `references` when `theta` is one of `true_preferences()` and the
-    cache matches `config`; otherwise the reference EAs run now (without the VIPER trees among their seeds).
+    cache matches `config`; otherwise the reference EAs run now (without the VIPER trees
+    among their seeds).
     """
     config = config or ExperimentConfig()
     theta = np.asarray(theta, dtype=float)

@@ -131,7 +131,7 @@ class PastelConfig:
     def ea(self, env_id: str) -> EvolveConfig:
         """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
         env_info(env_id)
-        return self.evolve or EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
+        return self.evolve if self.evolve is not None else EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
 
     def queries(self, env_id: str) -> int:
         """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
