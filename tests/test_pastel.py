@@ -236,13 +236,12 @@ def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
         PastelConfig().ea("MountainCar-v0")
     import pastel_lite.pastel as pastel
 
-    calls = []
+    calls, generation = [], pastel.generation
 
-    def counting(*args, **kwargs):
+    def counting(*args, **kwargs):  # one call per generation of all N EAs
         calls.append(len(args[0]))
         return generation(*args, **kwargs)
 
-    generation = pastel.generation
     monkeypatch.setattr(pastel, "generation", counting)
     config = PastelConfig(n_estimates=2, n_queries=3, adaptive=AdaptiveConfig(n_min=4, rho=8), particles=256)
     result = run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)), config, seed=0)
