@@ -61,15 +61,14 @@ def best_known_scores(rows: Sequence[dict]) -> np.ndarray:
     tree's utility (`v_min` likewise), so no run scores above 1: the sensitivity of the tables to a
     reference EA that a run beat.
     """
+    keys = [(r["env"], r["theta_index"]) for r in rows]
+    utility = [float(r["utility"]) for r in rows]
     hi: dict[tuple[str, str], float] = {}
     lo: dict[tuple[str, str], float] = {}
-    for r in rows:
-        key, u = (r["env"], r["theta_index"]), float(r["utility"])
+    for r, key, u in zip(rows, keys, utility):
         hi[key] = max(hi.get(key, -np.inf), u, float(r["v_max"]))
         lo[key] = min(lo.get(key, np.inf), u, float(r["v_min"]))
-    keys = [(r["env"], r["theta_index"]) for r in rows]
-    return np.array([(float(r["utility"]) - lo[k]) / (hi[k] - lo[k]) if hi[k] > lo[k] else 1.0
-                     for r, k in zip(rows, keys)])
+    return np.array([(u - lo[k]) / (hi[k] - lo[k]) if hi[k] > lo[k] else 1.0 for k, u in zip(keys, utility)])
 
 
 def _cell(stats: dict | None) -> str:
