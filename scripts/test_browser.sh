@@ -21,7 +21,7 @@ fi
 # Everything the run writes (notebook copy, Jupyter config and settings, browser profile, log)
 # lives in a scratch folder, so the committed notebook never gets outputs saved into it.
 WORK=$(mktemp -d)
-cp notebooks/07_label_trees_yourself.ipynb "$WORK/"
+cp notebooks/09_label_trees_yourself.ipynb "$WORK/"
 mkdir -p "$WORK/config/labconfig"
 echo '{"disabledExtensions": {"@jupyterlab/apputils-extension:announcements": true}}' \
   > "$WORK/config/labconfig/page_config.json"
@@ -43,7 +43,7 @@ cleanup() {
 trap cleanup EXIT
 
 if ! "$PY" scripts/browser_test.py --url "http://127.0.0.1:$PORT" --token "$TOKEN" \
-    --notebook 07_label_trees_yourself.ipynb --log "$PASTEL_SESSION_LOG" \
+    --notebook 09_label_trees_yourself.ipynb --log "$PASTEL_SESSION_LOG" \
     --chromium "$CHROMIUM" --profile "$WORK/profile" --screenshot benchmarks/labeling_screenshot.png; then
   echo "test-browser: FAILED; JupyterLab's log:" >&2
   tail -n 40 "$WORK/lab.log" >&2
