@@ -26,7 +26,7 @@ PAPER = {
     ("table3", CARTPOLE): {"PASTEL": "0.9865 ± 0.0028", "PASTEL-DTEA": "0.8872 ± 0.0204", "PASTEL-ITER": "0.9864 ± 0.0030",
                            "PASTEL-PFF": "0.9642 ± 0.0081", "PASTEL-CSS": "0.9884 ± 0.0027"},
 }
-"""The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 08)."""
+"""The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 11)."""
 
 ABLATIONS = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ7", "PASTEL-EQ8")
 """The rows of Table 3, in order (their flags: `experiments.METHODS`)."""
