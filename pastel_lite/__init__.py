@@ -22,7 +22,7 @@ from pastel_lite.estimates import (
 from pastel_lite.features import FEATURE_NAMES, feature_matrix, tree_features
 from pastel_lite.pareto import dominates, pareto_front
 from pastel_lite.pothole import PotholeWorldEnv, PotholeWorldVectorEnv, value_iteration
-from pastel_lite.render import TreeView, pair_html, print_tree, show_pair, tree_svg
+from pastel_lite.render import TreeView, behaviour_png, pair_html, print_tree, show_pair, tree_svg
 from pastel_lite.rollout import Rollouts, episode_returns, rollout_policy, rollout_trees
 from pastel_lite.tree_formats import (
     from_json,
@@ -82,7 +82,8 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "ACTION_NAMES", "CARTPOLE", "ENV_IDS", "FEATURE_NAMES", "Leaf", "MAX_DEPTH", "OBS_NAMES",
     "POTHOLE", "PotholeWorldEnv", "PotholeWorldVectorEnv", "Rollouts", "SimulatedUser", "Split",
-    "Tree", "TreeTable", "TreeView", "act", "compile_trees", "cosine_to", "depth", "dominates",
+    "Tree", "TreeTable", "TreeView", "act", "behaviour_png", "compile_trees", "cosine_to", "depth",
+    "dominates",
     "env_info", "episode_returns", "estimate_spread", "feature_matrix", "features_used",
     "from_json", "from_sklearn", "init_estimates", "mean_estimate", "n_leaves", "noise_beta",
     "pair_html", "pareto_front", "prefer_probability", "print_tree", "recommend",
