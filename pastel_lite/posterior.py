@@ -12,6 +12,8 @@ each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^
 - `expected_scores` is each tree's posterior mean of its normalised utility among the candidates,
   `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
   candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
+- For the person labelling: `share_quantiles` (the uncertainty of each feature's share of weight)
+  and `recommendation_confidence` (how sure the posterior is that a tree is as good as the best).
 """
 
 from __future__ import annotations
@@ -152,3 +154,60 @@ def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top:
 def recommend_expected(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> int:
     """Return the row of `F` (m, d) with the highest `expected_scores` (ties: the first)."""
     return int(np.argmax(expected_scores(particles, weights, F, top)))
+
+
+def weighted_quantiles(values: ArrayLike, weights: ArrayLike, q: ArrayLike) -> np.ndarray:
+    """Return the (len(q), d) weighted quantiles of each column of `values` (P, d), weights (P,).
+
+    The quantile `q` of a column is its smallest value whose cumulative weight reaches `q` of
+    the total (the inverse of the weighted distribution function, no interpolation).
+
+    >>> weighted_quantiles([[1.0], [2.0], [3.0]], [0.2, 0.3, 0.5], [0.1, 0.5, 0.51])
+    array([[1.],
+           [2.],
+           [3.]])
+    """
+    V = as_finite(values, "values", "(P, d)", ndim=2)
+    w = as_finite(weights, "weights", "(P,)", ndim=1)
+    qs = as_finite(q, "q", "(k,)", ndim=1)
+    if len(w) != len(V) or len(V) == 0:
+        raise ValueError(f"need values (P, d) with P >= 1 and P weights, got values {V.shape} and {len(w)} weights")
+    if (w < 0).any() or w.sum() <= 0:
+        raise ValueError("weights must be non-negative with a positive sum")
+    if ((qs < 0) | (qs > 1)).any():
+        raise ValueError(f"quantile levels q must lie in [0, 1], got {qs.tolist()}")
+    order = np.argsort(V, axis=0, kind="stable")  # (P, d)
+    cum = np.cumsum(w[order], axis=0)  # (P, d)
+    out = np.empty((len(qs), V.shape[1]))
+    for j in range(V.shape[1]):
+        rows = np.searchsorted(cum[:, j], qs * cum[-1, j], side="left")
+        out[:, j] = V[order[np.minimum(rows, len(V) - 1), j], j]
+    return out
+
+
+def share_quantiles(particles: Particles, weights: ArrayLike, q: ArrayLike = (0.1, 0.5, 0.9)) -> np.ndarray:
+    """Return the (len(q), d) posterior quantiles of each feature's share of weight, `theta_j / |theta|_1`.
+
+    Over every particle with its posterior weight; the share of a particle is its direction
+    (scales are positive, directions on the simplex).
+    """
+    return weighted_quantiles(particles.directions, weights, q)
+
+
+def recommendation_confidence(particles: Particles, weights: ArrayLike, F: ArrayLike, index: int,
+                              tol: float = 0.02, top: int = TOP) -> float:
+    """Return the posterior probability that row `index` of `F` (m, d) is within `tol` of the best row.
+
+    Scores are normalised per particle as in `expected_scores` (0 = worst row, 1 = best), over the
+    same `top` heaviest particles; when all rows score alike every row counts as within `tol`.
+    """
+    F = as_finite(F, "F", "(m, d)", ndim=2)
+    if not 0 <= index < len(F):
+        raise ValueError(f"index must be a row of F (0..{len(F) - 1}), got {index}")
+    if not tol >= 0:
+        raise ValueError(f"tol must be a non-negative score difference, got {tol}")
+    thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
+    V = F @ thetas.T  # (m, P')
+    lo, span = V.min(axis=0), V.max(axis=0) - V.min(axis=0)
+    U = np.divide(V - lo, span, out=np.zeros_like(V), where=span > 0)
+    return float(w @ (U[index] >= U.max(axis=0) - tol))

@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from pastel_lite.posterior import (
     Particles, answer_information, draw_particles, expected_scores, log_likelihood, normalise,
-    posterior_weights, recommend_expected, select_pair_information,
+    posterior_weights, recommend_expected, recommendation_confidence, select_pair_information,
+    share_quantiles, weighted_quantiles,
 )
 from pastel_lite.users import SimulatedUser
 
@@ -126,3 +127,99 @@ def test_expected_scores_are_normalised_utilities_under_the_posterior():
 def test_bad_input_is_explained(call, match):
     with pytest.raises(ValueError, match=match):
         call(particles(10))
+
+
+def brute_quantile(column, w, q):
+    """The smallest value whose total weight of values <= it reaches q of the total: a double loop."""
+    for v in sorted(column):
+        if sum(wi for x, wi in zip(column, w) if x <= v) >= q * sum(w) - 1e-12:
+            return v
+    raise AssertionError("unreachable: the largest value has all the weight")
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 10_000))
+def test_weighted_quantiles_match_a_brute_force_inverse_cdf(n, seed):
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, 6, size=(n, 3)).astype(float)  # ties on purpose
+    w = rng.exponential(size=n) * (rng.uniform(size=n) < 0.8)
+    w[0] += 0.1  # a positive total
+    q = np.array([0.0, 0.1, 0.37, 0.5, 0.9, 1.0])
+    got = weighted_quantiles(values, w, q)
+    brute = [[brute_quantile(values[:, j], w, level) for j in range(3)] for level in q]
+    assert np.array_equal(got, brute)
+
+
+def test_weighted_quantiles_with_equal_weights_are_numpys_inverted_cdf():
+    values = np.random.default_rng(0).normal(size=(101, 2))
+    q = [0.1, 0.5, 0.9]
+    assert np.array_equal(weighted_quantiles(values, np.ones(101), q),
+                          np.quantile(values, q, axis=0, method="inverted_cdf"))
+
+
+def test_weighted_quantiles_reject_bad_input():
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        weighted_quantiles([[1.0]], [1.0], [1.5])
+    with pytest.raises(ValueError, match="non-negative"):
+        weighted_quantiles([[1.0], [2.0]], [1.0, -1.0], [0.5])
+    with pytest.raises(ValueError, match="P weights"):
+        weighted_quantiles([[1.0], [2.0]], [1.0], [0.5])
+
+
+def test_share_quantiles_band_the_posterior_around_the_users_direction():
+    p = particles(20000)
+    theta = np.array([0.6, 0.1, 0.2, 0.1])
+    user = SimulatedUser(theta, 10.0, np.random.default_rng(3))
+    F = np.random.default_rng(4).uniform(size=(60, 4))
+    pairs = np.random.default_rng(5).integers(60, size=(80, 2))
+    w = posterior_weights(p, F[pairs[:, 0]] - F[pairs[:, 1]], [user.answer(F[a], F[b]) for a, b in pairs])
+    prior = share_quantiles(p, np.ones(len(p)) / len(p))
+    band = share_quantiles(p, w)
+    assert band.shape == (3, 4) and (np.diff(band, axis=0) >= 0).all()
+    assert (band[2] - band[0] < prior[2] - prior[0]).all()  # answers narrow every band
+    assert band[0, 0] <= 0.6 <= band[2, 0] and np.argmax(band[1]) == 0
+    assert np.array_equal(band, weighted_quantiles(p.directions, w, (0.1, 0.5, 0.9)))
+
+
+def brute_confidence(p, w, F, index, tol, top):
+    """Sum the weights of the top particles under which `index` scores within tol of the best: a loop."""
+    keep = np.argsort(-w, kind="stable")[:top]
+    total = sure = 0.0
+    for j in keep:
+        v = F @ p.thetas[j]
+        u = (v - v.min()) / (v.max() - v.min()) if v.max() > v.min() else np.zeros_like(v)
+        total += w[j]
+        sure += w[j] * (u[index] >= u.max() - tol)
+    return sure / total
+
+
+@pytest.mark.parametrize("tol", [0.0, 0.02, 0.3])
+def test_recommendation_confidence_matches_a_loop_over_particles(tol):
+    p = particles(3000)
+    rng = np.random.default_rng(7)
+    F = rng.uniform(size=(12, 4))
+    w = posterior_weights(p, rng.uniform(-1, 1, size=(6, 4)), [1.0, 0.0, 1.0, 0.5, 1.0, 1.0])
+    for index in (0, 5, int(recommend_expected(p, w, F))):
+        for top in (512, 3000):
+            got = recommendation_confidence(p, w, F, index, tol, top)
+            assert np.isclose(got, brute_confidence(p, w, F, index, tol, top))
+    assert np.isclose(recommendation_confidence(p, w, F[:1], 0), 1.0)  # a single tree is the best
+    assert np.isclose(recommendation_confidence(p, w, np.ones((3, 4)), 2), 1.0)  # all alike
+
+
+def test_recommendation_confidence_grows_with_answers_and_rejects_bad_input():
+    p = particles(20000)
+    theta = np.array([0.25, 0.25, 0.5, 0.0])
+    user = SimulatedUser(theta, 10.0, np.random.default_rng(3))
+    F = np.random.default_rng(4).uniform(size=(30, 4))
+    best = int(np.argmax(F @ theta))
+    pairs = np.random.default_rng(5).integers(30, size=(400, 2))
+    answers = [user.answer(F[a], F[b]) for a, b in pairs]
+    diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
+    before = recommendation_confidence(p, np.ones(len(p)) / len(p), F, best)
+    after = recommendation_confidence(p, posterior_weights(p, diffs, answers), F, best)
+    assert before < 0.25 and after > 0.6  # the runner-up scores 0.841 to the best's 0.852
+    with pytest.raises(ValueError, match="index must be a row of F"):
+        recommendation_confidence(p, np.ones(len(p)), F, 30)
+    with pytest.raises(ValueError, match="tol must be"):
+        recommendation_confidence(p, np.ones(len(p)), F, 0, tol=-0.1)
