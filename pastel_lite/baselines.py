@@ -1,4 +1,4 @@
-"""The paper's two baselines (SPEC §9): RDPS, a randomized dueling champion, and VIPER by return.
+"""The paper's baselines (docs/DESIGN.md, "Ablations and baselines"): RDPS, a dueling champion, and VIPER.
 
 RDPS asks the same user as PASTEL but only ever shows trees of the initial population Π0; VIPER
 asks nobody: its answer is the VIPER tree with the best mean return, whatever the user wants.

@@ -195,7 +195,7 @@ def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tre
 
 @dataclass(frozen=True)
 class EvolveConfig:
-    """Hyperparameters of one EA per estimate (SPEC §8 defaults)."""
+    """Hyperparameters of one EA per estimate (defaults: docs/DESIGN.md, "The evolutionary algorithm")."""
 
     population: int = 16
     """K, trees per EA; seeded with the top-K candidates under theta."""

@@ -1,4 +1,4 @@
-"""The paper's experiments (SPEC §10): true preferences, the normalised score, the run grid, the CLI.
+"""The paper's §5 experiments (docs/DESIGN.md, "Experiments and the metric"): preferences, score, runs, CLI.
 
 `python -m pastel_lite.experiments {table2,table3,figure2,curves,all} [--quick] [--jobs N]` runs
 three stages, each cached on disk: the VIPER baseline's tree per (env, seed), the reference
@@ -48,7 +48,7 @@ METHODS: dict[str, dict] = {
     "PASTEL-EQ7": _PAPER_ELICITATION,
     "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION}, "RDPS": {}, "VIPER": {},
 }
-"""Method name -> the `PastelConfig` flags of the PASTEL variants (SPEC §9). Two rows undo our
+"""Method -> its `PastelConfig` flags (docs/DESIGN.md, "Ablations and baselines"). Two rows undo our
 defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
 particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
 own estimates (one unconstrained Eq. 8 step per answer)."""
@@ -81,7 +81,7 @@ class ExperimentConfig:
     score_episodes: int = 100
     """Episodes of the fixed evaluation every chosen tree is scored with."""
     viper: dict = field(default_factory=lambda: dict(iterations=10, episodes=10))
-    """Arguments of the VIPER baseline (SPEC §8 defaults)."""
+    """VIPER baseline arguments (docs/DESIGN.md, "Trees: the initial population, oracles and VIPER")."""
     n_thetas: int | None = None
     """Use this many true preferences (evenly spaced through the 35), None for all."""
     seeds: tuple[int, ...] = (0, 1, 2)

@@ -1,4 +1,4 @@
-"""Feature maps `f = m(tree, env)`: four numbers in [0, 1] per tree, larger is better (SPEC §4).
+"""Feature maps `f = m(tree, env)`: four numbers in [0, 1], larger is better (docs/DESIGN.md, "Features").
 
 Return and behaviour features come from one batched rollout with common random numbers, so a
 tree's features are deterministic given `seed` and `n_episodes`.

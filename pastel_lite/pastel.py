@@ -1,4 +1,4 @@
-"""The PASTEL loop (paper Alg. 1, SPEC §9): propose a pair, ask, update the estimates, evolve trees.
+"""The PASTEL loop (paper §4; docs/DESIGN.md, "The method: PASTEL's loop"): propose, ask, update, evolve.
 
 A run is `init_state` then, T times, `propose` -> ask the user -> `step`, then `recommend_tree`.
 Every function is pure given the state: all randomness comes from streams keyed by the run's
@@ -60,7 +60,7 @@ class PastelConfig:
     eta: float = 1.0
     """Step of the hypothetical updates that score a pair in Eq. 7 (0.1-10 tried: no clear effect)."""
     evolve: EvolveConfig | None = None
-    """EA settings; `evolve.generations` is the generations run after each query. None is SPEC §8's
+    """EA settings; `evolve.generations` run after each query. None is docs/DESIGN.md's
     EA (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations: 2 on CartPole-v1,
     1 on PotholeWorld-v0, so a run gets 40 on both (`ea(env_id)`). One on CartPole left its best
     front tree at 0.984 and its score at 0.974 (docs/DECISIONS.md, "EA generations per query")."""

@@ -1,4 +1,4 @@
-"""The report of the experiments (SPEC §10): Markdown tables beside the paper's numbers, Figure 2, learning curves.
+"""The experiments' report (docs/DESIGN.md, "Experiments and the metric"): tables beside the paper's, plots.
 
 Pure functions of the results CSV's rows (`experiments.read_rows`), so the tables can be rebuilt
 from `data/results/runs.csv` without rerunning anything; only `write_report` touches matplotlib.

@@ -105,7 +105,7 @@ class SimulatedUser:
 def noise_beta(theta: ArrayLike, F: ArrayLike, eps: float) -> float:
     """The `beta` at which the best row of `F` (m, d) beats the worst with probability `1 - eps`.
 
-    `beta = ln((1 - eps) / eps) / (v_best - v_worst)` with `v = F @ theta` (SPEC §5);
+    `beta = ln((1 - eps) / eps) / (v_best - v_worst)`, `v = F @ theta` (docs/DESIGN.md, "Simulated users");
     `eps` in (0, 0.5): 0.05 is the paper's "easy" regime, 0.25 "medium".
     """
     theta = as_finite(theta, "theta", "(d,)", ndim=1)

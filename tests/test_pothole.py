@@ -1,4 +1,4 @@
-"""PotholeWorld-v0: env contract, vector env = single env, the layout's properties (SPEC §3)."""
+"""PotholeWorld-v0: env contract, vector env = single env, the layout's properties (docs/DESIGN.md)."""
 
 import importlib
 
