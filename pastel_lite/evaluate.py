@@ -28,7 +28,7 @@ from pastel_lite.trees import Tree
 
 @dataclass(frozen=True)
 class AdaptiveConfig:
-    """The adaptive stopping rule's constants (docs/DESIGN.md, "Adaptive evaluation"; c, batch, first tuned)."""
+    """Adaptive stopping rule constants (docs/DESIGN.md, "Adaptive evaluation"; c, batch, first tuned)."""
 
     c: float = 0.6
     """Width of the UCB bonus `c sqrt(ln n / n)`. Tuned from 1: with c = 1 no tree of the shipped
