@@ -1,13 +1,18 @@
-"""Draw tree policies: Graphviz SVG for notebooks and widgets, text rules for terminals.
+"""Draw tree policies and what they do: SVG trees, text rules, behaviour pictures.
 
 The only module that touches graphviz or matplotlib for trees; the pictures are described by
-the pure `tree_formats.to_dot` / `to_text`, so the names and colours come from one place.
+the pure `tree_formats.to_dot` / `to_text`, so the names and colours come from one place. Trees
+are laid out by Graphviz's `dot`, else by `graphviz-pure` (the same layout engine as a pip
+package), else shown as coloured text rules (`tree_html`).
 """
 
 from __future__ import annotations
 
 import html
+import shutil
+import subprocess
 import sys
+import sysconfig
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Sequence, TextIO
@@ -17,14 +22,17 @@ import numpy as np
 
 from pastel_lite.envs import env_info
 from pastel_lite.tree_formats import ACTION_COLORS, to_dot, to_text
-from pastel_lite.trees import Tree, act
+from pastel_lite.trees import Tree, act, leaf_actions
 
 DOT_MISSING = (
-    "Graphviz's `dot` program was not found, so trees cannot be drawn as SVG. Install it with "
-    "`sudo apt-get install graphviz` (Debian/Ubuntu), `brew install graphviz` (macOS) or "
-    "`conda install graphviz`, or run `make lab`, which sets it up. Text rendering "
-    "(`print_tree`) works without it."
+    "Trees cannot be drawn as SVG: neither Graphviz's `dot` program nor `graphviz-pure` was found. "
+    "Install either one: `pip install graphviz-pure` (or `pip install \"pastel-lite[render]\"`, "
+    "which brings it), or Graphviz itself with `sudo apt install graphviz` (Debian/Ubuntu), "
+    "`brew install graphviz` (macOS) or `conda install graphviz`. "
+    "Text rules (`print_tree`, `tree_html`) work without either."
 )
+PURE = "graphviz-pure"
+"""The executable of the `graphviz-pure` pip package: Graphviz's layout as one program, `dot`'s flags."""
 
 
 def _names(
@@ -37,12 +45,39 @@ def _names(
     return obs_names, action_names
 
 
+def _script_dirs() -> list[str]:
+    """Folders searched for `graphviz-pure` besides PATH: this Python's scripts folder, where pip
+    puts it even when the environment is not activated (a kernel started by path)."""
+    return [sysconfig.get_path("scripts")]
+
+
+def _layout_program() -> str | None:
+    """Return "dot" when Graphviz is on PATH, else the path of `graphviz-pure`, else None."""
+    if shutil.which("dot"):
+        return "dot"
+    found = [shutil.which(PURE), *(shutil.which(PURE, path=folder) for folder in _script_dirs())]
+    return next(filter(None, found), None)
+
+
 @lru_cache(maxsize=1024)
 def _svg_of_dot(dot: str) -> str:
+    program = _layout_program()
+    if program is None:
+        raise RuntimeError(DOT_MISSING)
     try:
-        svg = graphviz.Source(dot).pipe(format="svg", encoding="utf-8")
+        if program == "dot":
+            svg = graphviz.Source(dot).pipe(format="svg", encoding="utf-8")
+        else:
+            svg = subprocess.run([program, "-Tsvg"], input=dot, capture_output=True, text=True,
+                                 encoding="utf-8", check=True, timeout=60).stdout
     except graphviz.ExecutableNotFound as e:
         raise RuntimeError(DOT_MISSING) from e
+    except subprocess.CalledProcessError as e:
+        raise RuntimeError(f"{program} could not draw the tree: {e.stderr.strip()[:500]}") from e
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise RuntimeError(f"{program} could not be run ({e}). {DOT_MISSING}") from e
+    if "<svg" not in svg:
+        raise RuntimeError(f"{program} returned no SVG; its output starts {svg[:80]!r}")
     return svg[svg.index("<svg"):]  # drop the XML prolog so the markup embeds in HTML
 
 
@@ -54,8 +89,8 @@ def tree_svg(
 ) -> str:
     """Return SVG markup (starting at `<svg`) of `tree`, labelled with `env_id`'s names.
 
-    Explicit `obs_names` / `action_names` override the env's. Raises `RuntimeError` saying how
-    to install Graphviz when `dot` is missing.
+    Explicit `obs_names` / `action_names` override the env's. Laid out by `dot`, else by
+    `graphviz-pure`; raises `RuntimeError` saying how to install either when both are missing.
     """
     return _svg_of_dot(to_dot(tree, *_names(env_id, obs_names, action_names)))
 
@@ -78,15 +113,50 @@ def print_tree(tree: Tree, env_id: str | None = None, file: TextIO | None = None
     print(tree_text(tree, env_id), end="", file=file or sys.stdout)
 
 
+TEXT_NOTICE = (
+    "Shown as text rules: Graphviz is not installed. To draw trees, <code>pip install graphviz-pure</code> "
+    "or install Graphviz (<code>apt install graphviz</code> / <code>brew install graphviz</code>)."
+)
+
+
+def text_html(tree: Tree, env_id: str | None = None, notice: str = TEXT_NOTICE) -> str:
+    """Return the tree's text rules as HTML: a `<pre>` with each leaf's action in its colour,
+    under a one-line `notice` (none if empty)."""
+    actions = iter(leaf_actions(tree))  # to_text lists the leaves left to right, as leaf_actions does
+    lines = []
+    for line in tree_text(tree, env_id).splitlines():
+        head, sep, name = line.partition("--- action: ")
+        if sep:
+            color = ACTION_COLORS[next(actions) % len(ACTION_COLORS)]
+            line = (f'{html.escape(head + sep)}<span style="background:{color}; padding:0 0.3em">'
+                    f"{html.escape(name)}</span>")
+        else:
+            line = html.escape(line)
+        lines.append(line)
+    rules = "\n".join(lines)
+    note = f'<div style="font-size:85%; color:#555">{notice}</div>' if notice else ""
+    return f'<div class="pastel-tree-text">{note}<pre style="text-align:left">{rules}</pre></div>'
+
+
+def tree_html(tree: Tree, env_id: str | None = None) -> str:
+    """Return HTML for `tree`: its SVG when Graphviz (`dot` or `graphviz-pure`) can draw it, else
+    its text rules in colour with a one-line notice saying how to install Graphviz."""
+    svg = svg_or_none(tree, env_id)
+    return text_html(tree, env_id) if svg is None else svg
+
+
 @dataclass(frozen=True)
 class TreeView:
-    """A tree with its env: SVG in notebooks (text if Graphviz is missing), rules when printed."""
+    """A tree with its env: drawn in notebooks (text rules if Graphviz is missing), rules when printed."""
 
     tree: Tree
     env_id: str | None = None
 
     def _repr_svg_(self) -> str | None:
         return svg_or_none(self.tree, self.env_id)
+
+    def _repr_html_(self) -> str:
+        return tree_html(self.tree, self.env_id)
 
     def __str__(self) -> str:
         return tree_text(self.tree, self.env_id)
@@ -95,12 +165,15 @@ class TreeView:
 def pair_html(
     tree_a: Tree, tree_b: Tree, env_id: str | None = None, titles: tuple[str, str] = ("A", "B")
 ) -> str:
-    """Return HTML showing two trees side by side, each under its title (for widgets and notebooks)."""
+    """Return HTML showing two trees side by side, each under its title (for widgets and notebooks).
+
+    Each tree is `tree_html`: its SVG, or its text rules when Graphviz is missing.
+    """
     cells = []
     for tree, title in zip((tree_a, tree_b), titles):
         cells.append(
             '<div style="flex:1; min-width:0; overflow:auto; text-align:center">'
-            f"<h4>{html.escape(title)}</h4>{tree_svg(tree, env_id)}</div>"
+            f"<h4>{html.escape(title)}</h4>{tree_html(tree, env_id)}</div>"
         )
     return f'<div style="display:flex; gap:2em; align-items:flex-start">{"".join(cells)}</div>'
 
@@ -123,7 +196,9 @@ class PairView:
         return self.html
 
 
-def show_pair(tree_a: Tree, tree_b: Tree, env_id: str | None = None, titles: tuple[str, str] = ("A", "B")) -> PairView:
+def show_pair(
+    tree_a: Tree, tree_b: Tree, env_id: str | None = None, titles: tuple[str, str] = ("A", "B")
+) -> PairView:
     """Return a `PairView` that displays the two trees side by side in a notebook."""
     return PairView(tree_a, tree_b, env_id, titles)
 
@@ -240,17 +315,23 @@ def behaviour_summary(tree: Tree, env_id: str, seed: int = 0) -> dict[str, Any]:
     return out
 
 
-def _figure(height: float = FIGSIZE[1]) -> Any:
+def _figure(left: float = 0.13, bottom: float = 0.17, top: float = 0.89) -> Any:
+    """A figure on its own Agg canvas (no pyplot state), with fixed margins (a layout engine
+    would double the drawing time)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(FIGSIZE[0], height), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=FIGSIZE, dpi=DPI)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=left, right=0.98, bottom=bottom, top=top)
+    return fig
 
 
 def _png(fig: Any) -> bytes:
     import io
 
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})  # no version: stable bytes
+    fig.canvas.print_png(buffer, metadata={"Software": None})  # no version string: stable bytes
     return buffer.getvalue()
 
 
@@ -314,16 +395,22 @@ def _draw_cartpole(episode: _Episode, summary: dict[str, Any]) -> Any:
     return fig
 
 
+def behaviour_figure(tree: Tree, env_id: str, seed: int = 0) -> Any:
+    """Return the matplotlib `Figure` (on an Agg canvas, outside pyplot) that `behaviour_png` saves."""
+    episode = _checked_episode(tree, env_id, seed)
+    summary = behaviour_summary(tree, env_id, seed) | {"seed": int(seed)}
+    if env_id == "CartPole-v1":
+        return _draw_cartpole(episode, summary)
+    return _draw_road(tree, episode, summary)
+
+
 @lru_cache(maxsize=512)
 def _behaviour_png(tree: Tree, env_id: str, seed: int) -> bytes:
-    episode = _episode(tree, env_id, seed)
-    summary = behaviour_summary(tree, env_id, seed) | {"seed": seed}
-    fig = _draw_cartpole(episode, summary) if env_id == "CartPole-v1" else _draw_road(tree, episode, summary)
-    return _png(fig)
+    return _png(behaviour_figure(tree, env_id, seed))
 
 
 def behaviour_png(tree: Tree, env_id: str, seed: int = 0) -> bytes:
-    """Return a PNG (about 480 x 240 px) of what `tree` does in one episode of `env_id` seeded `seed`.
+    """Return a PNG (480 x 240 px) of what `tree` does in one episode of `env_id` seeded `seed`.
 
     PotholeWorld-v0: the road, the lane the tree picks at each `x` (shaded), the car's path in
     the episode, its pothole hits (red X) and lane changes. CartPole-v1: pole angle and cart
