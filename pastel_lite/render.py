@@ -298,11 +298,23 @@ def _cartpole_end(episode: _Episode) -> str:
     return "pole angle" if abs(theta) > THETA_LIMIT else "cart position" if abs(x) > X_LIMIT else "balanced"
 
 
+def _potholes_met(episode: _Episode) -> set[tuple[int, float, float]]:
+    """The `(lane, start, end)` potholes whose interval a hitting step's segment `[x_t, x_t+1]` met."""
+    from pastel_lite.pothole import POTHOLES
+
+    met = set()
+    for t in np.flatnonzero(episode.hits):
+        lane, x0, x1 = int(episode.actions[t]), episode.obs[t, 0], episode.obs[t + 1, 0]
+        met |= {(lane, start, end) for start, end in POTHOLES[lane] if x0 <= end and x1 >= start}
+    return met
+
+
 def behaviour_summary(tree: Tree, env_id: str, seed: int = 0) -> dict[str, Any]:
     """Return the numbers a behaviour picture states about `tree`'s episode seeded `seed`.
 
     Both envs: `steps` and `return`. PotholeWorld-v0: `hits` (steps that met a pothole, each
-    costing the penalty) and `lane_changes` (steps whose lane differs from the step before).
+    costing the penalty), `potholes` (distinct potholes met) and `lane_changes` (steps whose lane
+    differs from the step before).
     CartPole-v1: `ended`, one of "balanced" (lasted to the time limit), "pole angle", "cart position".
     """
     episode = _checked_episode(tree, env_id, seed)
@@ -311,6 +323,7 @@ def behaviour_summary(tree: Tree, env_id: str, seed: int = 0) -> dict[str, Any]:
         out["ended"] = _cartpole_end(episode)
     else:
         out["hits"] = int(episode.hits.sum())
+        out["potholes"] = len(_potholes_met(episode))
         out["lane_changes"] = int(np.count_nonzero(np.diff(episode.actions)))
     return out
 
@@ -365,9 +378,10 @@ def _draw_road(tree: Tree, episode: _Episode, summary: dict[str, Any]) -> Any:
     ax.set_yticks([0, 1, 2], ["lane 0", "lane 1", "lane 2"], fontsize=FONT)
     ax.tick_params(axis="x", labelsize=FONT)
     ax.set_xlabel("x (road position)", fontsize=FONT)
-    hits, changes = summary["hits"], summary["lane_changes"]
-    ax.set_title(f"{hits} pothole{'s' * (hits != 1)} hit, {changes} lane change{'s' * (changes != 1)}, "
-                 f"return {summary['return']:.1f} (seed {summary['seed']})", fontsize=FONT + 1)
+    hits, holes, changes = summary["hits"], summary["potholes"], summary["lane_changes"]
+    ax.set_title(f"{hits} hit{'s' * (hits != 1)} on {holes} pothole{'s' * (holes != 1)}, "
+                 f"{changes} lane change{'s' * (changes != 1)}, return {summary['return']:.1f} "
+                 f"(seed {summary['seed']})", fontsize=FONT + 1)
     return fig
 
 

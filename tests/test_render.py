@@ -122,18 +122,19 @@ def test_behaviour_png_is_deterministic_and_cached():
 
 
 def _independent_pothole_episode(tree, seed):
-    """Steps, hits and lane changes from the env's spec, in plain Python: moves from
+    """Steps, hits, potholes met and lane changes from the env's spec, in plain Python: moves from
     `default_rng(seed)`, a hit when `[x, x + u]` meets a closed pothole interval of the lane."""
     moves = np.random.default_rng(seed).uniform(pothole.U_LOW, pothole.U_HIGH, pothole.MAX_STEPS)
-    x, steps, hits, lanes = 0.0, 0, 0, []
+    x, steps, hits, met, lanes = 0.0, 0, 0, set(), []
     while x < pothole.LENGTH:
         lane = int(act(tree, np.array([[x]], dtype=np.float32))[0])
         u = moves[steps]
-        hits += any(x <= end and x + u >= start for start, end in pothole.POTHOLES[lane])
+        holes = {(lane, start) for start, end in pothole.POTHOLES[lane] if x <= end and x + u >= start}
+        hits, met = hits + bool(holes), met | holes
         lanes.append(lane)
         x, steps = x + u, steps + 1
     changes = sum(a != b for a, b in zip(lanes, lanes[1:]))
-    return steps, hits, changes
+    return steps, hits, len(met), changes
 
 
 @pytest.mark.parametrize("tree", [Leaf(0), DEEP[POTHOLE], pothole.oracle_tree(),
@@ -145,7 +146,7 @@ def test_pothole_summary_matches_the_evaluator_and_the_spec(tree, seed):
     assert summary["steps"] == rolled.lengths[0, 0]
     assert summary["lane_changes"] == rolled.lane_changes[0, 0]
     assert summary["return"] == pytest.approx(rolled.returns[0, 0])
-    counts = (summary["steps"], summary["hits"], summary["lane_changes"])
+    counts = (summary["steps"], summary["hits"], summary["potholes"], summary["lane_changes"])
     assert counts == _independent_pothole_episode(tree, seed)
 
 
@@ -157,7 +158,9 @@ def test_pothole_picture_marks_each_hit_and_states_the_counts():
     ax = fig.axes[0]
     crosses = [line for line in ax.get_lines() if line.get_marker() == "x"]
     assert len(crosses) == 1 and len(crosses[0].get_xdata()) == summary["hits"]
-    assert ax.get_title().startswith(f"{summary['hits']} potholes hit, 0 lane changes")
+    assert summary["hits"] > summary["potholes"] > 1  # a long pothole is hit on several steps
+    title = f"{summary['hits']} hits on {summary['potholes']} potholes, 0 lane changes"
+    assert ax.get_title().startswith(title)
     assert plt.get_fignums() == []  # no pyplot state
 
 
