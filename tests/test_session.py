@@ -132,7 +132,7 @@ def test_a_cut_off_last_line_is_dropped_with_a_warning(session: LabelingSession)
     session.answer("right")
     with open(session.log_path, "a") as fh:
         fh.write('{"type": "answer", "t": 3, "pa')
-    with pytest.warns(UserWarning, match="dropped a cut-off last line"):
+    with pytest.warns(UserWarning, match="line 4 is cut off.*moved the rest"):
         resumed = LabelingSession.resume(session.log_path)
     assert resumed.dropped == '{"type": "answer", "t": 3, "pa'
     assert_same_session(resumed, session)
@@ -151,7 +151,7 @@ def test_foreign_newer_and_garbage_logs_are_refused(session: LabelingSession, tm
         LabelingSession.resume(newer)
     broken = tmp_path / "broken.jsonl"
     broken.write_text(json.dumps(records[0]) + "\n" + json.dumps({"type": "answer", "t": 1}) + "\n")
-    with pytest.raises(ValueError, match="line 2 is not a complete answer record"):
+    with pytest.raises(ValueError, match="line 2, field 'pair': missing"):
         LabelingSession.resume(broken)
     garbage = tmp_path / "garbage.jsonl"
     garbage.write_text("hello\nworld\n")
