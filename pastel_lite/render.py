@@ -295,7 +295,9 @@ def _cartpole_end(episode: _Episode) -> str:
     if episode.truncated:
         return "balanced"
     x, theta = episode.obs[-1, 0], episode.obs[-1, 2]
-    return "pole angle" if abs(theta) > THETA_LIMIT else "cart position" if abs(x) > X_LIMIT else "balanced"
+    # The env tests its float64 state; the float32 observation may sit a rounding error inside the
+    # limit, so name the variable that went furthest past (or nearest to) its limit.
+    return "pole angle" if abs(theta) / THETA_LIMIT >= abs(x) / X_LIMIT else "cart position"
 
 
 def _potholes_met(episode: _Episode) -> set[tuple[int, float, float]]:
@@ -305,7 +307,9 @@ def _potholes_met(episode: _Episode) -> set[tuple[int, float, float]]:
     met = set()
     for t in np.flatnonzero(episode.hits):
         lane, x0, x1 = int(episode.actions[t]), episode.obs[t, 0], episode.obs[t + 1, 0]
-        met |= {(lane, start, end) for start, end in POTHOLES[lane] if x0 <= end and x1 >= start}
+        slack = 1e-4  # the positions are float32 observations; the env tested its float64 ones
+        met |= {(lane, start, end) for start, end in POTHOLES[lane]
+                if x0 - slack <= end and x1 + slack >= start}
     return met
 
 
@@ -398,6 +402,7 @@ def _draw_cartpole(episode: _Episode, summary: dict[str, Any]) -> Any:
         ax.axhline(-limit, color="#c01818", lw=0.8, ls="--")
         ax.plot(t, values, color="#0072B2", lw=1.2)
         ax.set_ylim(-1.25 * limit, 1.25 * limit)
+        ax.set_yticks([-limit, 0, limit], [f"{-limit:g}", "0", f"{limit:g}"])  # the limits, and few ticks
         ax.set_ylabel(label, fontsize=FONT)
         ax.tick_params(labelsize=FONT)
     axes[1].set_xlim(0, max(len(t) - 1, 1))

@@ -9,12 +9,15 @@ import matplotlib.image
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pastel_lite import pothole, render
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.rollout import rollout_trees
 from pastel_lite.tree_formats import ACTION_COLORS, to_text
 from pastel_lite.trees import Leaf, Split, act, depth
+from tests.strategies import random_trees
 
 
 TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
@@ -171,7 +174,8 @@ def _independent_cartpole_episode(tree, seed):
         obs, _, terminated, truncated, _ = env.step(int(act(tree, obs[None])[0]))
         if terminated or truncated:
             break
-    reason = "balanced" if truncated else "pole angle" if abs(obs[2]) > 0.2095 else "cart position"
+    theta_limit = env.unwrapped.theta_threshold_radians  # gymnasium's own
+    reason = "balanced" if truncated else "pole angle" if abs(obs[2]) > theta_limit else "cart position"
     return step, reason
 
 
@@ -181,6 +185,18 @@ def test_cartpole_summary_matches_the_evaluator_and_gymnasium(tree):
     rolled = rollout_trees([tree], CARTPOLE, 1, seed=2)
     assert summary["steps"] == rolled.lengths[0, 0] == summary["return"]
     assert (summary["steps"], summary["ended"]) == _independent_cartpole_episode(tree, 2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data(), st.sampled_from([POTHOLE, CARTPOLE]), st.integers(0, 10_000))
+def test_summaries_of_random_trees_match_an_independent_rollout(data, env_id, seed):
+    tree = data.draw(random_trees(env_id))
+    summary = render.behaviour_summary(tree, env_id, seed)
+    if env_id == POTHOLE:
+        counts = (summary["steps"], summary["hits"], summary["potholes"], summary["lane_changes"])
+        assert counts == _independent_pothole_episode(tree, seed)
+    else:
+        assert (summary["steps"], summary["ended"]) == _independent_cartpole_episode(tree, seed)
 
 
 def test_cartpole_picture_says_how_long_the_pole_stayed_up():
