@@ -19,6 +19,7 @@ each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Iterable
 
 import numpy as np
@@ -168,6 +169,11 @@ def weighted_quantiles(values: ArrayLike, weights: ArrayLike, q: ArrayLike) -> n
            [3.]])
     """
     V = as_finite(values, "values", "(P, d)", ndim=2)
+    return _sorted_quantiles(V, np.argsort(V, axis=0, kind="stable"), weights, q)
+
+
+def _sorted_quantiles(V: np.ndarray, order: np.ndarray, weights: ArrayLike, q: ArrayLike) -> np.ndarray:
+    """`weighted_quantiles` of `V` (P, d) given `order`, its columns' stable argsort (P, d)."""
     w = as_finite(weights, "weights", "(P,)", ndim=1)
     qs = as_finite(q, "q", "(k,)", ndim=1)
     if len(w) != len(V) or len(V) == 0:
@@ -176,7 +182,6 @@ def weighted_quantiles(values: ArrayLike, weights: ArrayLike, q: ArrayLike) -> n
         raise ValueError("weights must be non-negative with a positive sum")
     if ((qs < 0) | (qs > 1)).any():
         raise ValueError(f"quantile levels q must lie in [0, 1], got {qs.tolist()}")
-    order = np.argsort(V, axis=0, kind="stable")  # (P, d)
     cum = np.cumsum(w[order], axis=0)  # (P, d)
     out = np.empty((len(qs), V.shape[1]))
     for j in range(V.shape[1]):
@@ -185,13 +190,20 @@ def weighted_quantiles(values: ArrayLike, weights: ArrayLike, q: ArrayLike) -> n
     return out
 
 
+@lru_cache(maxsize=8)
+def _direction_order(particles: Particles) -> np.ndarray:
+    """The stable argsort (P, d) of each column of `particles.directions` (fixed for a run's particles)."""
+    return np.argsort(particles.directions, axis=0, kind="stable")
+
+
 def share_quantiles(particles: Particles, weights: ArrayLike, q: ArrayLike = (0.1, 0.5, 0.9)) -> np.ndarray:
     """Return the (len(q), d) posterior quantiles of each feature's share of weight, `theta_j / |theta|_1`.
 
     Over every particle with its posterior weight; the share of a particle is its direction
-    (scales are positive, directions on the simplex).
+    (scales are positive, directions on the simplex). Equals
+    `weighted_quantiles(particles.directions, weights, q)`, with the sort cached per `particles`.
     """
-    return weighted_quantiles(particles.directions, weights, q)
+    return _sorted_quantiles(particles.directions, _direction_order(particles), weights, q)
 
 
 def recommendation_confidence(particles: Particles, weights: ArrayLike, F: ArrayLike, index: int,
