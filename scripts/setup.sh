@@ -27,4 +27,5 @@ else
   echo "       brew install graphviz, or pip install graphviz-pure) and rerun 'make setup'." >&2
   exit 1
 fi
+bash scripts/install_git_filter.sh  # notebooks reach git without outputs
 touch .venv/.installed
