@@ -146,14 +146,28 @@ def pair_scores(estimates: ArrayLike, F: ArrayLike, eta: float) -> tuple[np.ndar
     """
     E = _estimates(estimates)
     F = _features(F, "F", E.shape[1])
-    eta = _positive(eta, "eta")
     pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
+    return pairs, _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
+
+
+def diff_scores(estimates: ArrayLike, F: ArrayLike, pairs: ArrayLike, eta: float) -> np.ndarray:
+    """Return the (P,) Eq. 7 score of the rows `pairs` (P, 2) of `F` (m, d), as `pair_scores` does."""
+    E = _estimates(estimates)
+    F = _features(F, "F", E.shape[1])
+    pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    if len(pairs) and not (0 <= pairs.min() and pairs.max() < len(F)):
+        raise ValueError(f"pairs must hold row indices of F in 0..{len(F) - 1}, got {pairs.min()}..{pairs.max()}")
+    return _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
+
+
+def _chunked_cosines(E: np.ndarray, F: np.ndarray, pairs: np.ndarray, eta: float) -> np.ndarray:
+    """`_pair_cosines` of the `pairs` of rows of `F`, ~1e6 pair x estimate x feature entries at a time."""
     step = max(1, _CHUNK // E.size)
     scores = np.empty(len(pairs))
     for lo in range(0, len(pairs), step):
         chunk = pairs[lo : lo + step]
         scores[lo : lo + step] = _pair_cosines(E, F[chunk[:, 0]] - F[chunk[:, 1]], eta)
-    return pairs, scores
+    return scores
 
 
 def select_pair(

@@ -18,13 +18,14 @@ from typing import TYPE_CHECKING, Protocol, Sequence
 
 import numpy as np
 
+from pastel_lite.distinct import Behaviour, eligible_pairs, person_states, representatives
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
-from pastel_lite.estimates import ANSWERS, fit_estimates, init_estimates, recommend, select_pair, update
+from pastel_lite.estimates import ANSWERS, diff_scores, fit_estimates, init_estimates, recommend, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
 from pastel_lite.pareto import pareto_front
 from pastel_lite.posterior import Particles, draw_particles, log_likelihood, normalise, recommend_expected
-from pastel_lite.posterior import select_pair_information
+from pastel_lite.posterior import answer_information, select_pair_information
 from pastel_lite.trees import Tree
 
 if TYPE_CHECKING:
@@ -96,6 +97,11 @@ class PastelConfig:
     preference is non-negative (the Pareto filter already assumes it). Initial draws become
     `|U(-r, r)|`; "sgd" clips after each step, "anchored" fits under the bound. False is the
     paper's unconstrained estimates."""
+    distinct: bool = True
+    """Ask only pairs a person can tell apart (`pastel_lite.distinct`): trees that act alike on the
+    oracle data's states are one candidate, the simplest standing for them (in pairs and as the
+    recommendation); no two candidates are compared twice, nor two whose features all lie within
+    0.01. False is the pair choice of logs written before the field (they replay with False)."""
 
     def __post_init__(self) -> None:
         if self.selection not in ("information", "cosine", "random"):
@@ -185,6 +191,9 @@ class PastelState:
     """The prior draws of the particle posterior (None when the config does not use it)."""
     log_weights: np.ndarray | None = field(default=None, repr=False)
     """(P,) log-likelihood of every answer so far under each particle (None without particles)."""
+    behaviour: Behaviour | None = field(default=None, repr=False)
+    """Each candidate's actions on the states a person would see (None unless `config.distinct`);
+    a cache shared between states, like the evaluator's."""
 
     def __repr__(self) -> str:
         return (f"PastelState({self.env_id!r}, t={self.t}/{self.config.queries(self.env_id)}, "
@@ -281,9 +290,11 @@ def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
     populations = init_populations(estimates, candidates, F, config.ea(env_id).population) if config.use_ea else []
     particles = (draw_particles(config.particles, F.shape[1], _stream(seed, _PARTICLES))
                  if config.uses_posterior else None)
+    behaviour = (Behaviour(person_states(population.dataset.obs), env_info(env_id).n_actions)
+                 if config.distinct else None)
     state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
                         tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset,
-                        particles, None if particles is None else np.zeros(len(particles)))
+                        particles, None if particles is None else np.zeros(len(particles)), behaviour)
     if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
         populations, best = _evolve(state, estimates, _stream(seed, _ITER_PASS))
         candidates, F, _ = _with_trees(state, best)
@@ -299,9 +310,20 @@ def propose(state: PastelState) -> tuple[int, int]:
     tree). `selection="information"` maximises the answer's information about theta and
     `"cosine"` minimises Eq. 7, both preferring pairs not asked yet; `"random"` draws a fresh
     pair uniformly (any pair once all were asked).
+
+    With `config.distinct` the choice runs over the pool's eligible pairs
+    (`distinct.eligible_pairs`: trees a person can tell apart, candidates not compared before);
+    when the pool has none, over all candidates' eligible pairs; only when those are exhausted
+    too, the choice above (the least-bad pair: fresh if one is left).
     """
     m = len(state.candidates)
     pool = state.front if state.config.pareto and len(state.front) >= 2 else np.arange(m)
+    if state.config.distinct:
+        for rows in (pool, np.arange(m)) if len(pool) < m else (pool,):
+            pairs = eligible_pairs(state.behaviour, state.candidates, state.F, rows, state.asked)
+            if len(pairs):
+                a, b = pairs[int(np.argmin(_pair_scores(state, pairs)))]
+                return int(a), int(b)
     local = {int(c): j for j, c in enumerate(pool)}
     asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
     if state.config.selection == "information":
@@ -314,6 +336,15 @@ def propose(state: PastelState) -> tuple[int, int]:
         fresh = [j for j, (a, b) in enumerate(pairs) if (a, b) not in done] or range(len(pairs))
         i, k = pairs[int(_stream(state.seed, _RANDOM_PAIR, state.t).choice(fresh))]
     return int(pool[i]), int(pool[k])
+
+
+def _pair_scores(state: PastelState, pairs: np.ndarray) -> np.ndarray:
+    """The (P,) selection scores of candidate pairs `pairs` (P, 2), lower asked first (ties: the first)."""
+    if state.config.selection == "information":
+        return -answer_information(state.particles, weights(state), state.F[pairs[:, 0]] - state.F[pairs[:, 1]])
+    if state.config.selection == "cosine":
+        return diff_scores(state.estimates, state.F, pairs, state.config.eta)
+    return _stream(state.seed, _RANDOM_PAIR, state.t).random(len(pairs))  # argmin: uniform among them
 
 
 def check_answer(o: object) -> float:
@@ -366,12 +397,17 @@ def recommend_tree(state: PastelState) -> tuple[int, Tree]:
     the Pareto front (all candidates if `pareto=False`): a dominated tree is worse under every
     non-negative preference, but an estimate with a negative weight can rank it first; on
     PotholeWorld this raised the vote's mean score from 0.90 to 0.94 (7 thetas x 2 seeds).
+    With `config.distinct`, the chosen tree's representative among the pool (the simplest tree
+    acting alike with it, `distinct.representatives`) is returned instead.
     """
     pool = state.front if state.config.pareto else np.arange(len(state.candidates))
     if state.config.recommendation == "expected":
-        index = int(pool[recommend_expected(state.particles, weights(state), state.F[pool])])
+        j = recommend_expected(state.particles, weights(state), state.F[pool])
     else:
-        index = int(pool[recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))])
+        j = recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))
+    if state.config.distinct:
+        j = representatives(state.behaviour, [state.candidates[i] for i in pool], pool)[j]
+    index = int(pool[j])
     return index, state.candidates[index]
 
 

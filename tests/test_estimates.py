@@ -12,6 +12,7 @@ from sklearn.linear_model import LogisticRegression
 
 from pastel_lite.estimates import (
     cosine_to,
+    diff_scores,
     estimate_spread,
     fit_estimates,
     init_estimates,
@@ -114,6 +115,20 @@ def test_select_pair_matches_a_brute_force_double_loop(F, E, eta, data):
     best = min(all_pairs, key=rank)
     assert rank(chosen)[0] == rank(best)[0]
     assert rank(chosen)[1] <= rank(best)[1] + 1e-9
+
+
+def test_diff_scores_of_chosen_pairs_equal_the_brute_force_scores():
+    rng = np.random.default_rng(4)
+    E, F = rng.uniform(-2, 2, size=(3, 4)), rng.random((6, 4))
+    pairs = np.array([[4, 1], [0, 5], [2, 3]])  # any order, either way round
+    scores = brute_force_scores(E, F, 0.5)
+    expected = [scores[(i, k)] if i < k else brute_force_scores(E, F[[i, k]], 0.5)[(0, 1)] for i, k in pairs]
+    np.testing.assert_allclose(diff_scores(E, F, pairs, 0.5), expected, atol=1e-12)
+    all_pairs, all_scores = pair_scores(E, F, 0.5)
+    np.testing.assert_array_equal(diff_scores(E, F, all_pairs, 0.5), all_scores)
+    assert diff_scores(E, F, np.zeros((0, 2), dtype=int), 0.5).shape == (0,)
+    with pytest.raises(ValueError, match=r"pairs must hold row indices of F in 0..5"):
+        diff_scores(E, F, [[0, 6]], 0.5)
 
 
 def test_select_pair_prefers_pairs_that_turn_the_estimate_and_breaks_ties_by_index():

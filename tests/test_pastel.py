@@ -123,7 +123,8 @@ def test_pairs_come_from_the_front_by_eq7(pop):
 
 
 def test_pairs_come_from_the_front_by_information_under_the_posterior(pop):
-    state = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop).state  # 6 answers in
+    plain = dataclasses.replace(CONFIG, distinct=False)  # pair choice without `distinct` (tests/test_distinct.py)
+    state = run_pastel(POTHOLE, user(), plain, seed=0, population=pop).state  # 6 answers in
     front = list(state.front)
     asked = [tuple(front.index(c) for c in pair) for pair in state.asked if pair <= set(front)]
     i, k = select_pair_information(state.particles, weights(state), state.F[front], asked)
