@@ -25,7 +25,7 @@ test-unit: setup
 	$(PY) -m pytest tests pastel_lite
 
 test-notebooks: setup
-	PASTEL_QUICK=1 $(PY) -m pytest --nbmake -p no:randomly notebooks -o addopts="" -q
+	PASTEL_QUICK=1 PASTEL_HEADLESS=1 $(PY) -m pytest --nbmake -p no:randomly notebooks -o addopts="" -q
 
 test-browser: setup  ## click the real labelling widget in headless Chromium
 	bash scripts/test_browser.sh
