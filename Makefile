@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab test test-unit test-notebooks test-browser bench reproduce clean-notebooks
+.PHONY: setup lab test test-unit test-notebooks test-browser test-min bench reproduce clean-notebooks
 
 setup: $(STAMP)
 
@@ -15,8 +15,10 @@ $(STAMP): requirements.txt pyproject.toml scripts/setup.sh
 # Running as root (containers, this project's machines) needs --allow-root.
 ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root)
 
+# JupyterLab's file browser starts at the repository root (data/, docs/, README browsable).
 lab: setup  ## open JupyterLab on the first notebook (localhost only, with a token)
-	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) notebooks/00_start_here.ipynb
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) --ServerApp.root_dir=$(CURDIR) \
+	  notebooks/00_start_here.ipynb
 
 test: setup test-unit test-notebooks  ## unit tests, doctests, every notebook in quick mode
 
@@ -29,6 +31,9 @@ test-notebooks: setup
 
 test-browser: setup  ## click the real labelling widget in headless Chromium
 	bash scripts/test_browser.sh
+
+test-min: setup  ## the unit tests on the oldest declared dependency versions (a venv of its own)
+	bash scripts/test_min.sh
 
 bench: setup
 	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -12,6 +12,8 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -r requirements.txt
+.venv/bin/python -m pip install --quiet --no-deps -e .  # the package itself, editable
+.venv/bin/python scripts/lab_settings.py .venv >/dev/null  # JupyterLab without its news pop-up
 
 if command -v dot >/dev/null 2>&1 || [ -x .venv/bin/dot ]; then
   echo "setup: graphviz dot found: $(command -v dot || echo .venv/bin/dot)"
