@@ -18,6 +18,8 @@ import numpy as np
 from pastel_lite.envs import env_info
 
 Path = tuple[int, ...]
+_MAX_INDEX = 2**31
+"""Feature and action indices lie in 0..2**31 - 1 (they are stored as int64 and name a column / an action)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +211,9 @@ class TreeTable:
     """Many trees flattened into one node table, for acting with all of them at once.
 
     Node `i` is a split when `feature[i] >= 0`; a leaf points `left` and `right` at itself, so
-    descending a fixed `max_depth` levels is safe for every row.
+    descending a fixed `max_depth` levels is safe for every row. The table is checked once, when
+    it is built (every node a split or a leaf with an action >= 0, children in range); `act`
+    and `bind` then only check what depends on their arguments (columns, NaN, tree indices).
     """
 
     feature: np.ndarray  # (n_nodes,) int, -1 at leaves
@@ -222,6 +226,7 @@ class TreeTable:
     depths: np.ndarray | None = None  # (n_trees,) int, each tree's exact depth (None: max_depth for all)
 
     def __post_init__(self) -> None:
+        _check_table(self)
         # Derived lookup arrays for `bind`, indexed by "edge" 2 i + goes_left of node i: leaves
         # test feature 0 against +inf (always "left"); `_child2` holds 2 * the right / left
         # child (a leaf: itself), `_action2` the action at that child.
@@ -233,7 +238,7 @@ class TreeTable:
         derived = dict(
             _feature0=feature0, _threshold=threshold, _child2=2 * children,
             _feature2=np.repeat(feature0, 2), _threshold2=np.repeat(threshold, 2),
-            _action2=self.action.take(children),
+            _action2=self.action.take(children), _n_features=int(self.feature.max(initial=-1)) + 1,
         )
         if self.depths is None:
             derived["_depths"] = np.full(len(self.roots), self.max_depth, dtype=np.int64)
@@ -242,14 +247,27 @@ class TreeTable:
         for name, value in derived.items():
             object.__setattr__(self, name, value)
 
+    @property
+    def n_features(self) -> int:
+        """The number of obs columns the trees need: 1 + the largest split feature (0: leaves only)."""
+        return self._n_features  # type: ignore[attr-defined]
+
     def act(self, tree_index: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Return `(n,)` actions: row `r` of `obs` `(n, obs_dim)` acted on by tree `tree_index[r]`.
 
         Seven array operations per level of the deepest tree (four at the root), whatever the
-        number of rows.
+        number of rows. Raises `ValueError` on a NaN in `obs`, which no test `<=` can send left.
         """
         obs = np.asarray(obs)
-        return self._bind(tree_index, obs.shape[1] if obs.ndim == 2 else 1, False)(obs)
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"obs must have shape (n, obs_dim) or (n,), got shape {obs.shape}")
+        if obs.dtype.kind in "fc":
+            _check_no_nan(obs)
+        obs_dim = obs.shape[1] if obs.ndim == 2 else 1
+        if len(obs) != len(tree_index):
+            raise ValueError(f"tree_index has {len(tree_index)} entries but obs has {len(obs)} rows; "
+                             "give one tree index per row")
+        return self._bind(tree_index, obs_dim, False)(obs)
 
     def bind(self, tree_index: np.ndarray, obs_dim: int) -> Callable[[np.ndarray], np.ndarray]:
         """Return `policy(obs (n, obs_dim)) -> (n,)` actions, row `r` by tree `tree_index[r]`.
@@ -257,12 +275,21 @@ class TreeTable:
         What depends only on the rows (roots, root tests, row offsets) is computed here once,
         so a rollout binds once per batch of rows and then pays only per level per step. When
         the rows come sorted by their tree's depth, deepest first, each level descends only
-        the rows whose tree is deeper than it (the others already point at their leaf).
+        the rows whose tree is deeper than it (the others already point at their leaf). The
+        policy is the fast path of rollouts: it does not look for NaN (env observations are
+        finite; a NaN goes right); `act` does.
         """
         return self._bind(tree_index, obs_dim, True)
 
     def _bind(self, tree_index: np.ndarray, obs_dim: int, prefix: bool) -> Callable[[np.ndarray], np.ndarray]:
         tree_index = np.asarray(tree_index, dtype=np.int64)
+        if obs_dim < self.n_features:
+            raise ValueError(f"a tree splits on feature {self.n_features - 1} but obs has only {obs_dim} "
+                             f"columns; pass observations with at least {self.n_features}")
+        if tree_index.size and not 0 <= tree_index.min() <= tree_index.max() < len(self.roots):
+            k = len(self.roots)
+            raise ValueError(f"tree_index must lie in 0..{k - 1} (the table holds {k} trees), "
+                             f"got values in {tree_index.min()}..{tree_index.max()}")
         root = self.roots.take(tree_index)
         if self.max_depth == 0:
             actions = self.action.take(root)
@@ -317,6 +344,61 @@ class TreeTable:
         return policy
 
 
+def _check_table(table: TreeTable) -> None:
+    """Raise `ValueError` unless every node of `table` is a split or a leaf and every index is in range."""
+    n = len(table.feature)
+    arrays = (table.threshold, table.left, table.right, table.action)
+    if any(len(a) != n for a in arrays):
+        raise ValueError(f"node arrays must have one entry per node, got lengths {[n, *map(len, arrays)]}")
+    bad = np.flatnonzero((table.feature < -1) | ((table.feature < 0) & (table.action < 0)))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"node {i} is neither a split (feature >= 0) nor a leaf (feature -1, action >= 0): "
+                         f"feature {table.feature[i]}, action {table.action[i]}")
+    for name, index in (("left", table.left), ("right", table.right), ("roots", table.roots)):
+        if index.size and not 0 <= index.min() <= index.max() < n:
+            raise ValueError(f"{name} must index nodes 0..{n - 1}, "
+                             f"got values in {index.min()}..{index.max()}")
+
+
+def _check_no_nan(obs: np.ndarray) -> None:
+    """Raise `ValueError` naming the rows of `obs` that hold a NaN."""
+    nan = np.isnan(obs)
+    if nan.any():
+        rows = np.flatnonzero(nan.reshape(len(obs), -1).any(axis=1))
+        shown = ", ".join(map(str, rows[:10].tolist())) + (", ..." if len(rows) > 10 else "")
+        raise ValueError(f"obs has NaN in {len(rows)} row(s) ({shown}); a tree cannot act on NaN "
+                         "(it would go right at every split): drop or fill those rows first")
+
+
+def _where(tree: Tree, i: int) -> str:
+    """Name node `i` (in preorder, as `_flat` numbers them) of `tree` for an error message."""
+    path = next(p for k, (p, _) in enumerate(nodes(tree)) if k == i)
+    return f"node at path {path}" if path else "the root"
+
+
+def _node_index(value: object, what: str, tree: Tree, i: int) -> int:
+    """Return `value` as a non-negative int, or raise `ValueError` naming node `i` of `tree`."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value < _MAX_INDEX:
+        return int(value)
+    hint = "an index into the env's actions" if what == "action" else "a column of obs"
+    shown = repr(value) if len(repr(value)) <= 60 else f"{repr(value)[:60]}..."
+    raise ValueError(f"{_where(tree, i)}: {what} must be a non-negative int below 2**31 ({hint}), "
+                     f"got {shown}")
+
+
+def _node_threshold(value: object, tree: Tree, i: int) -> float:
+    """Return `value` as a float, or raise `ValueError` naming node `i` of `tree` (no number, NaN)."""
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if number and value == value:
+        try:
+            return float(value)
+        except OverflowError:
+            raise ValueError(f"{_where(tree, i)}: threshold is an integer too large for a float") from None
+    shown = repr(value) if len(repr(value)) <= 60 else f"{repr(value)[:60]}..."
+    raise ValueError(f"{_where(tree, i)}: threshold must be a number (not NaN), got {shown}")
+
+
 @lru_cache(maxsize=1 << 14)
 def _flat(tree: Tree) -> tuple[np.ndarray, ...]:
     """One tree's node table (feature, threshold, left, right, action; depth-first, root 0) and
@@ -334,10 +416,15 @@ def _flat(tree: Tree) -> tuple[np.ndarray, ...]:
         left.append(i)
         right.append(i)
         if isinstance(node, Leaf):
-            action.append(node.action)
+            a = node.action
+            action.append(a if type(a) is int and 0 <= a < _MAX_INDEX else _node_index(a, "action", tree, i))
             return i
+        if not isinstance(node, Split):
+            raise ValueError(f"{_where(tree, i)}: expected Leaf or Split, got {type(node).__name__}")
         action.append(-1)
-        feature[i], threshold[i] = node.feature, node.threshold
+        f, t = node.feature, node.threshold  # plain values pass two type tests; the rest is checked
+        feature[i] = f if type(f) is int and 0 <= f < _MAX_INDEX else _node_index(f, "feature", tree, i)
+        threshold[i] = t if type(t) is float and t == t else _node_threshold(t, tree, i)
         left[i] = add(node.left)
         right[i] = add(node.right)
         return i
@@ -374,19 +461,19 @@ def compile_trees(trees: Sequence[Tree]) -> TreeTable:
 
 
 @lru_cache(maxsize=4096)
-def _compiled(tree: Tree) -> tuple[TreeTable, int]:
-    return compile_trees([tree]), max(features_used(tree), default=-1) + 1
+def _compiled(tree: Tree) -> TreeTable:
+    return compile_trees([tree])
 
 
 def act(tree: Tree, obs: np.ndarray) -> np.ndarray:
-    """Return the `(n,)` int actions `tree` takes on `obs` of shape `(n, obs_dim)`."""
+    """Return the `(n,)` int actions `tree` takes on `obs` of shape `(n, obs_dim)`.
+
+    Raises `ValueError` on a negative feature or action, a feature beyond `obs`'s columns, or NaN in `obs`.
+    """
     obs = np.asarray(obs, dtype=float)
     if obs.ndim != 2:
         raise ValueError(f"obs must have shape (n, obs_dim), got shape {obs.shape}")
-    table, needed = _compiled(tree)
-    if needed > obs.shape[1]:
-        raise ValueError(f"tree splits on feature {needed - 1} but obs has only {obs.shape[1]} columns")
-    return table.act(np.zeros(len(obs), dtype=np.int64), obs)
+    return _compiled(tree).act(np.zeros(len(obs), dtype=np.int64), obs)
 
 
 # --- validation ------------------------------------------------------------------------------

@@ -92,8 +92,9 @@ def test_python_golden_with_and_without_names():
         '    """Return the action (an int) of the tree policy for one observation."""\n'
         "    return 1\n"
     )
-    # names that are not identifiers stay comments
-    assert "if obs[0] <= 2.0:  # car x" in to_python(Split(0, 2.0, Leaf(0), Leaf(1)), ["car x"])
+    # names that are not identifiers stay comments, written as string literals
+    assert "if obs[0] <= 2.0:  # 'car x'" in to_python(Split(0, 2.0, Leaf(0), Leaf(1)), ["car x"])
+    assert "return 2  # 'lane 2'" in to_python(Leaf(2), action_names=ACTION_NAMES[POTHOLE])
 
 
 def _compile(source, name="policy"):
@@ -184,16 +185,16 @@ LEAF = {"action": 0}
          r"tree: missing field\(s\) \['right'\]; a split has exactly the fields"),
         (_doc({"feature": 0, "threshold": 1.0, "left": [0], "right": LEAF}), r"tree\.left: expected an object"),
         (_doc({"feature": -1, "threshold": 1.0, "left": LEAF, "right": LEAF}),
-         r"tree\.feature: expected a non-negative integer, got -1"),
+         r"tree\.feature: expected a non-negative integer below 2\*\*31, got -1"),
         (_doc({"feature": 1.0, "threshold": 1.0, "left": LEAF, "right": LEAF}),
-         r"tree\.feature: expected a non-negative integer, got 1\.0"),
+         r"tree\.feature: expected a non-negative integer below 2\*\*31, got 1\.0"),
         (_doc({"feature": 0, "threshold": "1", "left": LEAF, "right": LEAF}), r"tree\.threshold: expected a number"),
         (_doc({"feature": 0, "threshold": True, "left": LEAF, "right": LEAF}), r"tree\.threshold: expected a number"),
         ('{"schema": "pastel_lite/tree", "version": 1, "tree": '
          '{"feature": 0, "threshold": 1, "left": {"action": 0}, "right": '
          '{"feature": 0, "threshold": NaN, "left": {"action": 0}, "right": {"action": 1}}}}',
          r"tree\.right\.threshold: threshold must be finite, got nan"),
-        (_doc({"action": True}), r"tree\.action: expected a non-negative integer, got True"),
+        (_doc({"action": True}), r"tree\.action: expected a non-negative integer below 2\*\*31, got True"),
         (_doc({"feature": 4, "threshold": 1.0, "left": LEAF, "right": LEAF}, env_id=CARTPOLE),
          r"tree\.feature: feature 4 is out of range; CartPole-v1 observations have 4 \(x, x_dot, theta, theta_dot\)"),
         (_doc({"action": 3}, env_id=POTHOLE), r"tree\.action: action 3 is out of range; PotholeWorld-v0 has 3"),
@@ -237,6 +238,127 @@ def test_deeply_nested_json_is_rejected():
         node = {"feature": 0, "threshold": 0.0, "left": node, "right": LEAF}
     with pytest.raises(ValueError, match="nested more than 64 levels deep"):
         from_json(_doc(node))
+
+
+def _nested(levels):
+    node = LEAF
+    for _ in range(levels):
+        node = {"feature": 0, "threshold": 0.0, "left": node, "right": LEAF}
+    return node
+
+
+def test_5000_deep_nesting_raises_value_error_before_parsing():
+    split = '{"feature": 0, "threshold": 0, "right": {"action": 0}, "left": '
+    deep = _doc(LEAF).replace('{"action": 0}', split * 5000 + '{"action": 0}' + "}" * 5000)
+    for reader in (from_json, trees_from_json):
+        with pytest.raises(ValueError, match="JSON nested 5002 levels deep, more than the 136"):
+            reader(deep)
+        with pytest.raises(ValueError, match="JSON nested 5000 levels deep"):
+            reader("[" * 5000 + "]" * 5000)
+    with pytest.raises(ValueError, match="nested more than 64 levels deep"):
+        from_dict(_nested(5000))  # a Python dict this deep: the decoder stops at level 65
+    # brackets inside strings do not count: a 200-bracket note in `extra` reads fine
+    bundle = trees_from_json(trees_to_json([Leaf(0)], POTHOLE, extra={"note": "[{" * 100 + '"\\'}))
+    assert bundle.extra["note"] == "[{" * 100 + '"\\'
+
+
+@pytest.mark.parametrize(
+    "tree_dict, message",
+    [
+        ({"feature": 0, "threshold": 10**400, "left": LEAF, "right": LEAF},
+         r"tree\.threshold: threshold is an integer with 401 digits, too large for a float"),
+        ({"feature": 0, "threshold": -(10**400), "left": LEAF, "right": LEAF}, "401 digits, too large"),
+        ({"action": 10**400}, r"tree\.action: expected a non-negative integer below 2\*\*31, got an integer"),
+        ({"feature": 2**31, "threshold": 0.0, "left": LEAF, "right": LEAF}, r"tree\.feature: .*got 2147483"),
+    ],
+)
+def test_huge_numbers_raise_value_error(tree_dict, message):
+    with pytest.raises(ValueError, match=message):
+        from_json(_doc(tree_dict))
+    with pytest.raises(ValueError, match=message):
+        from_dict(tree_dict)
+
+
+def test_numbers_json_cannot_hold_raise_value_error():
+    text = _doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF})
+    with pytest.raises(ValueError, match=r"tree\.threshold: threshold must be finite, got inf"):
+        from_json(text.replace("1.0", "1e999"))
+    with pytest.raises(ValueError, match="tree.threshold: threshold must be finite, got -inf"):
+        from_json(text.replace("1.0", "-Infinity"))
+    with pytest.raises(ValueError, match="malformed JSON: a number has more than 4,300 digits"):
+        from_json(text.replace("1.0", "9" * 5000))
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (_doc(LEAF).replace('"version": 1', '"version": 1, "version": 2'), "top level: duplicate key 'vers"),
+        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
+            '"left": {"action": 0}', '"left": {"action": 0, "action": 1}'), r"tree\.left: duplicate key"),
+        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
+            '"threshold": 1.0', '"threshold": 1.0, "threshold": 2.0'), "tree: duplicate key 'threshold'"),
+        (trees_to_json([Leaf(0), Leaf(1)], None, {"a": [{"b": 1}]}).replace('"b": 1', '"b": 1, "b": 1'),
+         r"extra\.a\[0\]: duplicate key 'b'; each field may appear once in an object \(remove one of them\)"),
+    ],
+)
+def test_duplicate_keys_are_rejected_with_their_location(text, message):
+    reader = trees_from_json if "pastel_lite/trees" in text else from_json
+    with pytest.raises(ValueError, match=message):
+        reader(text)
+
+
+@pytest.mark.parametrize("data", [b"\xff", b'{"schema": "\xe9"}', "{}".encode("utf-16"), b"\xef\xbb\xbf{}"])
+def test_bytes_that_are_not_utf8_json_raise_value_error(data):
+    with pytest.raises(ValueError, match="malformed JSON"):
+        from_json(data)
+    assert from_json(_doc(LEAF).encode("utf-8")) == Leaf(0)
+
+
+# --- names in generated source, text and DOT ---------------------------------------------------
+
+
+INJECTIONS = ["right\nimport os; os.system('echo pwned')", "x\rprint(1)", "a\x00b", "tab\there",
+              "bidi\u202eevil", "line\u2028separator"]
+
+
+@pytest.mark.parametrize("bad", INJECTIONS)
+def test_renderers_refuse_names_with_control_characters(bad):
+    for render in (to_python, to_text, to_dot):
+        with pytest.raises(ValueError, match="holds the control character .*; a name must be one line"):
+            render(TINY, ["x", "x_dot", "theta", bad], ["left", "right"])
+        with pytest.raises(ValueError, match=r"action name 1 \(.*\) holds the control character"):
+            render(TINY, None, ["left", bad])
+
+
+def _names_in_code(source):
+    import ast
+
+    module = ast.parse(source)
+    (function,) = module.body
+    assert isinstance(function, ast.FunctionDef)
+    code = (ast.Call, ast.Import, ast.ImportFrom, ast.Attribute)
+    assert not [n for n in ast.walk(module) if isinstance(n, code)]
+    return {n.id for n in ast.walk(module) if isinstance(n, ast.Name)}
+
+
+@pytest.mark.parametrize(
+    "obs_names, action_names, variables",
+    [
+        (["x", "x_dot", "theta", "theta_dot"], ["left", "right"], {"obs", "theta", "theta_dot"}),
+        (["a", "b", "x'); import os; os.system('ls')  #", "d"], ["l", "r"], {"obs"}),  # quotes: a literal
+        (["a", "b", "class", "d"], ["'''", '"""'], {"obs"}),  # a keyword; docstring quotes
+        (["a", "b", "ｏｂｓ", "d"], ["l", "r"], {"obs"}),  # fullwidth: Python reads it as `obs`
+        (["a", "b", "ﬁ", "fi"], ["l", "r"], {"obs"}),  # the same name to Python (NFKC)
+    ],
+)
+def test_to_python_writes_names_only_as_identifiers_or_string_literals(obs_names, action_names, variables):
+    source = to_python(TINY, obs_names, action_names)
+    assert _names_in_code(source) == variables
+    policy = _compile(source)
+    obs = np.array([[0, 0, 0.05, -0.5], [0, 0, 0.05, 0], [0, 0, 0.06, -1.0]])
+    assert [policy(row) for row in obs] == act(TINY, obs).tolist() == [0, 1, 1]
+    if "import" in obs_names[2]:
+        assert "# \"x'); import os; os.system('ls')  #\"" in source  # a string literal inside a comment
 
 
 # --- scikit-learn ------------------------------------------------------------------------------

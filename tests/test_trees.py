@@ -204,6 +204,7 @@ def test_bound_policy_ties_go_left_at_every_level():
 
 
 def test_bound_policy_of_leaves_only_and_nan_goes_right():
+    # `bind` is the rollouts' fast path: it trusts env observations (finite) and does not look for NaN
     table = compile_trees([Leaf(1), Leaf(0)])
     np.testing.assert_array_equal(table.bind([0, 1, 1], 4)(np.zeros((3, 4))), [1, 0, 0])
     nan = np.full((1, 4), np.nan, dtype=np.float32)
@@ -218,6 +219,57 @@ def test_act_handles_leaf_and_empty_batches_and_rejects_bad_shapes():
         act(TINY, np.zeros(4))
     with pytest.raises(ValueError, match="splits on feature 3 but obs has only 1 columns"):
         act(TINY, np.zeros((2, 1)))
+
+
+@pytest.mark.parametrize(
+    "tree, message",
+    [
+        (Leaf(-1), r"the root: action must be a non-negative int below 2\*\*31 \(an index into the env's"),
+        (Split(-1, 0.0, Leaf(0), Leaf(1)), r"the root: feature must be a non-negative int below 2\*\*31 \(a"),
+        (Split(0, 0.0, Leaf(0), Split(1, 0.0, Leaf(1), Leaf(-2))), r"path \(1, 1\): action must be .*got -2"),
+        (Split(0, 0.0, Leaf(0), Leaf(2.5)), r"node at path \(1,\): action must be .*got 2\.5"),
+        (Leaf(10**400), r"action must be a non-negative int below 2\*\*31 .*got 1000000"),
+        (Split(0, math.nan, Leaf(0), Leaf(1)), r"the root: threshold must be a number \(not NaN\), got nan"),
+        (Split(0, "1", Leaf(0), Leaf(1)), r"threshold must be a number \(not NaN\), got '1'"),
+        (Split(0, 10**400, Leaf(0), Leaf(1)), "threshold is an integer too large for a float"),
+        (Split(0, 0.0, Leaf(0), "right"), r"node at path \(1,\): expected Leaf or Split, got str"),
+        (Split(9, 0.0, Leaf(0), Leaf(1)), "a tree splits on feature 9 but obs has only 4 columns; pass obs"),
+    ],
+)
+def test_act_rejects_hand_built_trees_with_bad_indices(tree, message):
+    with pytest.raises(ValueError, match=message):
+        act(tree, np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=message.split(" but obs")[0]):  # the compiled table checks them too
+        compile_trees([Leaf(0), tree]).act([1, 1, 1], np.zeros((3, 4)))
+
+
+def test_act_names_the_rows_holding_nan():
+    obs = np.zeros((30, 4))
+    obs[[3, 7], 1] = np.nan
+    with pytest.raises(ValueError, match=r"obs has NaN in 2 row\(s\) \(3, 7\); a tree cannot act on NaN"):
+        act(TINY, obs)
+    obs[:, 0] = np.nan  # also for a leaf, which never reads obs: the input itself is broken
+    with pytest.raises(ValueError, match=r"NaN in 30 row\(s\) \(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, \.\.\.\)"):
+        compile_trees([Leaf(0)]).act(np.zeros(30, dtype=int), obs.astype(np.float32))
+    finite = np.nan_to_num(obs)
+    np.testing.assert_array_equal(act(TINY, finite), [reference_act(TINY, r) for r in finite])
+
+
+def test_tree_table_is_checked_once_when_built_and_bind_checks_its_arguments():
+    good = compile_trees([TINY, Leaf(0)])
+    arrays = {f: getattr(good, f) for f in ("feature", "threshold", "left", "right", "action", "roots")}
+    broken = dict(arrays, action=np.where(arrays["action"] == 0, -1, arrays["action"]))  # a leaf, no action
+    with pytest.raises(ValueError, match=r"node 2 is neither a split \(feature >= 0\) nor a leaf"):
+        trees.TreeTable(**broken, max_depth=2)
+    with pytest.raises(ValueError, match=r"left must index nodes 0\.\.5, got values in 2\.\.9"):
+        trees.TreeTable(**dict(arrays, left=np.where(arrays["left"] == 1, 9, arrays["left"])), max_depth=2)
+    with pytest.raises(ValueError, match="a tree splits on feature 3 but obs has only 2 columns"):
+        good.bind([0, 1], 2)
+    with pytest.raises(ValueError, match=r"must lie in 0\.\.1 \(the table holds 2 trees\), got .* 0\.\.2"):
+        good.bind([0, 2], 4)
+    with pytest.raises(ValueError, match="tree_index has 1 entries but obs has 2 rows"):
+        good.act([0], np.zeros((2, 4)))
+    assert good.n_features == 4 and compile_trees([Leaf(1)]).n_features == 0
 
 
 # --- validation --------------------------------------------------------------------------------
