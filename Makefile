@@ -43,3 +43,6 @@ reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode
 
 clean-notebooks: setup  ## strip outputs before committing
 	$(VENV)/bin/jupyter nbconvert --clear-output --inplace notebooks/*.ipynb
+
+readme-results: setup  ## regenerate README.md's results block from data/results/runs.csv
+	$(PY) -m pastel_lite.report readme
