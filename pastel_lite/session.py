@@ -137,6 +137,13 @@ def _log_path(log_path: str | os.PathLike) -> Path:
     return path
 
 
+def _refuse_a_log(path: Path) -> None:
+    """Raise if `path` already holds a log (a new session must not overwrite one)."""
+    if path.exists() and path.stat().st_size > 0:
+        raise ValueError(f"{path} already holds a session log; continue it with "
+                         f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
+
+
 def _mark(path: Path) -> tuple[int, int, int]:
     """What identifies the log's current content cheaply: inode, size, modification time."""
     st = os.stat(path)
@@ -187,9 +194,7 @@ class LabelingSession:
         if not isinstance(config, PastelConfig):
             raise ValueError(f"config must be a PastelConfig, got {type(config).__name__}")
         path = _log_path(log_path)
-        if path.exists() and path.stat().st_size > 0:
-            raise ValueError(f"{path} already holds a session log; continue it with "
-                             f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
+        _refuse_a_log(path)
         header = new_header(env_id, seed, config)
         path.parent.mkdir(parents=True, exist_ok=True)
         self._begin(path)
@@ -199,11 +204,9 @@ class LabelingSession:
                 raise ValueError(f"{path} is in use by {claim.holder()!r} in this process")
         claim = _Claim(LogLock(path))
         try:
-            if path.exists() and path.stat().st_size > 0:
-                raise ValueError(f"{path} already holds a session log; continue it with "
-                                 f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
+            _refuse_a_log(path)  # again, now that no other session can write one
             rewrite_log(path, [header])
-            self._start(path, header, config)
+            self._start(header, config)
             self._ends = [path.stat().st_size]
             self._log_mark = _mark(path)
             with _CLAIMS_GUARD:
@@ -232,7 +235,7 @@ class LabelingSession:
         _CLAIMS[self._key] = claim
         self._finalizer = weakref.finalize(self, _release, self._key, claim, self._token)
 
-    def _start(self, path: Path, header: dict, config: PastelConfig) -> None:
+    def _start(self, header: dict, config: PastelConfig) -> None:
         self.header = header
         self.env_id: str = header["env_id"]
         self.seed: int = header["seed"]
@@ -382,7 +385,8 @@ class LabelingSession:
                 write_atomic(self.log_path, kept)
             except OSError as exc:
                 raise OSError(exc.errno, f"the undo was NOT done: rewriting {self.log_path} failed "
-                                         f"({exc.strerror or exc}); the log still holds answer {self.t}") from exc
+                                         f"({exc.strerror or exc}); the log still holds answer {self.t}"
+                              ) from exc
             self._ends.pop()
             self._log_mark = _mark(self.log_path)
             self.history.pop()
@@ -404,14 +408,16 @@ class LabelingSession:
             json_path = stem.with_name(stem.name + ".tree.json")
             py_path = stem.with_name(stem.name + "_policy.py")
             write_atomic(json_path, (to_json(tree, env_id=self.env_id) + "\n").encode("utf-8"))
-            write_atomic(py_path, to_python(tree, OBS_NAMES[self.env_id], ACTION_NAMES[self.env_id]).encode("utf-8"))
+            source = to_python(tree, OBS_NAMES[self.env_id], ACTION_NAMES[self.env_id])
+            write_atomic(py_path, source.encode("utf-8"))
             return json_path, py_path
 
     def close(self) -> None:
         """Release the log (its lock): answer and undo refuse from now on; resume to continue."""
         with self._mutex:
             if self._ended is None:
-                self._end(f"this session is closed; LabelingSession.resume({str(self.log_path)!r}) continues it")
+                self._end(f"this session is closed; LabelingSession.resume({str(self.log_path)!r}) "
+                          "continues it")
 
     def _end(self, why: str) -> None:
         """Refuse answers from now on, stop speculating and release the lock if still held."""
@@ -444,7 +450,8 @@ class LabelingSession:
         if upto not in UPTO:
             raise ValueError(f"upto must be one of {UPTO}, got {upto!r}")
         if not path.is_file():
-            raise ValueError(f"no session log at {path}; start one with LabelingSession(env_id, {str(path)!r})")
+            raise ValueError(f"no session log at {path}; start one with "
+                             f"LabelingSession(env_id, {str(path)!r})")
         self = cls.__new__(cls)
         self._begin(path)
         with _CLAIMS_GUARD:
@@ -469,7 +476,7 @@ class LabelingSession:
         if env_id is not None and header["env_id"] != env_id:
             raise ValueError(f"{path} is a session for {header['env_id']!r}, not {env_id!r}; "
                              "pass the matching env_id or a log for this env")
-        self._start(path, header, _config_of(path, header))
+        self._start(header, _config_of(path, header))
         for n, record in enumerate(scan.records, start=1):
             answer = Answer.from_record(record)
             problem = self._replay_problem(answer, n)
@@ -510,7 +517,8 @@ class LabelingSession:
         """Why logged answer `n` is not what the replay asks (`""` if it is)."""
         if self.done:
             return f"answer {n} is one more than the session's {self.n_queries} queries"
-        if (record.pair, record.left_is_a, (record.left, record.right)) != (self._pair, self._left_is_a, self.pair):
+        logged = (record.pair, record.left_is_a, (record.left, record.right))
+        if logged != (self._pair, self._left_is_a, self.pair):
             return (f"answer {n} was about candidates {record.pair}, but replaying proposes {self._pair}: "
                     f"the line was edited, or the log does not belong to this code/config (written by "
                     f"pastel_lite {self.header.get('library_version')}, this is {library_version()})")

@@ -194,11 +194,16 @@ def _header_problem(header: typing.Any) -> str | None:
     if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
         return f"line 1, field 'seed': expected an integer from 0 to 2**63 - 1, got {_short(seed)}"
     if not isinstance(header.get("config"), dict):
-        return f"line 1, field 'config': expected an object of config fields, got {_short(header.get('config'))}"
+        return ("line 1, field 'config': expected an object of config fields, got "
+                f"{_short(header.get('config'))}")
     for key in ("library_version", "created"):
         if key in header and not isinstance(header[key], str):
             return f"line 1, field {key!r}: expected a string, got {_short(header[key])}"
     return None
+
+
+_TREE_ERRORS = (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError, OverflowError)
+"""What a tree reader may raise on a hand-edited tree; caught so the message names the log line."""
 
 
 def _answer_problem(record: typing.Any, t: int, env_id: str) -> str | None:
@@ -209,9 +214,11 @@ def _answer_problem(record: typing.Any, t: int, env_id: str) -> str | None:
         return f"field 'type': expected 'answer', got {_short(record.get('type'))}"
     missing = [k for k in ("t", "pair", "left", "right", "left_is", "choice", "o", "time") if k not in record]
     if missing:
-        return f"field {missing[0]!r}: missing (an answer record has t, pair, left, right, left_is, choice, o, time)"
+        return (f"field {missing[0]!r}: missing (an answer record has t, pair, left, right, left_is, "
+                "choice, o, time)")
     if not _is_int(record["t"]) or record["t"] != t:
-        return f"field 't': expected {t} (answers are numbered 1, 2, 3, ... in order), got {_short(record['t'])}"
+        return (f"field 't': expected {t} (answers are numbered 1, 2, 3, ... in order), "
+                f"got {_short(record['t'])}")
     pair = record["pair"]
     if not (isinstance(pair, list) and len(pair) == 2 and all(_is_int(i) and i >= 0 for i in pair)
             and pair[0] != pair[1]):
@@ -219,7 +226,7 @@ def _answer_problem(record: typing.Any, t: int, env_id: str) -> str | None:
     for side in ("left", "right"):
         try:
             from_json(json.dumps(record[side]), env_id=env_id)
-        except (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError, OverflowError) as exc:
+        except _TREE_ERRORS as exc:
             return f"field {side!r}: expected a {env_id} tree document, but {exc}"
     if record["left_is"] not in ("a", "b"):
         return f"field 'left_is': expected 'a' or 'b', got {_short(record['left_is'])}"
@@ -585,7 +592,8 @@ def _config_value(hint: typing.Any, value: typing.Any, where: str) -> typing.Any
             raise ValueError(f"field {where!r}: expected a list of {len(items)} values, got {_short(value)}")
         return tuple(_config_value(h, v, f"{where}[{i}]") for i, (h, v) in enumerate(zip(items, value)))
     checks = {int: (_is_int, "an integer"), float: (_is_number, "a finite number"),
-              bool: (lambda v: isinstance(v, bool), "true or false"), str: (lambda v: isinstance(v, str), "a string")}
+              bool: (lambda v: isinstance(v, bool), "true or false"),
+              str: (lambda v: isinstance(v, str), "a string")}
     if hint in checks and not checks[hint][0](value):
         raise ValueError(f"field {where!r}: expected {checks[hint][1]}, got {_short(value)}")
     return value

@@ -35,7 +35,8 @@ def answer_record(t: int, choice: str = "left", left_is_a: bool = True) -> dict:
 
 def write_log(path: Path, n_answers: int) -> list[bytes]:
     """A log with `n_answers` answers; returns its lines, each with its newline."""
-    lines = [(json.dumps(r) + "\n").encode() for r in [header()] + [answer_record(t) for t in range(1, n_answers + 1)]]
+    records = [header()] + [answer_record(t) for t in range(1, n_answers + 1)]
+    lines = [(json.dumps(r) + "\n").encode() for r in records]
     path.write_bytes(b"".join(lines))
     return lines
 
@@ -205,12 +206,13 @@ def test_json_traps_give_a_located_value_error(tmp_path: Path, line: bytes, mess
 
 def test_config_errors_name_the_field() -> None:
     config = header()["config"]
+    evolve = config["evolve"]
     with pytest.raises(ValueError, match=r"field 'config.n_estimates': expected an integer, got '8'"):
         session_log.config_from_dict(PastelConfig, {**config, "n_estimates": "8"})
     with pytest.raises(ValueError, match=r"field 'config.evolve.population': expected an integer"):
-        session_log.config_from_dict(PastelConfig, {**config, "evolve": {**config["evolve"], "population": 2.5}})
+        session_log.config_from_dict(PastelConfig, {**config, "evolve": {**evolve, "population": 2.5}})
     with pytest.raises(ValueError, match=r"field 'config.evolve.mutation_weights': expected a list of 3"):
-        session_log.config_from_dict(PastelConfig, {**config, "evolve": {**config["evolve"], "mutation_weights": [1]}})
+        session_log.config_from_dict(PastelConfig, {**config, "evolve": {**evolve, "mutation_weights": [1]}})
     with pytest.raises(ValueError, match=r"field 'config.adaptive': expected an object of AdaptiveConfig"):
         session_log.config_from_dict(PastelConfig, {**config, "adaptive": 3})
     with pytest.raises(ValueError, match=r"field 'config': .*particles must be at least 1"):
@@ -230,8 +232,10 @@ def test_check_seed() -> None:
 # --- fuzz ---------------------------------------------------------------------------------------
 
 _VALID = b"".join((json.dumps(r) + "\n").encode() for r in [header()] + [answer_record(t) for t in (1, 2, 3)])
-_JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8),
-                     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+_SCALARS = st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8)
+_JSON = st.recursive(_SCALARS,
+                     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
+                                                                                 max_size=3),
                      max_leaves=8)
 _FIELDS = ["schema", "version", "env_id", "seed", "config", "type", "t", "pair", "left", "right", "left_is",
            "choice", "o", "time", "tree", "action", "feature", "threshold"]

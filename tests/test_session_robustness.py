@@ -26,7 +26,7 @@ ROOT = Path(__file__).parents[1]
 
 
 def new(path: Path, answers: tuple[str, ...] = (), **kwargs) -> LabelingSession:
-    session = LabelingSession(POTHOLE, path, seed=kwargs.pop("seed", 2), config=kwargs.pop("config", CONFIG), **kwargs)
+    session = LabelingSession(POTHOLE, path, seed=2, config=kwargs.pop("config", CONFIG), **kwargs)
     for choice in answers:
         session.answer(choice)
     return session
@@ -201,7 +201,8 @@ def test_another_process_is_told_who_holds_the_log(tmp_path: Path) -> None:
     assert done.returncode == 3, done.stderr
     assert f"in use by another labelling session (pid {os.getpid()} on host" in done.stdout
     session.close()
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(session.log_path)], stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(session.log_path)], stdout=subprocess.PIPE,
+                              text=True)
     try:
         assert holder.stdout.readline().strip() == "holding"
         with pytest.raises(ValueError, match=f"in use by another labelling session \\(pid {holder.pid} "):
@@ -315,7 +316,7 @@ def test_an_answer_the_replay_does_not_ask_is_damage_too(tmp_path: Path) -> None
     record.update(pair=record["pair"][::-1], left=record["right"], right=record["left"])
     swapped = (json.dumps(record) + "\n").encode()
     session.log_path.write_bytes(lines[0] + lines[1] + swapped + lines[3])
-    with pytest.raises(ValueError, match="line 3, answer 2 was about.*the line was edited, or.*upto='last_good'"):
+    with pytest.raises(ValueError, match="line 3, answer 2 was about.*the line was edited, or.*upto='last"):
         LabelingSession.resume(session.log_path)
     with pytest.warns(UserWarning, match="line 3, answer 2"):
         resumed = LabelingSession.resume(session.log_path, upto="last_good")
@@ -336,7 +337,7 @@ def test_a_cut_off_line_goes_to_the_damaged_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize("edit, message", [
     (lambda h: h.pop("seed"), "line 1, field 'seed'"),
     (lambda h: h.pop("config"), "line 1, field 'config'"),
-    (lambda h: h["config"].update(n_estimates="8"), "line 1, field 'config.n_estimates': expected an integer"),
+    (lambda h: h["config"].update(n_estimates="8"), "line 1, field 'config.n_estimates': expected an int"),
     (lambda h: h["config"]["evolve"].update(population=None), "line 1, field 'config.evolve.population'"),
     (lambda h: h["config"].update(bogus=1), "line 1, field 'config': PastelConfig has no field"),
     (lambda h: h.update(version=2), "schema version 2.*upgrade"),
