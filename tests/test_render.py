@@ -6,6 +6,7 @@ import xml.etree.ElementTree as ET
 
 import gymnasium
 import matplotlib.image
+import matplotlib.text
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
@@ -112,6 +113,14 @@ def test_behaviour_png_is_a_480_by_240_png(env_id, kind):
     pixels = matplotlib.image.imread(io.BytesIO(png))
     assert pixels.shape == (240, 480, 4)
     assert pixels[..., :3].std() > 0.05  # something is drawn, not a blank canvas
+
+
+@pytest.mark.parametrize("env_id", [POTHOLE, CARTPOLE])
+def test_behaviour_pictures_use_no_text_below_8_points(env_id):
+    fig = render.behaviour_figure(DEEP[env_id], env_id, 0)
+    fig.canvas.draw()  # tick labels get their text when drawn
+    texts = [t for t in fig.findobj(matplotlib.text.Text) if t.get_text() and t.get_visible()]
+    assert len(texts) > 8 and min(t.get_fontsize() for t in texts) >= 8
 
 
 def test_behaviour_png_is_deterministic_and_cached():
