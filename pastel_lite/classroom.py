@@ -283,13 +283,16 @@ class ClassResults:
         for s in self.students:
             shares = (["<td></td>"] * len(self.feature_names) if s.shares is None
                       else [f"<td>{v:.2f}</td>" for v in s.shares])
-            tree = "" if s.tree is None else f"depth {depth(s.tree)}, {n_leaves(s.tree)} leaves"
-            if s.tree is not None and s.counted:
-                tree += f" (candidate {self.candidates.index(s.tree)})"
+            tree = ""
+            if s.tree is not None:
+                leaves = n_leaves(s.tree)
+                tree = f"{leaves} lea{'f' if leaves == 1 else 'ves'}, depth {depth(s.tree)}"
+                tree = f"candidate {self.candidates.index(s.tree)}: {tree}" if s.counted else tree
             answers = "" if s.n_queries is None else f"{s.answers} / {s.n_queries}"
-            rows.append(f"<tr><td>{html.escape(s.student)}</td><td>{answers}</td><td>{s.status}</td>"
+            rows.append(f"<tr><td style='white-space:nowrap'>{html.escape(s.student)}</td>"
+                        f"<td style='white-space:nowrap'>{answers}</td><td>{s.status}</td>"
                         f"<td style='text-align:left'>{html.escape(s.reason)}</td>{''.join(shares)}"
-                        f"<td>{tree}</td></tr>")
+                        f"<td style='white-space:nowrap'>{tree}</td></tr>")
         head = (f"<tr><th>student</th><th>answers</th><th>status</th><th>reason</th>{names}"
                 "<th>recommended tree</th></tr>")
         return f"<table style='font-size:12px'>{head}{''.join(rows)}</table>"
