@@ -4,7 +4,9 @@ For both envs with the default `PastelConfig`, a simulated user answers a headle
 `LabelingSession` and we time `session.answer(...)` (log + fsync, update, EA generation, next
 pair) three ways: `direct` (the step runs after the answer), `speculative` (the session computes
 the next state for each possible answer while the user "reads" for `--think` seconds), and
-`widget` (a speculative click through `comparison_widget`, drawing trees, features and plot too).
+`widget` (a click through `comparison_widget` on a speculating session until the next pair is
+shown: trees, behaviour pictures, features, plot and confidence drawn; the widget draws the
+speculated next pairs while the user reads). The targets are for `widget`.
 Usage: `python benchmarks/labeling.py [--queries N] [--think S] [--env ID ...]`.
 """
 
@@ -23,9 +25,8 @@ from pastel_lite.session import LabelingSession
 from pastel_lite.users import SimulatedUser
 from pastel_lite.widgets import comparison_widget
 
-MEDIAN_TARGET, P95_TARGET = 0.5, 1.0
+MEDIAN_TARGET, P95_TARGET = 0.3, 0.6
 THETA = np.array([0.5, 0.2, 0.2, 0.1])
-WIDGET_QUERIES = 10
 
 
 def answer_latencies(env_id: str, n_queries: int | None, mode: str, think: float, seed: int = 0) -> np.ndarray:
@@ -48,29 +49,29 @@ def answer_latencies(env_id: str, n_queries: int | None, mode: str, think: float
                 view.buttons[choice].click()
             seconds.append(time.perf_counter() - start)
         session.speculate = False
+        session.close()
     return np.array(seconds)
 
 
 def main() -> int:
-    """Print median and p95 per env and mode; return 1 if a speculative figure misses its target."""
+    """Print median and p95 per env and mode; return 1 if a widget figure misses its target."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--queries", type=int, default=None, help="answers per env (default: the env's T)")
     ap.add_argument("--think", type=float, default=2.0, help="seconds the simulated person reads a pair")
     ap.add_argument("--env", nargs="+", default=list(ENV_IDS))
     args = ap.parse_args()
-    print(f"targets: median <= {MEDIAN_TARGET} s, p95 <= {P95_TARGET} s (answer -> next pair); "
+    print(f"targets: median <= {MEDIAN_TARGET} s, p95 <= {P95_TARGET} s (answer -> next pair shown); "
           f"think time {args.think} s")
     print(f"{'env':<18}{'mode':<13}{'answers':>8}{'median s':>10}{'p95 s':>8}{'max s':>8}")
     ok = True
     for env_id in args.env:
         for mode in ("direct", "speculative", "widget"):
-            n = args.queries if mode != "widget" else min(args.queries or WIDGET_QUERIES, WIDGET_QUERIES)
-            s = answer_latencies(env_id, n, mode, args.think)
+            s = answer_latencies(env_id, args.queries, mode, args.think)
             median, p95 = np.median(s), np.percentile(s, 95)
             print(f"{env_id:<18}{mode:<13}{len(s):>8}{median:>10.3f}{p95:>8.3f}{s.max():>8.3f}", flush=True)
-            if mode == "speculative":
+            if mode == "widget":
                 ok &= bool(median <= MEDIAN_TARGET and p95 <= P95_TARGET)
-    print("speculative within target" if ok else "ABOVE TARGET")
+    print("widget within target" if ok else "ABOVE TARGET")
     return 0 if ok else 1
 
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Click the real labelling widget of notebook 07 in headless Chromium (see scripts/browser_test.py).
+# Click the real labelling widget of notebook 09 in headless Chromium (see scripts/browser_test.py).
 # Installs what it needs: Debian's chromium (apt-get, when missing) and the `playwright` Python
 # package in .venv. Never `playwright install`: we drive the system browser, no download.
 set -euo pipefail
@@ -29,8 +29,9 @@ PORT=$("$PY" -c "import socket; s = socket.socket(); s.bind(('127.0.0.1', 0)); p
 TOKEN=$("$PY" -c "import secrets; print(secrets.token_hex(16))")
 export JUPYTER_CONFIG_DIR="$WORK/config" JUPYTERLAB_SETTINGS_DIR="$WORK/settings" \
   JUPYTERLAB_WORKSPACES_DIR="$WORK/workspaces" JUPYTER_RUNTIME_DIR="$WORK/runtime"
-# The notebook shows the widget and waits for clicks (PASTEL_INTERACTIVE=1), on the quick budget.
-export PASTEL_QUICK=1 PASTEL_INTERACTIVE=1 PASTEL_SESSION_LOG="$WORK/session.jsonl"
+# The notebook shows the widget and waits for clicks (PASTEL_HEADLESS=0), on the quick budget, and
+# keeps its session logs in the scratch folder.
+export PASTEL_QUICK=1 PASTEL_HEADLESS=0 PASTEL_SESSION_DIR="$WORK/sessions"
 
 .venv/bin/jupyter lab --no-browser --allow-root --ip=127.0.0.1 --port="$PORT" \
   --IdentityProvider.token="$TOKEN" --ServerApp.root_dir="$WORK" >"$WORK/lab.log" 2>&1 &
@@ -43,8 +44,8 @@ cleanup() {
 trap cleanup EXIT
 
 if ! "$PY" scripts/browser_test.py --url "http://127.0.0.1:$PORT" --token "$TOKEN" \
-    --notebook 09_label_trees_yourself.ipynb --log "$PASTEL_SESSION_LOG" \
-    --chromium "$CHROMIUM" --profile "$WORK/profile" --screenshot benchmarks/labeling_screenshot.png; then
+    --root "$WORK" --notebook 09_label_trees_yourself.ipynb --sessions "$PASTEL_SESSION_DIR" \
+    --chromium "$CHROMIUM" --profile "$WORK/profile" --screenshots benchmarks; then
   echo "test-browser: FAILED; JupyterLab's log:" >&2
   tail -n 40 "$WORK/lab.log" >&2
   exit 1
