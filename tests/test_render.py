@@ -134,7 +134,7 @@ def test_behaviour_png_is_deterministic_and_cached():
 
 
 def _independent_pothole_episode(tree, seed):
-    """Steps, hits, potholes met and lane changes from the env's spec, in plain Python: moves from
+    """Steps, hits, potholes met and lane changes from the env's docstring, in plain Python: moves from
     `default_rng(seed)`, a hit when `[x, x + u]` meets a closed pothole interval of the lane."""
     moves = np.random.default_rng(seed).uniform(pothole.U_LOW, pothole.U_HIGH, pothole.MAX_STEPS)
     x, steps, hits, met, lanes = 0.0, 0, 0, set(), []
@@ -152,7 +152,7 @@ def _independent_pothole_episode(tree, seed):
 @pytest.mark.parametrize("tree", [Leaf(0), DEEP[POTHOLE], pothole.oracle_tree(),
                                   Split(0, 20.0, Leaf(2), Split(0, 35.0, Leaf(0), Leaf(1)))])
 @pytest.mark.parametrize("seed", [0, 7])
-def test_pothole_summary_matches_the_evaluator_and_the_spec(tree, seed):
+def test_pothole_summary_matches_the_evaluator_and_the_env_docstring(tree, seed):
     summary = render.behaviour_summary(tree, POTHOLE, seed)
     rolled = rollout_trees([tree], POTHOLE, 1, seed=seed)  # the evaluator's vector env, episode `seed`
     assert summary["steps"] == rolled.lengths[0, 0]
