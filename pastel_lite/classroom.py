@@ -50,8 +50,11 @@ class StudentLog:
     reason: str
     """Why a log is incomplete or invalid ("" for a complete one)."""
     env_id: str | None = None
+    """The env the log's header names (None if even the header does not read)."""
     answers: int = 0
+    """Answers that replay (0 for an invalid log)."""
     n_queries: int | None = None
+    """The session's budget of queries (None for an invalid log)."""
     shares: np.ndarray | None = None
     """(d,) posterior mean of the shares of weight per feature (sums to 1)."""
     tree: Tree | None = None
@@ -161,7 +164,7 @@ def read_student(path: str | Path, env_id: str | None = None, trail: Trail | Non
     except (ValueError, OSError, KeyError, TypeError) as exc:  # any damage is reported, never raised
         reason = str(exc).replace(str(path), path.name) if isinstance(exc, (ValueError, OSError)) else (
             f"not a readable session log ({type(exc).__name__}: {exc})")
-        return StudentLog(path.stem, path, "invalid", reason)
+        return StudentLog(path.stem, path, "invalid", reason, _peek(path)[0])
     budget = state.config.queries(state.env_id)
     if state.t == 0:
         reason = "no answers yet: left out of the class's numbers"
@@ -304,9 +307,9 @@ class ClassResults:
 
 
 def _peek(path: Path) -> tuple[str | None, tuple]:
-    """The log's env id and its answers' `o` values (None and () if it does not read)."""
+    """The log's env id and its answers' `o` values before any damage (None and () if no header reads)."""
     try:
-        header, records, _ = read_log(path)
+        header, records, _ = read_log(path, upto="last_good")
         return header.get("env_id"), tuple(float(r.get("o", -1)) for r in records)
     except (ValueError, OSError, TypeError, AttributeError):
         return None, ()

@@ -97,6 +97,7 @@ def test_invalid_and_incomplete_logs_say_why(results, manifest):
     edited, other = by_name[NAMES[make_class.EDITED]], by_name[NAMES[make_class.OTHER_ENV]]
     assert edited.status == "invalid" and "line 5" in edited.reason and edited.shares is None
     assert other.status == "invalid" and CARTPOLE in other.reason and other.tree is None
+    assert (edited.env_id, other.env_id) == (POTHOLE, CARTPOLE)  # the edited log's header reads
     cut = by_name[NAMES[make_class.CUT_OFF]]
     assert cut.status == "incomplete" and "cut off" in cut.reason
     for student in results.students:
