@@ -6,7 +6,7 @@ pull in scikit-learn or ipywidgets load on first use, so `import pastel_lite` st
 """
 
 from importlib import import_module
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pastel_lite import pothole as _pothole  # noqa: F401  (registers PotholeWorld-v0)
 from pastel_lite.envs import ACTION_NAMES, CARTPOLE, ENV_IDS, MAX_DEPTH, OBS_NAMES, POTHOLE, env_info
@@ -50,6 +50,35 @@ from pastel_lite.trees import (
 from pastel_lite.users import SimulatedUser, noise_beta, prefer_probability
 
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:  # the lazily exported names, so type checkers see their real signatures
+    from pastel_lite.baselines import rdps, viper_baseline
+    from pastel_lite.evaluate import AdaptiveConfig, Evaluator
+    from pastel_lite.evolve import (
+        EvolveConfig,
+        crossover,
+        generation,
+        init_populations,
+        mutate_random,
+        mutate_rebuild,
+        mutate_remove,
+    )
+    from pastel_lite.experiments import normalized_score, true_preferences
+    from pastel_lite.oracles import get_oracle
+    from pastel_lite.pastel import (
+        PastelConfig,
+        PastelResult,
+        PastelState,
+        init_state,
+        propose,
+        recommend_tree,
+        run_pastel,
+        step,
+    )
+    from pastel_lite.population import Population, initial_population, load_population
+    from pastel_lite.session import LabelingSession
+    from pastel_lite.viper import Dataset, best_by_return
+    from pastel_lite.widgets import comparison_widget
 
 _LAZY = {
     "oracles": ("get_oracle",),

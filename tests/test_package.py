@@ -35,3 +35,34 @@ def test_submodules_are_not_shadowed_by_same_named_functions():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "True"]
     assert set(pl.__all__).isdisjoint({"evolve", "viper"})
+
+
+def test_type_checkers_see_every_lazy_name_from_its_module():
+    """The `if TYPE_CHECKING:` imports in __init__.py are exactly the lazy exports, module by module."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(pl.__file__).read_text(encoding="utf-8"))
+    block = next(node for node in tree.body if isinstance(node, ast.If)
+                 and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING")
+    seen: dict[str, set[str]] = {}
+    for node in block.body:
+        assert isinstance(node, ast.ImportFrom) and node.module.startswith("pastel_lite.")
+        seen.setdefault(node.module.removeprefix("pastel_lite."), set()).update(a.name for a in node.names)
+    assert seen == {module: set(names) for module, names in pl._LAZY.items()}
+
+
+def test_version_has_one_source():
+    """pyproject.toml reads the version from pastel_lite.__version__ instead of repeating it."""
+    import re
+    from pathlib import Path
+
+    pyproject = Path(pl.__file__).resolve().parents[1] / "pyproject.toml"
+    if not pyproject.is_file():  # an installed wheel: the metadata must agree instead
+        from importlib import metadata
+
+        assert metadata.version("pastel-lite") == pl.__version__
+        return
+    text = pyproject.read_text(encoding="utf-8")
+    assert 'dynamic = ["version"]' in text and 'attr = "pastel_lite.__version__"' in text
+    assert not re.search(r'^version\s*=\s*"', text, flags=re.M), "a second, static version in pyproject.toml"

@@ -171,7 +171,7 @@ LEAF = {"action": 0}
     "text, message",
     [
         ('{"schema": "pastel_lite/tree", "version": 1,\n "tree": {"action": 0,}}',
-         r"malformed JSON at line 2, column 23: Expecting property name"),
+         r"malformed JSON at line 2, column \d+: "),  # the json module's own words vary by Python version
         ("[1, 2]", 'not a pastel_lite tree document: expected an object with "schema": "pastel_lite/tree"'),
         (json.dumps({"schema": "pastel_lite/trees", "version": 1, "trees": []}), "read it with trees_from_json"),
         (_doc(LEAF).replace('"version": 1', '"version": 2'),
