@@ -13,9 +13,11 @@ if ! command -v git >/dev/null 2>&1 || ! git -C "$REPO" rev-parse --is-inside-wo
   exit 0
 fi
 # nbstripout --install writes the filter and the attributes (.git/info/attributes, not committed)
-# and is idempotent; the clean command is then replaced to keep the cell ids the notebooks carry,
-# so a notebook without outputs passes through byte for byte.
+# and is idempotent; the clean command is then replaced to keep the cell ids the notebooks carry
+# (so a notebook without outputs passes through byte for byte) and to drop the kernel's
+# language_info (the Python version of whoever ran it last).
 (cd "$REPO" && "$PYTHON" -m nbstripout --install --python "$PYTHON")
-git -C "$REPO" config filter.nbstripout.clean "\"$PYTHON\" -m nbstripout --keep-id"
-git -C "$REPO" config diff.ipynb.textconv "\"$PYTHON\" -m nbstripout --keep-id -t"
+STRIP="\"$PYTHON\" -m nbstripout --keep-id --extra-keys metadata.language_info"
+git -C "$REPO" config filter.nbstripout.clean "$STRIP"
+git -C "$REPO" config diff.ipynb.textconv "$STRIP -t"
 echo "setup: notebooks pass through nbstripout on git add (outputs stay in your working files)"

@@ -38,8 +38,9 @@ def dirty_cells(text: str) -> int:
 
 
 def _executed(text: str) -> str:
-    """The notebook `text` as JupyterLab saves it after running: every code cell numbered, with output."""
+    """`text` as JupyterLab saves it after a run: cells numbered, with output, and a language_info."""
     nb = json.loads(text)
+    nb["metadata"]["language_info"] = {"name": "python", "version": "3.12.1"}
     for i, cell in enumerate(c for c in nb["cells"] if c["cell_type"] == "code"):
         cell["execution_count"] = i + 1
         cell["outputs"] = [{"name": "stdout", "output_type": "stream", "text": [f"ran cell {i + 1}\n"]}]
@@ -95,7 +96,7 @@ def test_the_git_filter_strips_what_jupyterlab_saved(tmp_path):
     assert dirty_cells(committed_text(notebook, repo)) == 0  # what git would commit is still clean
     assert _git(repo, "diff", "--name-only").stdout == ""  # git sees no change in its content
     assert _git(repo, "add", "notebooks").returncode == 0
-    assert dirty_cells(committed_text(notebook, repo)) == 0  # adding it stages it stripped
+    assert committed_text(notebook, repo) == clean  # adding it stages it stripped, as committed
     assert _git(repo, "status", "--porcelain").stdout == ""  # and there is nothing to commit
     assert dirty_cells(notebook.read_text()) > 0  # while the teacher keeps the outputs
     unfiltered = _git(repo, "-c", "filter.nbstripout.clean=cat", "add", "--renormalize", "notebooks")
