@@ -7,20 +7,32 @@ bounds `v_min`/`v_max` per (env, theta) in `data/references/`, and one CSV row p
 names are re-exported here, so `experiments.markdown_tables` etc. keep working).
 Every method's chosen tree is scored with the same fixed evaluation (`score_episodes` episodes
 from seed `SCORE_SEED`), never with the adaptive estimates a run saw, so methods compare fairly.
+
+Nothing a sweep computed is lost to a kill: each row is appended whole (one write, then fsync)
+after a header that is on disk before it; a rerun moves a torn or malformed line to
+`runs.csv.damaged`, keeps every finished row and runs only the missing jobs. One run per results
+folder at a time (an advisory lock on `<out>/.runs.lock`); the caches are replaced atomically and
+an unreadable one is recomputed with a warning.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
+import io
 import itertools
 import json
+import math
+import os
+import socket
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -30,7 +42,9 @@ from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EvolveConfig, generation, init_populations
 from pastel_lite.pastel import PastelConfig, run_pastel
 from pastel_lite.report import (  # noqa: F401  (re-exported: notebooks and tests use ex.markdown_tables etc.)
-    ABLATIONS, PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_report)
+    ABLATIONS, KEY_COLUMNS, PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_atomic,
+    write_report)
+from pastel_lite.tree_formats import loads
 from pastel_lite.trees import Tree, from_json, to_json
 from pastel_lite.users import SimulatedUser, noise_beta
 
@@ -85,6 +99,14 @@ class ExperimentConfig:
     n_thetas: int | None = None
     """Use this many true preferences (evenly spaced through the 35), None for all."""
     seeds: tuple[int, ...] = (0, 1, 2)
+
+    def __post_init__(self) -> None:
+        n = self.n_thetas
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise ValueError(f"n_thetas must be None (all 35) or an int >= 1, got {n!r}")
+        plain = all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in self.seeds)
+        if not self.seeds or not plain:
+            raise ValueError(f"seeds must be a non-empty tuple of ints >= 0, got {self.seeds!r}")
 
     @classmethod
     def quick(cls) -> "ExperimentConfig":
@@ -222,16 +244,25 @@ def _theta_key(theta: np.ndarray) -> str:
 
 
 def _load_json(path: Path, settings: dict) -> dict:
-    if path.exists():
-        doc = json.loads(path.read_text())
-        if doc.get("settings") == settings:
-            return doc["entries"]
-    return {}
+    """Return the cached entries in `path` if they were computed with `settings`, else `{}`.
+
+    An empty, truncated or otherwise unreadable cache warns and returns `{}`: its entries are recomputed.
+    """
+    if not path.exists():
+        return {}
+    try:
+        doc = loads(path.read_bytes())
+        if not isinstance(doc, dict) or not isinstance(doc.get("entries"), dict):
+            raise ValueError('expected an object with "settings" and "entries"')
+    except (OSError, ValueError) as e:
+        warnings.warn(f"{path}: the cache is unreadable ({e}); its entries will be recomputed", stacklevel=2)
+        return {}
+    return doc["entries"] if doc.get("settings") == settings else {}
 
 
 def _save_json(path: Path, settings: dict, entries: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
+    """Write the cache atomically: a kill leaves the old file or the new one, never a torn one."""
+    write_atomic(path, json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
 
 
 def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: ExperimentConfig | None = None,
@@ -341,40 +372,229 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
     return jobs
 
 
+# --- the results file: a header on disk first, whole rows, one writer -------------------------
+
+_HEADER = ",".join(COLUMNS)
+LOCK_NAME = ".runs.lock"
+"""The lock file a run holds in its results folder (`results_lock`)."""
+
+
+def _scan_results(raw: bytes) -> tuple[list[dict], list[tuple[int, bytes]]]:
+    """Split a results file into its rows and its bad lines `(line number, bytes)`.
+
+    A line is bad when it is cut off (no final newline), is not UTF-8, has the wrong number of
+    fields, or repeats the header; the first line must be the header (else it is bad too).
+    """
+    parts = raw.split(b"\n")
+    rows: list[dict] = []
+    bad: list[tuple[int, bytes]] = []
+    for n, part in enumerate(parts[:-1], start=1):
+        try:
+            fields = next(csv.reader([part.decode("utf-8")]), [])
+        except (UnicodeDecodeError, csv.Error):
+            fields = []
+        if fields == COLUMNS:
+            if n != 1:
+                bad.append((n, part + b"\n"))
+        elif fields and fields[0] == "env" and n == 1:
+            raise ValueError(f"the results file has the columns {fields}, not {COLUMNS}: it was written by "
+                             "another version; move it away or pass another --out")
+        elif len(fields) == len(COLUMNS) and all(fields[:len(KEY_COLUMNS)]):
+            rows.append(dict(zip(COLUMNS, fields)))
+        else:
+            bad.append((n, part + b"\n"))
+    if parts[-1]:
+        bad.append((len(parts), parts[-1]))  # cut off: no newline, the write of this row never finished
+    if raw and not raw.startswith(_HEADER.encode()):
+        bad.insert(0, (0, b""))  # marks "no header"; `repair_results` writes one
+    return rows, bad
+
+
 def read_rows(path: Path) -> list[dict]:
-    """Return the rows of a results CSV (empty if it does not exist)."""
+    """Return the rows of a results CSV (empty if it does not exist); bad lines are skipped with a warning.
+
+    Reading never changes the file; a run (`repair_results`) moves bad lines to `<file>.damaged`.
+    """
+    path = Path(path)
     if not path.exists():
         return []
-    with path.open(newline="") as handle:
-        return list(csv.DictReader(handle))
+    rows, bad = _scan_results(path.read_bytes())
+    lines = [n for n, _ in bad if n]
+    if lines:
+        warnings.warn(f"{path}: skipped {len(lines)} torn or malformed line(s) (line {_numbers(lines)}); "
+                      "the next run moves them to a .damaged file and redoes their runs", stacklevel=2)
+    return rows
+
+
+def _numbers(lines: list[int]) -> str:
+    return ", ".join(map(str, lines[:10])) + (", ..." if len(lines) > 10 else "")
+
+
+def repair_results(path: Path) -> list[dict]:
+    """Make `path` a well-formed results CSV and return its rows.
+
+    Writes the header (flushed and fsynced) if the file is missing or empty; moves every bad line
+    (see `_scan_results`: a row cut off by a kill, a header in the middle) to `<path>.damaged`
+    with a warning, appending there, never deleting. Call it only while holding `results_lock`.
+    """
+    path = Path(path)
+    for stray in path.parent.glob(".*.tmp"):  # a `write_atomic` killed before its rename; we hold the lock
+        stray.unlink(missing_ok=True)
+    raw = path.read_bytes() if path.exists() else b""
+    rows, bad = _scan_results(raw)
+    if raw and not bad:
+        return rows
+    moved = [(n, line) for n, line in bad if n]
+    if moved:
+        damaged = path.with_name(path.name + ".damaged")
+        with damaged.open("ab") as handle:
+            handle.write(b"".join(line if line.endswith(b"\n") else line + b"\n" for _, line in moved))
+            handle.flush()
+            os.fsync(handle.fileno())
+        lines = _numbers([n for n, _ in moved])
+        warnings.warn(f"{path}: moved {len(moved)} torn or malformed line(s) (line {lines}) to {damaged}; "
+                      "their runs will be redone", stacklevel=2)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(path, text.getvalue())
+    return rows
+
+
+def _row_bytes(row: dict) -> bytes:
+    text = io.StringIO()
+    csv.DictWriter(text, fieldnames=COLUMNS).writerow(row)
+    return text.getvalue().encode("utf-8")
+
+
+def append_row(fd: int, row: dict) -> None:
+    """Append one CSV row to the open file `fd` whole: one write, then fsync.
+
+    A failed write (a full disk) is cut back to where the row began, and the `OSError` says the
+    row was not saved.
+    """
+    data, start = _row_bytes(row), os.lseek(fd, 0, os.SEEK_END)
+    try:
+        view = memoryview(data)
+        while view:  # one write unless the system writes part of it (then the rest; a kill there tears it)
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, start)
+        raise OSError(e.errno, f"the row of {row.get('method')} on {row.get('env')} was not saved "
+                      f"({e.strerror}); rerun the command to redo it") from e
+
+
+def _lock(fd: int) -> None:
+    """Take an exclusive advisory lock on `fd` without waiting (`OSError` if another process holds it)."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        import msvcrt
+
+        msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        return
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+class ResultsLocked(RuntimeError):
+    """Another run holds the results folder's lock."""
+
+
+_HELD: set[str] = set()
+"""The lock files this process holds (resolved paths)."""
+
+
+@contextlib.contextmanager
+def results_lock(out: Path) -> Iterator[Path]:
+    """Hold the lock of results folder `out` (`<out>/.runs.lock`) for one run; yield the lock file.
+
+    Raises `ResultsLocked` naming the holder (pid, host, start, command) when another run has it.
+    The system drops the lock when the holder ends, even by kill -9, so it never goes stale.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    key = str(path.resolve())
+    if key in _HELD:  # this process holds it already (`main` around `run_all`): re-entrant
+        yield path
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            _lock(fd)
+        except OSError:
+            holder = path.read_text(errors="replace").strip() or "a process that has not written its name yet"
+            raise ResultsLocked(f"{out} is in use by another run ({holder}); wait for it to finish, or pass "
+                                "another --out") from None
+        command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv and sys.argv[0] else "python"
+        os.ftruncate(fd, 0)
+        started = time.strftime("%Y-%m-%d %H:%M:%S")
+        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}, started {started}: {command}\n".encode())
+        _HELD.add(key)
+        try:
+            yield path
+        finally:
+            _HELD.discard(key)
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _valid_viper(entry: Any, env_id: str) -> bool:
+    try:
+        from_json(entry, env_id)
+    except ValueError:
+        return False
+    return True
+
+
+def _valid_bounds(entry: Any) -> bool:
+    if not isinstance(entry, dict):
+        return False
+    values = [entry.get(k) for k in ("v_min", "v_max")]
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+
+
+def _drop_invalid(entries: dict, valid: Callable[[str, Any], bool], path: Path) -> dict:
+    """Return `entries` without the ones `valid(key, entry)` rejects, warning that they are recomputed."""
+    bad = [k for k, v in entries.items() if not valid(k, v)]
+    if bad:
+        warnings.warn(f"{path}: entries {bad[:10]} are not valid; they will be recomputed", stacklevel=3)
+    return {k: v for k, v in entries.items() if k not in bad}
 
 
 def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path,
-                 parallel: Callable[[Iterable], Iterable]) -> dict[str, str]:
+                 parallel: Callable[[Iterable], Iterable], progress: bool = True) -> dict[str, str]:
     """Return `{"env/seed": tree JSON}` of the VIPER baseline, computing and caching missing ones."""
     from tqdm.auto import tqdm
 
     path, settings = references / "viper.json", json.loads(json.dumps(config.viper))
-    viper = _load_json(path, settings)
+    viper = _drop_invalid(_load_json(path, settings), lambda k, v: _valid_viper(v, k.split("/")[0]), path)
     missing = [(e, s) for e in envs for s in config.seeds if f"{e}/{s}" not in viper]
     calls = (delayed_call(_viper_entry, e, s, settings) for e, s in missing)
-    for e, s, tree in tqdm(parallel(calls), total=len(missing), desc="VIPER trees", disable=not missing):
+    bar = dict(total=len(missing), desc="VIPER trees", disable=not missing or not progress)
+    for e, s, tree in tqdm(parallel(calls), **bar):
         viper[f"{e}/{s}"] = tree
         _save_json(path, settings, viper)
     return viper
 
 
 def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConfig, references: Path,
-                      viper: dict[str, str], parallel: Callable[[Iterable], Iterable]) -> dict[str, dict]:
+                      viper: dict[str, str], parallel: Callable[[Iterable], Iterable],
+                      progress: bool = True) -> dict[str, dict]:
     """Return `{theta_index: bounds}` for `env_id`, computing and caching the missing thetas."""
     from tqdm.auto import tqdm
 
     path = references / f"{env_id}.json"
-    entries = _load_json(path, config.settings())
+    valid = lambda k, v: k.isdigit() and _valid_bounds(v)  # noqa: E731
+    entries = _drop_invalid(_load_json(path, config.settings()), valid, path)
     known = [from_json(viper[f"{env_id}/{s}"]) for s in config.seeds]
     missing = sorted(set(thetas) - {int(k) for k in entries})
     calls = (delayed_call(_reference_entry, env_id, i, config, known) for i in missing)
-    for i, entry in tqdm(parallel(calls), total=len(missing), desc=f"references {env_id}", disable=not missing):
+    bar = dict(total=len(missing), desc=f"references {env_id}", disable=not missing or not progress)
+    for i, entry in tqdm(parallel(calls), **bar):
         entries[str(i)] = entry
         _save_json(path, config.settings(), entries)
     return entries
@@ -389,29 +609,34 @@ def delayed_call(function: Callable, *args: Any) -> Any:
 
 def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Path, references: Path,
             jobs: int = 1, backend: str = "loky", progress: bool = True) -> list[dict]:
-    """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows."""
+    """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows.
+
+    Holds `results_lock(out)` throughout; repairs `out/runs.csv` first (`repair_results`), so a
+    rerun after a kill keeps every finished row and runs only the rest.
+    """
     from joblib import Parallel
     from tqdm.auto import tqdm
 
+    if jobs == 0 or isinstance(jobs, bool) or not isinstance(jobs, int):
+        raise ValueError(f"jobs must be a non-zero int (N workers, or -1 for all cores), got {jobs!r}")
+    wanted = jobs_for(command, envs, config)
     parallel = Parallel(n_jobs=jobs, backend=backend, return_as="generator_unordered")
-    path = out / "runs.csv"
-    done = {tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) for r in read_rows(path)}
-    todo = [j for j in jobs_for(command, envs, config) if j.key not in done]
-    todo_envs = sorted({j.env_id for j in todo})
-    viper = ensure_viper(todo_envs, config, references, parallel)
-    bounds = {e: ensure_references(e, {j.theta_index for j in todo if j.env_id == e}, config, references, viper,
-                                   parallel) for e in todo_envs}
-    calls = (delayed_call(run_job, j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"])
-             for j in todo)
-    out.mkdir(parents=True, exist_ok=True)
-    new_file = not path.exists()
-    with path.open("a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
-        if new_file:
-            writer.writeheader()
-        for row in tqdm(parallel(calls), total=len(todo), desc="runs", disable=not progress):
-            writer.writerow(row)
-            handle.flush()
+    path = Path(out) / "runs.csv"
+    with results_lock(out):
+        done = {tuple(r[c] for c in KEY_COLUMNS) for r in repair_results(path)}
+        todo = [j for j in wanted if j.key not in done]
+        todo_envs = sorted({j.env_id for j in todo})
+        viper = ensure_viper(todo_envs, config, references, parallel, progress)
+        bounds = {e: ensure_references(e, {j.theta_index for j in todo if j.env_id == e}, config, references,
+                                       viper, parallel, progress) for e in todo_envs}
+        calls = (delayed_call(run_job, j, config, bounds[j.env_id][str(j.theta_index)],
+                              viper[f"{j.env_id}/{j.seed}"]) for j in todo)
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        try:
+            for row in tqdm(parallel(calls), total=len(todo), desc="runs", disable=not progress):
+                append_row(fd, row)
+        finally:
+            os.close(fd)
     return read_rows(path)
 
 
@@ -420,14 +645,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pastel_lite.experiments", description=__doc__.splitlines()[0])
     parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all"])
     parser.add_argument("--quick", action="store_true", help="a few thetas, 1 seed, small budgets (minutes)")
-    parser.add_argument("--jobs", type=int, default=1, help="parallel joblib workers (-1: all cores)")
-    parser.add_argument("--backend", default="loky", help="joblib backend, e.g. dask or ray on a cluster")
+    parser.add_argument("--jobs", type=_jobs_arg, default=1, help="parallel joblib workers (-1: all cores)")
+    parser.add_argument("--backend", type=_backend_arg, default="loky",
+                        help="joblib backend: loky, threading, multiprocessing, sequential, dask (a cluster)")
     parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
-    parser.add_argument("--out", type=Path, help="results folder (default data/results[/quick])")
-    parser.add_argument("--references", type=Path, help="reference cache (default data/references[/quick])")
-    parser.add_argument("--n-thetas", type=int, help="use this many of the 35 true preferences")
-    parser.add_argument("--seeds", type=int, help="use seeds 0..N-1")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--out", type=_folder_arg, help="results folder (default data/results[/quick])")
+    parser.add_argument("--references", type=_folder_arg,
+                        help="reference cache (default data/references[/quick])")
+    parser.add_argument("--n-thetas", type=_count_arg(1, len(true_preferences())),
+                        help="use this many of the 35 true preferences (1..35)")
+    parser.add_argument("--seeds", type=_count_arg(1, 10_000), help="use seeds 0..N-1 (N >= 1)")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bars (VIPER, references, runs)")
     args = parser.parse_args(argv)
     config = ExperimentConfig.quick() if args.quick else ExperimentConfig()
     if args.n_thetas is not None:
@@ -439,10 +668,68 @@ def main(argv: Sequence[str] | None = None) -> int:
     references = args.references or REFERENCES / sub
     envs = args.env or list(ENV_IDS)
     start = time.perf_counter()
-    rows = run_all(args.command, envs, config, out, references, args.jobs, args.backend, not args.no_progress)
-    write_report(rows, out, config)
+    try:
+        with results_lock(out):  # also over the report, so a second run cannot start while it is written
+            rows = run_all(args.command, envs, config, out, references, args.jobs, args.backend,
+                           not args.no_progress)
+            write_report(rows, out, config)
+    except (ResultsLocked, OSError) as e:  # another run holds `out`; a full disk (the row was not saved)
+        parser.exit(1, f"{parser.prog}: error: {e}\n")
     print(f"{len(rows)} runs in {out / 'runs.csv'}; this command took {time.perf_counter() - start:.0f} s")
     return 0
+
+
+def _jobs_arg(text: str) -> int:
+    """argparse type of --jobs: a non-zero int."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if n == 0:
+        raise argparse.ArgumentTypeError("0 workers would run nothing; use N >= 1, or -1 for all cores")
+    return n
+
+
+def _count_arg(lo: int, hi: int) -> Callable[[str], int]:
+    """argparse type: an int in lo..hi."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"expected {lo}..{hi}, got {n}")
+        return n
+
+    return parse
+
+
+def _backend_arg(name: str) -> str:
+    """argparse type of --backend: a joblib backend this process knows (ray is registered on request)."""
+    from joblib.parallel import BACKENDS, EXTERNAL_BACKENDS
+
+    if name == "ray":
+        try:
+            from ray.util.joblib import register_ray
+        except ImportError:
+            message = "the ray backend needs ray installed (pip install 'ray[default]')"
+            raise argparse.ArgumentTypeError(message) from None
+        register_ray()
+    known = sorted({*BACKENDS, *EXTERNAL_BACKENDS, "ray"})
+    if name not in known:
+        raise argparse.ArgumentTypeError(f"unknown joblib backend {name!r}; use one of {', '.join(known)}")
+    return name
+
+
+def _folder_arg(text: str) -> Path:
+    """argparse type of --out / --references: a folder path (it may not exist yet, but may not be a file)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder path, got an empty string")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file; pass a folder (it is created if missing)")
+    return path
 
 
 if __name__ == "__main__":

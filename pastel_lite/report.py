@@ -7,7 +7,11 @@ from `data/results/runs.csv` without rerunning anything; only `write_report` tou
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
+import os
+import tempfile
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -35,10 +39,40 @@ REGIME_LABELS = {"beta10": "β = 10 (paper: \"easy\")", "eps0.05": "ε = 0.05", 
 """Regime name (`experiments.REGIMES`, same keys and order) -> its row label in Table 2."""
 
 
-def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
-    """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows."""
-    groups: dict[tuple[str, str, str], list[dict]] = {}
+KEY_COLUMNS = ("env", "method", "regime", "theta_index", "seed")
+"""The columns that identify a run: a results file holds each key once."""
+
+
+def unique_rows(rows: Sequence[dict]) -> list[dict]:
+    """Return `rows` without repeated headers and with each run (`KEY_COLUMNS`) once, the first kept.
+
+    Warns when it drops any: two runs into one folder, or a file joined by hand, would otherwise
+    count a run twice (doubling n and shrinking the standard error).
+    """
+    seen: set[tuple[str, ...]] = set()
+    out, repeats, headers = [], 0, 0
     for row in rows:
+        key = tuple(str(row[c]) for c in KEY_COLUMNS)
+        if key == KEY_COLUMNS:
+            headers += 1
+        elif key in seen:
+            repeats += 1
+        else:
+            seen.add(key)
+            out.append(row)
+    if repeats or headers:
+        warnings.warn(f"dropped {repeats} repeated run(s) and {headers} repeated header(s) from the rows; "
+                      "each run (env, method, regime, theta_index, seed) counts once", stacklevel=2)
+    return out
+
+
+def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
+    """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows.
+
+    Each run counts once (`unique_rows`).
+    """
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for row in unique_rows(rows):
         groups.setdefault((row["env"], row["method"], row["regime"]), []).append(row)
     out = {}
     for key, group in groups.items():
@@ -88,6 +122,7 @@ def queries_to_reach(curve: np.ndarray | None, level: float = 0.95) -> int | Non
 
 def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     """Return the Markdown of Table 2, Table 3 and the query-efficiency table (ours beside the paper)."""
+    rows = unique_rows(rows)
     stats = summarize(rows)
     envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
     t2 = ["# Table 2: mean normalised score ± s.e. by user noise", ""]
@@ -136,20 +171,53 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": "\n".join(eff) + "\n"}
 
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)  # read the process's umask (the only way is to set it), then put it back
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Replace `path` by `data` atomically: a temporary file beside it, fsync, `os.replace`, fsync the folder.
+
+    A kill or a full disk leaves the old file or the new one, never a torn or empty one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        mode = path.stat().st_mode & 0o7777 if path.exists() else 0o666 & ~_UMASK
+        os.chmod(tmp, mode)  # mkstemp makes 0600; keep the mode a plain write would give
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data.encode("utf-8") if isinstance(data, str) else data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    if hasattr(os, "O_DIRECTORY"):  # make the rename itself durable (POSIX)
+        folder = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
+
+
 def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | None = None) -> list[Path]:
-    """Write the Markdown tables, Figure 2 and the learning-curve plots of `rows` into `out`."""
+    """Write the Markdown tables, Figure 2 and the learning curves of `rows` into `out`, each atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
+    rows = unique_rows(rows)
     written = []
     for name, text in markdown_tables(rows).items():
-        (out / name).write_text(text)
+        write_atomic(out / name, text)
         written.append(out / name)
     if config is not None:
-        (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1, default=str) + "\n")
+        settings = json.dumps(dataclasses.asdict(config), indent=1, default=str) + "\n"
+        write_atomic(out / "config.json", settings)
     stats = summarize(rows)
     envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
     if not envs:
@@ -168,7 +236,7 @@ def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | Non
                ylabel="score", ylim=(0, 1.05))
         ax.legend(loc="lower right")
     fig.tight_layout()
-    fig.savefig(out / "figure2.png", dpi=120)
+    _save_figure(fig, out / "figure2.png")
     plt.close(fig)
     fig, axes = plt.subplots(2, len(envs), figsize=(6 * len(envs), 7), squeeze=False)
     for col, env_id in enumerate(envs):
@@ -187,9 +255,15 @@ def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | Non
         axes[0, col].legend(fontsize=7)
         axes[1, col].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=120)
+    _save_figure(fig, out / "curves.png")
     plt.close(fig)
     return written + [out / "figure2.png", out / "curves.png"]
+
+
+def _save_figure(fig: object, path: Path) -> None:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)  # type: ignore[attr-defined]
+    write_atomic(path, buffer.getvalue())
 
 
 # --- the README's results block ----------------------------------------------------------------

@@ -350,15 +350,20 @@ def _check_table(table: TreeTable) -> None:
     arrays = (table.threshold, table.left, table.right, table.action)
     if any(len(a) != n for a in arrays):
         raise ValueError(f"node arrays must have one entry per node, got lengths {[n, *map(len, arrays)]}")
-    bad = np.flatnonzero((table.feature < -1) | ((table.feature < 0) & (table.action < 0)))
-    if bad.size:
-        i = int(bad[0])
+    if not n:
+        return
+    feature, action = table.feature, table.action
+    bad = (feature < -1) | ((feature < 0) & (action < 0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
         raise ValueError(f"node {i} is neither a split (feature >= 0) nor a leaf (feature -1, action >= 0): "
-                         f"feature {table.feature[i]}, action {table.action[i]}")
-    for name, index in (("left", table.left), ("right", table.right), ("roots", table.roots)):
-        if index.size and not 0 <= index.min() <= index.max() < n:
-            raise ValueError(f"{name} must index nodes 0..{n - 1}, "
-                             f"got values in {index.min()}..{index.max()}")
+                         f"feature {feature[i]}, action {action[i]}")
+    index = np.concatenate((table.left, table.right, table.roots))
+    if index.min() < 0 or index.max() >= n:
+        for name, part in (("left", table.left), ("right", table.right), ("roots", table.roots)):
+            if part.size and not 0 <= part.min() <= part.max() < n:
+                raise ValueError(f"{name} must index nodes 0..{n - 1}, "
+                                 f"got values in {part.min()}..{part.max()}")
 
 
 def _check_no_nan(obs: np.ndarray) -> None:

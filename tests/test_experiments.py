@@ -1,5 +1,6 @@
 """The experiment grid, the metric, the report, and the quick command really run on a tiny grid."""
 
+import itertools
 import json
 
 import numpy as np
@@ -88,9 +89,14 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 7
 
 
+_SEEDS = itertools.count()
+
+
 def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0,
-         utility: float | None = None, theta_index: int = 0) -> dict:
-    return dict(env=POTHOLE, method=method, regime=regime, score=str(score), clipped=str(clipped),
+         utility: float | None = None, theta_index: int = 0, seed: int | None = None) -> dict:
+    seed = next(_SEEDS) if seed is None else seed  # a run of its own unless told otherwise
+    return dict(env=POTHOLE, method=method, regime=regime, seed=str(seed), score=str(score),
+                clipped=str(clipped),
                 curve=json.dumps(curve), cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]),
                 theta_index=str(theta_index), v_min="0.0", v_max="1.0", utility=str(score if utility is None else utility))
 
