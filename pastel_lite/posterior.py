@@ -177,7 +177,8 @@ def _sorted_quantiles(V: np.ndarray, order: np.ndarray, weights: ArrayLike, q: A
     w = as_finite(weights, "weights", "(P,)", ndim=1)
     qs = as_finite(q, "q", "(k,)", ndim=1)
     if len(w) != len(V) or len(V) == 0:
-        raise ValueError(f"need values (P, d) with P >= 1 and P weights, got values {V.shape} and {len(w)} weights")
+        raise ValueError(f"need values (P, d) with P >= 1 and P weights, got values {V.shape} "
+                         f"and {len(w)} weights")
     if (w < 0).any() or w.sum() <= 0:
         raise ValueError("weights must be non-negative with a positive sum")
     if ((qs < 0) | (qs > 1)).any():

@@ -196,7 +196,8 @@ def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
              'font-family="Helvetica, Arial, sans-serif" font-size="12">']
     for tick in (0.0, 0.25, 0.5, 0.75, 1.0):
         parts.append(f'<line x1="{x(tick):.1f}" y1="4" x2="{x(tick):.1f}" y2="{height - 18}" stroke="#ddd"/>'
-                     f'<text x="{x(tick):.1f}" y="{height - 5}" text-anchor="middle" fill="#555">{tick:g}</text>')
+                     f'<text x="{x(tick):.1f}" y="{height - 5}" text-anchor="middle" fill="#555">'
+                     f"{tick:g}</text>")
     for j, name in enumerate(names):
         y = 8 + row * j
         q10, q90 = b.band[0, j], b.band[1, j]
@@ -204,9 +205,10 @@ def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
             f'<text x="{x0 - 8}" y="{y + 13}" text-anchor="end">{html.escape(name.replace("_", " "))}</text>'
             f'<rect x="{x(0):.1f}" y="{y + 3}" width="{x(b.mean[j]) - x(0):.1f}" height="12" fill="{_BAR}"'
             ' fill-opacity="0.75"/>'
-            f'<line x1="{x(q10):.1f}" y1="{y + 9}" x2="{x(q90):.1f}" y2="{y + 9}" stroke="#000" stroke-width="2"/>'
-            f'<line x1="{x(q10):.1f}" y1="{y + 4}" x2="{x(q10):.1f}" y2="{y + 14}" stroke="#000" stroke-width="2"/>'
-            f'<line x1="{x(q90):.1f}" y1="{y + 4}" x2="{x(q90):.1f}" y2="{y + 14}" stroke="#000" stroke-width="2"/>')
+            '<g stroke="#000" stroke-width="2">'
+            f'<line x1="{x(q10):.1f}" y1="{y + 9}" x2="{x(q90):.1f}" y2="{y + 9}"/>'
+            f'<line x1="{x(q10):.1f}" y1="{y + 4}" x2="{x(q10):.1f}" y2="{y + 14}"/>'
+            f'<line x1="{x(q90):.1f}" y1="{y + 4}" x2="{x(q90):.1f}" y2="{y + 14}"/></g>')
         parts += [f'<circle cx="{x(s):.1f}" cy="{y + 20}" r="2" fill="{_GREY}"/>' for s in b.estimates[:, j]]
     return "".join(parts) + "</svg>"
 
@@ -219,7 +221,8 @@ def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
     question = ("" if b.bits is None else
                 f" The current question's answer would tell it <b>{b.bits:.2f} bits</b> on average.")
     lines = [
-        '<div style="font-weight:bold;font-size:13px">What PASTEL thinks you value</div>', belief_svg(b, names),
+        '<div style="font-weight:bold;font-size:13px">What PASTEL thinks you value</div>',
+        belief_svg(b, names),
         '<div style="font-size:12px;color:#444;max-width:440px">Bar: the posterior mean share of your '
         "weight on each feature; black line: the range it lies in with 80 % probability (10-90 %). "
         "The posterior picks the questions and the recommendation. Grey dots: the anchored estimates "
@@ -263,7 +266,7 @@ class ComparisonWidget(widgets.VBox):
         self._thread: threading.Thread | None = None
         self._generation = 0
         self.prefetching: threading.Thread | None = None
-        """The thread drawing the next pairs while the person reads (None if the session does not speculate)."""
+        """The thread drawing the next pairs while the person reads (None without speculation)."""
         self.names = FEATURE_NAMES[session.env_id]
         self.progress = widgets.HTML()
         self.status = widgets.HTML()
@@ -272,8 +275,10 @@ class ComparisonWidget(widgets.VBox):
         self.buttons = {c: widgets.Button(description=d, button_style="primary" if c != "same" else "",
                                           layout=widgets.Layout(width="150px"))
                         for c, d in BUTTONS.items()}
-        self.undo_button = widgets.Button(description="Undo", icon="undo", layout=widgets.Layout(width="90px"))
-        self.finish_button = widgets.Button(description="Finish", icon="check", layout=widgets.Layout(width="110px"))
+        self.undo_button = widgets.Button(description="Undo", icon="undo",
+                                          layout=widgets.Layout(width="90px"))
+        self.finish_button = widgets.Button(description="Finish", icon="check",
+                                            layout=widgets.Layout(width="110px"))
         for choice, button in self.buttons.items():
             button.on_click(lambda _, c=choice: self._run(lambda: self._answer(c)))
         self.undo_button.on_click(lambda _: self._run(self._undo))
@@ -365,7 +370,8 @@ class ComparisonWidget(widgets.VBox):
         elif error:
             self.status.value = error
         elif s.done:
-            self.status.value = f'<span style="color:{_OK}">all queries answered: press Finish (or Undo)</span>'
+            self.status.value = (f'<span style="color:{_OK}">all queries answered: press Finish '
+                                 "(or Undo)</span>")
         else:
             self.status.value = f'<span style="color:{_OK}">ready: which tree would you rather use?</span>'
 
@@ -405,7 +411,8 @@ class ComparisonWidget(widgets.VBox):
                 try:
                     pair = propose(state) if state.t < self.session.n_queries else None
                     belief(state, pair)
-                    trees = [recommend_tree(state)[1]] + ([] if pair is None else [state.candidates[i] for i in pair])
+                    trees = [recommend_tree(state)[1]]
+                    trees += [] if pair is None else [state.candidates[i] for i in pair]
                     for tree in trees:
                         tree_block(tree, state.env_id)
                 except Exception:  # the view draws (and reports) it itself when it is shown

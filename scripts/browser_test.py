@@ -67,7 +67,8 @@ def menu(page: Page, top: str, command: str) -> None:
 
 def run_all(page: Page, attempts: int = 3) -> None:
     """Run > Run All Cells once the kernel is idle; retry if no cell starts (kernel not connected yet)."""
-    started = page.locator(".jp-InputPrompt", has_text="[1]").or_(page.locator(".jp-InputPrompt", has_text="[*]"))
+    prompt = page.locator(".jp-InputPrompt")
+    started = prompt.filter(has_text="[1]").or_(prompt.filter(has_text="[*]"))
     for _ in range(attempts):
         expect(page.get_by_text("Python 3 (ipykernel) | Idle")).to_be_visible()
         menu(page, "Run", "runmenu:run-all")
@@ -149,11 +150,13 @@ def main() -> None:
         widget.scroll_into_view_if_needed()
         widget_heights = text_heights(widget.locator(".widget-html-content", has_text="(depth"))
         if not deep_heights or min(deep_heights) < MIN_TEXT_PX:
-            fail(f"the depth-6 tree's labels must be >= {MIN_TEXT_PX} px high, got {sorted(deep_heights)[:3]}")
+            fail(f"the depth-6 tree's labels must be >= {MIN_TEXT_PX} px high, "
+                 f"got {sorted(deep_heights)[:3]}")
         if not widget_heights or min(widget_heights) < MIN_TEXT_PX:
-            fail(f"the widget's tree labels must be >= {MIN_TEXT_PX} px high, got {sorted(widget_heights)[:3]}")
+            fail(f"the widget's tree labels must be >= {MIN_TEXT_PX} px high, "
+                 f"got {sorted(widget_heights)[:3]}")
 
-        buttons = [page.get_by_role("button", name="Left is better"), page.get_by_role("button", name="Right is better")]
+        buttons = [page.get_by_role("button", name=name) for name in ("Left is better", "Right is better")]
         for t in range(1, ANSWERS + 1):  # each click waits for the button to be enabled again (not busy)
             buttons[t % 2].click()
             expect(progress).to_contain_text(f"Query {t + 1} of" if t < ANSWERS else "queries answered")
@@ -191,9 +194,10 @@ def main() -> None:
         fail(f"after the restart, expected 3 behaviour pictures, got {resumed_sizes}")
     if stderr:
         print("browser test: the notebook wrote to stderr:\n" + "\n".join(stderr), file=sys.stderr)
-    print(f"browser test: ok in {time.monotonic() - start:.0f} s: {n} answers logged, resumed at {query!r} with "
-          f"the same pair; pictures {sizes[0][0]}x{sizes[0][1]} px; smallest tree label "
-          f"{min(deep_heights):.1f} px (depth 6), {min(widget_heights):.1f} px (widget); screenshots in {shots}")
+    print(f"browser test: ok in {time.monotonic() - start:.0f} s: {n} answers logged, resumed at "
+          f"{query!r} with the same pair; pictures {sizes[0][0]}x{sizes[0][1]} px; smallest tree label "
+          f"{min(deep_heights):.1f} px (depth 6), {min(widget_heights):.1f} px (widget); "
+          f"screenshots in {shots}")
 
 
 if __name__ == "__main__":

@@ -66,7 +66,7 @@ def test_layout_shows_the_pair_progress_and_buttons(session: LabelingSession) ->
     assert view.undo_button.disabled and not view.buttons["left"].disabled
 
 
-def test_behaviour_pictures_under_each_tree_of_the_pair_and_the_recommendation(session: LabelingSession) -> None:
+def test_behaviour_pictures_under_the_pair_and_the_recommendation(session: LabelingSession) -> None:
     view = comparison_widget(session, background=False)
     left, right = session.pair
     for markup, tree in ((view.left.value, left), (view.right.value, right),
@@ -113,7 +113,8 @@ def test_the_plot_shows_the_posterior_with_its_band_and_how_sure_it_is(session: 
     index = front.index(recommend_tree(state)[0])
     assert b.confidence == recommendation_confidence(state.particles, w, state.F[front], index, W.TOL)
     a, c = session.pair_index
-    assert np.isclose(b.bits * np.log(2), answer_information(state.particles, w, (state.F[a] - state.F[c])[None])[0])
+    nats = answer_information(state.particles, w, (state.F[a] - state.F[c])[None])[0]
+    assert np.isclose(b.bits * np.log(2), nats)
     assert f"{100 * b.confidence:.0f} %" in view.plot.value and f"{b.bits:.2f} bits" in view.plot.value
     assert view.plot.value.count("<circle") == 4 * len(state.estimates)  # grey dots: the estimates
     paper = dataclasses.replace(CONFIG, selection="cosine", recommendation="vote")
