@@ -55,6 +55,7 @@ class Behaviour:
             raise ValueError(f"n_actions must be at least 1, got {n_actions}")
         self.states, self.n_actions = states, int(n_actions)
         self._actions: dict[Tree, np.ndarray] = {}
+        self._one_hot: dict[Tree, np.ndarray] = {}  # (s * n_actions,) float32, for `disagreement`
         self._lock = threading.Lock()
 
     def __repr__(self) -> str:
@@ -62,6 +63,14 @@ class Behaviour:
 
     def actions(self, trees: Sequence[Tree]) -> np.ndarray:
         """Return the (m, s) actions of `trees` on the states, acting only with the uncached ones."""
+        return self._rows(trees, self._actions, np.int8)
+
+    def disagreement(self, trees_a: Sequence[Tree], trees_b: Sequence[Tree]) -> np.ndarray:
+        """Return the (m_a, m_b) share of the states on which tree `i` of `trees_a` and `k` of `trees_b` differ."""
+        agree = self._rows(trees_a, self._one_hot, np.float32) @ self._rows(trees_b, self._one_hot, np.float32).T
+        return 1.0 - agree.astype(float) / len(self.states)  # agree: whole counts up to s, exact in float32
+
+    def _rows(self, trees: Sequence[Tree], cache: dict[Tree, np.ndarray], dtype: type) -> np.ndarray:
         with self._lock:
             new = list(dict.fromkeys(t for t in trees if t not in self._actions))
             if new:
@@ -70,17 +79,12 @@ class Behaviour:
                 acted = compile_trees(new).act(rows, np.tile(self.states, (len(new), 1))).reshape(len(new), s)
                 if acted.size and not 0 <= acted.min() <= acted.max() < self.n_actions:
                     raise ValueError(f"a tree chose an action outside 0..{self.n_actions - 1}")
-                for tree, row in zip(new, acted.astype(np.int8)):
-                    row.flags.writeable = False
-                    self._actions[tree] = row
-            return np.array([self._actions[t] for t in trees], dtype=np.int8).reshape(len(trees), -1)
-
-    def disagreement(self, trees_a: Sequence[Tree], trees_b: Sequence[Tree]) -> np.ndarray:
-        """Return the (m_a, m_b) share of the states on which tree `i` of `trees_a` and `k` of `trees_b` differ."""
-        one_hot = [(self.actions(t)[:, :, None] == np.arange(self.n_actions)).reshape(len(t), -1)
-                   .astype(np.float32) for t in (trees_a, trees_b)]
-        agree = one_hot[0] @ one_hot[1].T  # whole counts up to s, exact in float32
-        return 1.0 - agree.astype(float) / len(self.states)
+                one_hot = (acted[:, :, None] == np.arange(self.n_actions)).reshape(len(new), -1)
+                for tree, row, hot in zip(new, acted.astype(np.int8), one_hot.astype(np.float32)):
+                    row.flags.writeable = hot.flags.writeable = False
+                    self._actions[tree], self._one_hot[tree] = row, hot
+            width = len(self.states) * (1 if cache is self._actions else self.n_actions)
+            return np.array([cache[t] for t in trees], dtype=dtype).reshape(len(trees), width)
 
 
 def simplest_first(trees: Sequence[Tree], order: ArrayLike | None = None) -> np.ndarray:

@@ -313,17 +313,21 @@ def propose(state: PastelState) -> tuple[int, int]:
 
     With `config.distinct` the choice runs over the pool's eligible pairs
     (`distinct.eligible_pairs`: trees a person can tell apart, candidates not compared before);
-    when the pool has none, over all candidates' eligible pairs; only when those are exhausted
-    too, the choice above (the least-bad pair: fresh if one is left).
+    when the pool has none, over all candidates' eligible pairs that hold a pool tree, else over
+    all of them; only when those are exhausted too, the choice above (the least-bad pair: fresh
+    if one is left).
     """
     m = len(state.candidates)
     pool = state.front if state.config.pareto and len(state.front) >= 2 else np.arange(m)
     if state.config.distinct:
-        for rows in (pool, np.arange(m)) if len(pool) < m else (pool,):
-            pairs = eligible_pairs(state.behaviour, state.candidates, state.F, rows, state.asked)
-            if len(pairs):
-                a, b = pairs[int(np.argmin(_pair_scores(state, pairs)))]
-                return int(a), int(b)
+        pairs = eligible_pairs(state.behaviour, state.candidates, state.F, pool, state.asked)
+        if not len(pairs) and len(pool) < m:
+            everyone = eligible_pairs(state.behaviour, state.candidates, state.F, np.arange(m), state.asked)
+            near = everyone[np.isin(everyone, pool).any(axis=1)]  # a front tree against any other
+            pairs = near if len(near) else everyone
+        if len(pairs):
+            a, b = pairs[int(np.argmin(_pair_scores(state, pairs)))]
+            return int(a), int(b)
     local = {int(c): j for j, c in enumerate(pool)}
     asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
     if state.config.selection == "information":

@@ -151,6 +151,18 @@ def test_a_long_run_never_asks_a_pair_twice_nor_one_a_person_cannot_tell_apart(p
     assert any(not set(p) <= set(r_front) for p, r_front in zip(asked[1:], _fronts(pop, config, asked)))
 
 
+def test_once_the_front_is_used_up_a_front_tree_meets_another_candidate(pop):
+    config = dataclasses.replace(CONFIG, use_ea=False, n_queries=6)
+    state = run_pastel(POTHOLE, user(), config, seed=0, population=pop).state
+    front = state.front.tolist()
+    assert len(eligible_pairs(state.behaviour, state.candidates, state.F, front, state.asked)) == 0
+    everyone = eligible_pairs(state.behaviour, state.candidates, state.F, range(len(state.candidates)), state.asked)
+    near = everyone[np.isin(everyone, front).any(axis=1)]
+    assert 0 < len(near) < len(everyone)  # the rule has a choice to make at both stages
+    info = answer_information(state.particles, weights(state), state.F[near[:, 0]] - state.F[near[:, 1]])
+    assert propose(state) == tuple(near[int(np.argmax(info))])
+
+
 def _fronts(pop, config, asked):
     """The front before each query after the first, replayed from the asked pairs."""
     state, fronts = init_state(POTHOLE, config, seed=0, population=pop), []
