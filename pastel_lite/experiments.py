@@ -88,8 +88,9 @@ def true_preferences(d: int = 4, step: float = 0.25) -> np.ndarray:
 class ExperimentConfig:
     """Budgets of the reproduction; `quick()` is the minutes-long preset."""
 
-    pastel: PastelConfig = field(default_factory=PastelConfig)
-    """Config of every PASTEL variant (ablations replace its flags)."""
+    pastel: PastelConfig = field(default_factory=lambda: PastelConfig(distinct=False))
+    """Config of every PASTEL variant (ablations replace its flags). `distinct=False`: the committed
+    runs predate the distinct-pairs rule (docs/DECISIONS.md, "Pairs a person can tell apart")."""
     reference: EvolveConfig = field(default_factory=lambda: EvolveConfig(population=32, elitism=4, generations=30))
     """The reference EA for v_max (theta) and v_min (-theta): a larger budget than a run's."""
     score_episodes: int = 100
