@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from pastel_lite.envs import ACTION_NAMES, CARTPOLE, MAX_DEPTH, OBS_NAMES, POTHOLE, env_info
-from pastel_lite.pothole import RETURN_BOTTOM, RETURN_TOP
+from pastel_lite.pothole_solver import RETURN_BOTTOM, RETURN_TOP
 from pastel_lite.rollout import Rollouts, rollout_trees
 from pastel_lite.trees import Tree, features_used, n_leaves, split_features
 

@@ -7,7 +7,7 @@ discrete-time LQR of the cart-pole linearised about upright (gymnasium's constan
 counting the steps survived and adding, if still up, a terminal value: the margin to the failure box
 in [0, 1]. Without that margin every state the controller visits has max_a Q = min_a Q (both actions
 survive: 0 of 10,000 visited states differed at horizon 100), so VIPER's first fit would have all-zero weights.
-PotholeWorld-v0: Q from `pothole.value_iteration()` on a grid of positions.
+PotholeWorld-v0: Q from `pothole_solver.value_iteration()` on a grid of positions.
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ class PotholeOracle:
     """The value-iteration optimum of PotholeWorld-v0, Q read from its grid."""
 
     solution: object
-    """A `pothole.PotholeSolution` (`.q_at`, `.act`, `.start_value`)."""
+    """A `pothole_solver.PotholeSolution` (`.q_at`, `.act`, `.start_value`)."""
     env_id: str = POTHOLE
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -142,6 +142,6 @@ def get_oracle(env_id: str) -> Oracle:
     env_info(env_id)
     if env_id == CARTPOLE:
         return CartPoleOracle(gains=cartpole_lqr_gains())
-    from pastel_lite.pothole import value_iteration
+    from pastel_lite.pothole_solver import value_iteration
 
     return PotholeOracle(solution=value_iteration())

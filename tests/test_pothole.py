@@ -180,3 +180,19 @@ def test_bounds_bracket_policies_and_q_values_are_consistent():
 def test_bad_grid_step_raises():
     with pytest.raises(ValueError, match="dx must divide"):
         value_iteration(dx=0.3)
+
+
+def test_shipped_return_bounds_are_what_value_iteration_computes():
+    assert RETURN_TOP == value_iteration().start_value
+    assert RETURN_BOTTOM == value_iteration(worst=True).start_value
+
+
+def test_importing_the_env_runs_no_value_iteration():
+    import subprocess
+    import sys
+
+    code = ("import pastel_lite.pothole_solver as s; calls = []; real = s._backward\n"
+            "s._backward = lambda *a, **k: calls.append(1) or real(*a, **k)\n"
+            "import importlib, pastel_lite.pothole as p, pastel_lite.features; importlib.reload(p)\n"
+            "assert not calls, calls; s.value_iteration(); assert calls")
+    subprocess.run([sys.executable, "-c", code], check=True)
