@@ -16,7 +16,7 @@ from typing import Iterable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pastel_lite.users import as_finite, sigmoid
+from pastel_lite._numeric import as_finite, sigmoid
 
 ANSWERS = (0.0, 0.5, 1.0)
 """Allowed answers `o`: 1 = `a` preferred, 0 = `b` preferred, 0.5 = "about the same"."""

@@ -17,7 +17,7 @@ import numpy as np
 from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.trees import Leaf, Path, Split, Tree, depth, reaches, replace_at, simplify
 from pastel_lite.trees import subtree_at, validate
-from pastel_lite.viper import Dataset, fit_tree
+from pastel_lite.dataset import Dataset, fit_tree
 
 if TYPE_CHECKING:
     from pastel_lite.evaluate import Evaluator

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pastel_lite.users import as_finite
+from pastel_lite._numeric import as_finite
 
 _BLOCK = 256  # candidates checked per vectorised step
 

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pastel_lite.estimates import lowest_fresh_pair
-from pastel_lite.users import as_finite, sigmoid
+from pastel_lite._numeric import as_finite, sigmoid
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512

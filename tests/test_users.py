@@ -120,3 +120,12 @@ def test_answer_rejects_features_of_the_wrong_length():
         user.answer([1.0, 0.0], [0.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="f_b must be finite"):
         user.answer([1.0, 0.0, 0.0, 0.0], [0.0, np.inf, 0.0, 0.0])
+
+
+def test_numeric_helpers_are_reexported_from_users():
+    import pastel_lite._numeric as numeric
+    import pastel_lite.users as users
+
+    assert users.sigmoid is numeric.sigmoid and users.as_finite is numeric.as_finite
+    with pytest.raises(ValueError, match="finite"):
+        numeric.as_finite([1.0, np.nan], "x", "(n,)")
