@@ -9,15 +9,16 @@ exactly the session that wrote the log.
 One writer per log: a session holds `<log>.lock` for its life. A newer session on the same log
 in the same process (a re-run notebook cell) takes the log over and the older object refuses to
 answer; a session in another process gets an error naming the holder.
+
+Beside this module: `speculation` (the next state for each answer, computed while the person
+reads), `session_claims` (which session of this process holds which log) and `session_files`
+(the log's path, mark and header checks, and finding the newest log).
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import datetime
 import os
-import re
 import threading
 import time
 import warnings
@@ -33,6 +34,11 @@ from pastel_lite.session_log import (  # the log format, re-exported for existin
     append_record, check_seed, config_from_dict, damage_hint, library_version, new_header,
     read_log, rewrite_log, scan_log, write_atomic,
 )
+from pastel_lite.session_claims import _CLAIMS, _CLAIMS_GUARD, _Claim, _release
+from pastel_lite.session_files import (
+    _config_of, _log_path, _mark, _refuse_a_log, _remove_stale_temps, latest_log,
+)
+from pastel_lite.speculation import Speculation
 from pastel_lite.tree_formats import to_json, to_python
 from pastel_lite.trees import Tree
 
@@ -48,132 +54,6 @@ def left_is_a(seed: int, t: int) -> bool:
 
 
 # --- the session ---------------------------------------------------------------------------------
-
-
-class Speculation:
-    """`step(state, pair, o)` for each answer `o` in turn, on a background thread.
-
-    `step` is a pure function of its arguments (the evaluator's cache holds deterministic
-    per-tree features), so a speculative result equals the direct call.
-    """
-
-    def __init__(self, state: PastelState, pair: tuple[int, int], answers=(1.0, 0.0, 0.5)) -> None:
-        self.state, self.pair = state, pair
-        self._todo = list(answers)
-        self._running: float | None = None
-        self._results: dict[float, PastelState] = {}
-        self._cond = threading.Condition()
-        threading.Thread(target=self._work, daemon=True).start()
-
-    def _work(self) -> None:
-        while True:
-            with self._cond:
-                if not self._todo:
-                    self._running = None
-                    self._cond.notify_all()
-                    return
-                o = self._running = self._todo.pop(0)
-            try:
-                result = step(self.state, self.pair, o)
-            except Exception:  # the caller's own `step` call will raise it where it can be seen
-                continue
-            with self._cond:
-                self._results[o] = result
-                self._cond.notify_all()
-
-    def result(self, o: float) -> PastelState:
-        """The state after answer `o`: ready, awaited if running, else computed here and now."""
-        with self._cond:
-            self._todo = []
-            self._cond.wait_for(lambda: o in self._results or self._running != o)
-            if o in self._results:
-                return self._results[o]
-        return step(self.state, self.pair, o)
-
-    def cancel(self) -> None:
-        """Start no further step (a running one finishes in the background and is dropped)."""
-        with self._cond:
-            self._todo = []
-
-
-@dataclasses.dataclass
-class _Claim:
-    """This process's lock on one log and the session that now writes it."""
-
-    lock: LogLock
-    token: object = None
-    session: "weakref.ref[LabelingSession] | None" = None
-
-    def holder(self) -> "LabelingSession | None":
-        """The live session that holds the log, or None."""
-        return None if self.session is None else self.session()
-
-
-_CLAIMS: dict[Path, _Claim] = {}  # resolved log path -> this process's lock on it
-_CLAIMS_GUARD = threading.Lock()  # taken after a session's own mutex, never before
-
-
-def _release(key: Path, claim: _Claim, token: object) -> None:
-    """Drop `claim` if the session with `token` still holds it (a superseded one does not)."""
-    with _CLAIMS_GUARD:
-        if claim.token is token:
-            claim.lock.release()
-            claim.token = claim.session = None
-            if _CLAIMS.get(key) is claim:
-                del _CLAIMS[key]
-
-
-def _log_path(log_path: str | os.PathLike) -> Path:
-    """`log_path` as a Path, refusing "" and folders with a message saying so."""
-    try:
-        text = os.fspath(log_path)
-    except TypeError:
-        raise ValueError(f"log_path must be a file path (str or Path), got {log_path!r}") from None
-    if text in ("", b""):
-        raise ValueError("log_path is empty; pass a file path such as data/sessions/my-session.jsonl")
-    path = Path(os.fsdecode(text))
-    if path.is_dir():
-        raise ValueError(f"{path} is a directory; pass a file path inside it, e.g. {path / 'session.jsonl'}")
-    return path
-
-
-def _refuse_a_log(path: Path) -> None:
-    """Raise if `path` already holds a log (a new session must not overwrite one)."""
-    if path.exists() and path.stat().st_size > 0:
-        raise ValueError(f"{path} already holds a session log; continue it with "
-                         f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
-
-
-def _mark(path: Path) -> tuple[int, int, int]:
-    """What identifies the log's current content cheaply: inode, size, modification time."""
-    st = os.stat(path)
-    return st.st_ino, st.st_size, st.st_mtime_ns
-
-
-def _config_of(path: Path, header: dict) -> PastelConfig:
-    """The header's config, or a `ValueError` naming the field that is wrong."""
-    try:
-        return config_from_dict(PastelConfig, header["config"])
-    except ValueError as exc:
-        raise ValueError(f"{path} line 1, {exc}; the header was edited or written by another "
-                         "pastel_lite version") from None
-
-
-def _created(header: dict) -> float | None:
-    """The header's `created` time as a Unix time, or None if absent or unreadable."""
-    try:
-        return datetime.datetime.strptime(header["created"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
-    except (KeyError, TypeError, ValueError):
-        return None
-
-
-def _remove_stale_temps(path: Path) -> None:
-    """Remove temp files an interrupted rewrite of this log left (`<log>.tmp`, older random names)."""
-    path.with_name(path.name + ".tmp").unlink(missing_ok=True)
-    legacy = re.compile(re.escape(path.name) + r"[a-z0-9_]{8}\.tmp")  # tempfile.mkstemp's names
-    for stale in path.parent.glob(path.name + "*.tmp"):
-        if legacy.fullmatch(stale.name):
-            stale.unlink(missing_ok=True)
 
 
 class LabelingSession:
@@ -532,30 +412,9 @@ class LabelingSession:
         queries answered) and other envs' logs are ignored; a file that cannot be read as a log
         is skipped with a warning naming it. Pass the result to `LabelingSession.resume`.
         """
-        env_info(env_id)
-        directory = Path(directory)
-        if directory.exists() and not directory.is_dir():
-            raise ValueError(f"{directory} is a file, not a directory of session logs")
-        best: tuple[tuple[float, float], Path] | None = None
-        for path in sorted(directory.glob("*.jsonl")):
-            try:
-                scan = scan_log(path)
-                if scan.header["env_id"] != env_id:
-                    continue
-                if len(scan.records) >= _config_of(path, scan.header).queries(env_id):
-                    continue
-            except (ValueError, OSError) as exc:
-                warnings.warn(f"LabelingSession.latest skipped {path}: {exc}", stacklevel=2)
-                continue
-            mtime = scan.stat.st_mtime
-            created = _created(scan.header)
-            key = (mtime if created is None else created, mtime)
-            if best is None or key > best[0]:
-                best = (key, path)
-        return None if best is None else best[1]
+        return latest_log(env_id, directory)
 
     def __repr__(self) -> str:
         status = ", closed" if self.closed else ""
         return (f"LabelingSession({self.env_id!r}, {str(self.log_path)!r}, seed={self.seed}, "
                 f"query {self.t}/{self.n_queries}{', done' if self.done else ''}{status})")
-
