@@ -15,7 +15,7 @@ $(STAMP): requirements.txt pyproject.toml scripts/setup.sh
 # Running as root (containers, this project's machines) needs --allow-root.
 ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root)
 
-# JupyterLab's file browser starts at the repository root (data/, docs/, README browsable).
+# JupyterLab's file browser starts at the repository root (pastel_lite/data/, docs/, README browsable).
 lab: setup  ## open JupyterLab on the first notebook (localhost only, with a token)
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) --ServerApp.root_dir=$(CURDIR) \
 	  notebooks/00_start_here.ipynb
@@ -38,11 +38,12 @@ test-min: setup  ## the unit tests on the oldest declared dependency versions (a
 bench: setup
 	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
-reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode
-	$(PY) -m pastel_lite.experiments all --jobs 2
+reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into the shipped data (a checkout)
+	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
+	  --references pastel_lite/data/references
 
 clean-notebooks: setup  ## strip outputs before committing
 	$(VENV)/bin/jupyter nbconvert --clear-output --inplace notebooks/*.ipynb
 
-readme-results: setup  ## regenerate README.md's results block from data/results/runs.csv
+readme-results: setup  ## regenerate README.md's results block from pastel_lite/data/results/runs.csv
 	$(PY) -m pastel_lite.report readme

@@ -14,7 +14,7 @@ pair), the distinct trees and behaviours shown, and the time `propose` takes per
 
     .venv/bin/python benchmarks/distinct_pairs.py sessions [--thetas 5 17 29] [--seeds 3]
     .venv/bin/python benchmarks/distinct_pairs.py scores [--jobs 2] [--out benchmarks/distinct_scores.csv]
-        [--baseline data/results/runs.csv]
+        [--baseline pastel_lite/data/results/runs.csv]
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def paired(rows: list[dict], env_id: str) -> tuple[int, float, float, float, flo
 
 
 def baseline_rows(path: Path) -> list[dict]:
-    """Return the PASTEL beta10 rows of a results CSV (`data/results/runs.csv`) as `distinct=False` rows."""
+    """Return the PASTEL beta10 rows of a results CSV (`pastel_lite/data/results/runs.csv`) as `distinct=False` rows."""
     return [dict(env=r["env"], theta_index=int(r["theta_index"]), seed=int(r["seed"]), distinct=False,
                  score=r["score"], seconds=r["seconds"])
             for r in ex.read_rows(path) if r["method"] == "PASTEL" and r["regime"] == "beta10"]

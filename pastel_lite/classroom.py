@@ -335,7 +335,7 @@ def load_class(directory: str | Path, env_id: str | None = None, n_jobs: int = 2
     paths = sorted(p for p in directory.glob("*.jsonl") if not p.is_dir())
     if not paths:
         raise ValueError(f"{directory} holds no *.jsonl session logs; copy the students' logs "
-                         "(data/sessions/*.jsonl on their machines) into it")
+                         "(sessions/*.jsonl next to notebook 09 on their machines) into it")
     if n_jobs < 1:
         raise ValueError(f"n_jobs must be at least 1, got {n_jobs}")
     peeks = {p: _peek(p) for p in paths}

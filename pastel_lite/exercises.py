@@ -12,14 +12,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
+from pastel_lite.data_files import shipped
 from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE
 
-RESULTS = Path(__file__).resolve().parent.parent / "data" / "results" / "runs.csv"
+RESULTS = shipped("results", "runs.csv")
 """The committed results that the notebook 08 exercises are checked against."""
 
 

@@ -2,9 +2,14 @@
 
 `python -m pastel_lite.experiments {table2,table3,figure2,curves,all} [--quick] [--jobs N]` runs
 three stages, each cached on disk: the VIPER baseline's tree per (env, seed), the reference
-bounds `v_min`/`v_max` per (env, theta) in `data/references/`, and one CSV row per run in
-`data/results/runs.csv`; then writes Markdown tables and plots with `pastel_lite.report` (whose
-names are re-exported here, so `experiments.markdown_tables` etc. keep working).
+bounds `v_min`/`v_max` per (env, theta) in a references folder, and one CSV row per run in
+`<out>/runs.csv`; then writes Markdown tables and plots with `pastel_lite.report` (whose names are
+re-exported here, so `experiments.markdown_tables` etc. keep working).
+The package ships the full reproduction's results (`RESULTS`) and references (`REFERENCES`) and
+never writes there unless asked: without `--out` results go to `./pastel-results[/quick]`, and
+without `--references` new reference entries to `<user cache>/references[/quick]`; a cache entry
+missing there is taken from the shipped references when it was computed with the same settings.
+`make reproduce` passes the shipped folders explicitly, to update them in a checkout.
 Every method's chosen tree is scored with the same fixed evaluation (`score_episodes` episodes
 from seed `SCORE_SEED`), never with the adaptive estimates a run saw, so methods compare fairly.
 
@@ -36,6 +41,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
+from pastel_lite.data_files import shipped, user_cache_dir
 from pastel_lite.envs import ENV_IDS, POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
@@ -48,8 +54,12 @@ from pastel_lite.tree_formats import loads
 from pastel_lite.trees import Tree, from_json, to_json
 from pastel_lite.users import SimulatedUser, noise_beta
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS, REFERENCES = ROOT / "data" / "results", ROOT / "data" / "references"
+RESULTS = shipped("results")
+"""The committed results of the full reproduction (package data: runs.csv, tables, figures)."""
+REFERENCES = shipped("references")
+"""The committed reference bounds and VIPER trees (package data), used for any entry a cache lacks."""
+DEFAULT_OUT = Path("pastel-results")
+"""The CLI's results folder without `--out`, relative to the current folder (`quick/` inside for --quick)."""
 SCORE_SEED = 1_000_000
 """Base episode seed of the fixed scoring evaluation (disjoint from the runs' episodes 0..)."""
 REFERENCE_SEED = 2_000_000
@@ -261,6 +271,17 @@ def _load_json(path: Path, settings: dict) -> dict:
     return doc["entries"] if doc.get("settings") == settings else {}
 
 
+def _load_cache(path: Path, settings: dict) -> dict:
+    """Return `_load_json(path, settings)` over the shipped cache of the same name (read, never written).
+
+    So a fresh cache folder (the user cache, a cluster's scratch folder) reuses every committed
+    entry that was computed with `settings`, and computes only the rest.
+    """
+    fallback = REFERENCES / path.name
+    same = fallback.resolve() == Path(path).resolve()
+    return {**({} if same else _load_json(fallback, settings)), **_load_json(path, settings)}
+
+
 def _save_json(path: Path, settings: dict, entries: dict) -> None:
     """Write the cache atomically: a kill leaves the old file or the new one, never a torn one."""
     write_atomic(path, json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
@@ -270,14 +291,14 @@ def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: Experim
                      references: Path = REFERENCES) -> float:
     """Return `tree`'s score in [0, 1] under `theta` (d,): `(v - v_min) / (v_max - v_min)`, clipped.
 
-    Bounds come from the cache in `references` when `theta` is one of `true_preferences()` and the
-    cache matches `config`; otherwise the reference EAs run now (without the VIPER trees
-    among their seeds).
+    Bounds come from the cache in `references` (else the shipped one) when `theta` is one of
+    `true_preferences()` and the cache matches `config`; otherwise the reference EAs run now
+    (without the VIPER trees among their seeds). Nothing is written.
     """
     config = config or ExperimentConfig()
     theta = np.asarray(theta, dtype=float)
     matches = np.flatnonzero(np.all(np.isclose(true_preferences(), theta), axis=1))
-    entries = _load_json(references / f"{env_id}.json", config.settings())
+    entries = _load_cache(Path(references) / f"{env_id}.json", config.settings())
     if matches.size and str(int(matches[0])) in entries:
         bounds = entries[str(int(matches[0]))]
     else:
@@ -572,7 +593,7 @@ def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path
     from tqdm.auto import tqdm
 
     path, settings = references / "viper.json", json.loads(json.dumps(config.viper))
-    viper = _drop_invalid(_load_json(path, settings), lambda k, v: _valid_viper(v, k.split("/")[0]), path)
+    viper = _drop_invalid(_load_cache(path, settings), lambda k, v: _valid_viper(v, k.split("/")[0]), path)
     missing = [(e, s) for e in envs for s in config.seeds if f"{e}/{s}" not in viper]
     calls = (delayed_call(_viper_entry, e, s, settings) for e, s in missing)
     bar = dict(total=len(missing), desc="VIPER trees", disable=not missing or not progress)
@@ -590,7 +611,7 @@ def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConf
 
     path = references / f"{env_id}.json"
     valid = lambda k, v: k.isdigit() and _valid_bounds(v)  # noqa: E731
-    entries = _drop_invalid(_load_json(path, config.settings()), valid, path)
+    entries = _drop_invalid(_load_cache(path, config.settings()), valid, path)
     known = [from_json(viper[f"{env_id}/{s}"]) for s in config.seeds]
     missing = sorted(set(thetas) - {int(k) for k in entries})
     calls = (delayed_call(_reference_entry, env_id, i, config, known) for i in missing)
@@ -650,9 +671,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--backend", type=_backend_arg, default="loky",
                         help="joblib backend: loky, threading, multiprocessing, sequential, dask (a cluster)")
     parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
-    parser.add_argument("--out", type=_folder_arg, help="results folder (default data/results[/quick])")
+    parser.add_argument("--out", type=_folder_arg, help=f"results folder (default ./{DEFAULT_OUT}[/quick])")
     parser.add_argument("--references", type=_folder_arg,
-                        help="reference cache (default data/references[/quick])")
+                        help="reference cache (default <user cache>/references[/quick]; entries it lacks "
+                             "come from the shipped references)")
     parser.add_argument("--n-thetas", type=_count_arg(1, len(true_preferences())),
                         help="use this many of the 35 true preferences (1..35)")
     parser.add_argument("--seeds", type=_count_arg(1, 10_000), help="use seeds 0..N-1 (N >= 1)")
@@ -665,9 +687,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seeds is not None:
         config = dataclasses.replace(config, seeds=tuple(range(args.seeds)))
     sub = "quick" if args.quick else ""
-    out = args.out or RESULTS / sub
-    references = args.references or REFERENCES / sub
+    out = args.out or DEFAULT_OUT / sub
+    references = args.references or user_cache_dir() / "references" / sub
     envs = args.env or list(ENV_IDS)
+    print(f"results: {out.resolve()}; reference cache: {references.resolve()}", flush=True)
     start = time.perf_counter()
     try:
         with results_lock(out):  # also over the report, so a second run cannot start while it is written

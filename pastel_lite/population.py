@@ -1,8 +1,8 @@
 """The initial population Π0: VIPER trees, CART trees and random trees, with the oracle data.
 
-A default population per env ships in `data/populations/` (`<env_id>.json` holds the trees and
-the seed and parameters that made them, `<env_id>.npz` the dataset), so notebooks start in
-seconds; `scripts/make_populations.py` regenerates both.
+A default population per env ships with the package, in `pastel_lite/data/populations/`
+(`<env_id>.json` holds the trees and the seed and parameters that made them, `<env_id>.npz` the
+dataset), so notebooks start in seconds; `scripts/make_populations.py` regenerates both.
 """
 
 from __future__ import annotations
@@ -14,12 +14,15 @@ from typing import Iterable
 
 import numpy as np
 
+from pastel_lite.data_files import shipped
+from pastel_lite.dataset import Dataset, fit_tree
 from pastel_lite.envs import env_info
 from pastel_lite.tree_formats import trees_from_json, trees_to_json
 from pastel_lite.trees import Leaf, Split, Tree, simplify, validate
-from pastel_lite.viper import Dataset, fit_tree, viper_depths
+from pastel_lite.viper import viper_depths
 
-POPULATION_DIR = Path(__file__).resolve().parent.parent / "data" / "populations"
+POPULATION_DIR = shipped("populations")
+"""The shipped populations' folder (package data)."""
 MIN_SIZE, MAX_SIZE = 30, 60
 
 
@@ -145,5 +148,6 @@ def load_population(env_id: str, directory: Path = POPULATION_DIR) -> Population
 
 def _read(path: Path) -> str:
     if not path.exists():
-        raise ValueError(f"no shipped population at {path}; run `python scripts/make_populations.py`")
+        raise ValueError(f"no population file {path}; pass the folder that holds it (`directory=`), or "
+                         "regenerate the shipped ones with `python scripts/make_populations.py` in a checkout")
     return path.read_text()

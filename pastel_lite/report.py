@@ -1,7 +1,8 @@
 """The experiments' report (docs/DESIGN.md, "Experiments and the metric"): tables beside the paper's, plots.
 
 Pure functions of the results CSV's rows (`experiments.read_rows`), so the tables can be rebuilt
-from `data/results/runs.csv` without rerunning anything; only `write_report` touches matplotlib.
+from the shipped `pastel_lite/data/results/runs.csv` without rerunning anything; only
+`write_report` touches matplotlib.
 """
 
 from __future__ import annotations
@@ -329,8 +330,8 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
     scoring = f"one fixed {episodes}-episode evaluation" if episodes else "one fixed evaluation"
     clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}
     intro = (f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
-             f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in `data/results/` "
-             f"(one CSV row per run, the tables, `figure2.png`, `curves.png`). "
+             f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in "
+             f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
              f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs were clipped to [0, 1] (a run "
              f"found a tree better than the reference EAs' best for θ; such a run counts as 1); PASTEL's "
              f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
@@ -377,7 +378,7 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
         reach.append(f"{_SHORT[e]} " + ", ".join(f"{m} {q}" if q else f"{m} never within {len(curves[m])}"
                                                   for m, q in steps.items()))
     facts.append("Queries until the mean score stays ≥ 0.95 (from the learning curves, "
-                 "`data/results/curves.md`): " + "; ".join(reach) + ".")
+                 "`pastel_lite/data/results/curves.md`): " + "; ".join(reach) + ".")
     cosine = [f"{_SHORT[e]} " + ", ".join(f"{m} {s(e, m)['cosine'][-1]:.3f}" for m in ABLATIONS
                                           if m in ("PASTEL", "PASTEL-EQ7", "PASTEL-EQ8") and s(e, m))
               for e in (CARTPOLE, POTHOLE)]
@@ -431,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pastel_lite.report",
                                      description="Regenerate the README's results block from a results CSV.")
     parser.add_argument("command", choices=["readme"])
-    parser.add_argument("--csv", type=Path, default=root / "data" / "results" / "runs.csv")
+    parser.add_argument("--csv", type=Path, default=root / "pastel_lite" / "data" / "results" / "runs.csv")
     parser.add_argument("--readme", type=Path, default=root / "README.md")
     parser.add_argument("--check", action="store_true", help="exit 1 if the README's block is out of date")
     args = parser.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Make the example class in data/classes/example/: 30 session logs answered by SIMULATED students.
+"""Make the example class in pastel_lite/data/classes/example/: 30 session logs answered by SIMULATED students.
 
 Usage: .venv/bin/python scripts/make_class.py [--out DIR]   (about 30 s on this machine)
 
@@ -34,7 +34,7 @@ from pastel_lite.session import LabelingSession
 from pastel_lite.session_log import read_log, rewrite_log
 from pastel_lite.users import SimulatedUser
 
-OUT = Path(__file__).resolve().parent.parent / "data" / "classes" / "example"
+OUT = Path(__file__).resolve().parent.parent / "pastel_lite" / "data" / "classes" / "example"
 SEED = 0
 """Seed of the class plan (true weights, consistency, answers, times)."""
 SESSION_SEED = 0

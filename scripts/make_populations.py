@@ -1,4 +1,4 @@
-"""Regenerate the shipped initial populations in data/populations/ (one JSON + one NPZ per env).
+"""Regenerate the shipped initial populations in pastel_lite/data/populations/ (one JSON + one NPZ per env).
 
 Usage: .venv/bin/python scripts/make_populations.py [env_id ...]   (default: every env)
 tests/test_population.py reruns each recorded configuration and checks the files match.

@@ -1,6 +1,6 @@
 """The teacher's view of a class: statuses, posteriors and the class's tree, checked against the logs.
 
-The example class in data/classes/example is what scripts/make_class.py writes; these tests check
+The example class in pastel_lite/data/classes/example is what scripts/make_class.py writes; these tests check
 that `load_class` reports what the script did to each log, that a student's posterior equals an
 independent `LabelingSession.resume`, and that the class's tree maximises the mean expected score
 (recomputed here by hand). If the PASTEL loop changes, the logs no longer replay: regenerate them
@@ -30,7 +30,7 @@ from pastel_lite.posterior import TOP
 from pastel_lite.session import LabelingSession
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "data" / "classes" / "example"
+EXAMPLE = ROOT / "pastel_lite" / "data" / "classes" / "example"
 REGENERATE = "the example class is stale: regenerate it with .venv/bin/python scripts/make_class.py"
 
 
@@ -279,7 +279,7 @@ def test_a_trail_reuses_states_without_changing_the_replay(tmp_path):
 
 
 def test_a_log_without_a_posterior_gets_one_from_its_answers():
-    student = read_student(ROOT / "data" / "sessions" / "example-PotholeWorld-v0.jsonl")
+    student = read_student(ROOT / "pastel_lite" / "data" / "sessions" / "example-PotholeWorld-v0.jsonl")
     state, _ = replay_log(student.path)
     assert state.particles is None and student.answers == state.t > 0
     particles, w = posterior_of(state)

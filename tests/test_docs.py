@@ -12,7 +12,7 @@ from pastel_lite import report
 from pastel_lite.envs import CARTPOLE, POTHOLE
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = ROOT / "data" / "results" / "runs.csv"
+RUNS = ROOT / "pastel_lite" / "data" / "results" / "runs.csv"
 
 
 def _block(readme: str) -> str:
@@ -22,12 +22,12 @@ def _block(readme: str) -> str:
 
 def test_readme_results_block_is_generated_from_the_results_csv():
     assert _block((ROOT / "README.md").read_text()) == report.readme_results(RUNS), (
-        "README.md's results block differs from data/results/runs.csv: run `make readme-results`")
+        "README.md's results block differs from pastel_lite/data/results/runs.csv: run `make readme-results`")
 
 
 def test_readme_results_quote_the_tables_the_experiments_wrote():
     block = report.readme_results(RUNS)
-    table3 = (ROOT / "data" / "results" / "table3.md").read_text()
+    table3 = (ROOT / "pastel_lite" / "data" / "results" / "table3.md").read_text()
     pastel_row = next(line for line in table3.splitlines() if line.startswith("| PASTEL |"))
     cartpole, pothole = pastel_row.split(" | ")[1], pastel_row.split(" | ")[3]
     assert f"| PASTEL | **{pothole}** |" in block and f"| **{cartpole}** |" in block
@@ -138,7 +138,7 @@ def test_api_md_shows_signatures_as_written_in_the_source():
     assert make_api._signature(estimates.update) == (
         "(estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float) -> np.ndarray")
     # a default path under the repository is shown relative to it, the same on every machine
-    assert "references: Path = Path('data/references')" in make_api._signature(experiments.normalized_score)
+    assert "references: Path = Path('pastel_lite/data/references')" in make_api._signature(experiments.normalized_score)
     text = make_api.generate()
     for module in make_api.public_modules():
         assert f"## `pastel_lite.{module}`" in text

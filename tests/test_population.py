@@ -69,7 +69,7 @@ def test_bad_inputs_give_clear_errors(tmp_path):
         initial_population(CARTPOLE, rng, max_depth=0)
     with pytest.raises(ValueError, match="n_random must be in 0..30"):
         initial_population(POTHOLE, rng, n_random=31)
-    with pytest.raises(ValueError, match="no shipped population.*make_populations.py"):
+    with pytest.raises(ValueError, match="no population file .*CartPole-v1.json.*make_populations.py"):
         load_population(CARTPOLE, tmp_path)
     with pytest.raises(ValueError, match="unknown env id"):
         load_population("Acrobot-v1")

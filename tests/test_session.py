@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pastel_lite.data_files import shipped
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.session import SCHEMA_VERSION, Answer, LabelingSession, left_is_a, read_log
@@ -220,7 +221,7 @@ def test_a_killed_session_resumes_with_every_complete_answer(tmp_path: Path) -> 
 
 
 def test_the_shipped_example_log_is_a_valid_session_log() -> None:
-    path = Path(__file__).parents[1] / "data" / "sessions" / "example-PotholeWorld-v0.jsonl"
+    path = shipped("sessions", "example-PotholeWorld-v0.jsonl")
     header, records, dropped = read_log(path)
     assert (header["env_id"], header["version"], dropped) == (POTHOLE, SCHEMA_VERSION, "")
     answers = [Answer.from_record(r) for r in records]
@@ -231,7 +232,7 @@ def test_the_shipped_example_log_is_a_valid_session_log() -> None:
 def test_a_log_written_before_the_anchored_estimator_still_resumes(tmp_path: Path) -> None:
     """The shipped example predates `estimator`, `nonnegative`, `prior_scale` and `first`."""
     log = tmp_path / "example.jsonl"
-    log.write_bytes((Path(__file__).parents[1] / "data" / "sessions" / "example-PotholeWorld-v0.jsonl").read_bytes())
+    log.write_bytes(shipped("sessions", "example-PotholeWorld-v0.jsonl").read_bytes())
     assert "estimator" not in read_log(log)[0]["config"]
     resumed = LabelingSession.resume(log)
     assert resumed.t == 5

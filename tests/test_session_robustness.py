@@ -425,7 +425,7 @@ def test_latest_picks_the_newest_unfinished_log_of_the_env(tmp_path: Path) -> No
 
 
 def test_the_shipped_example_and_its_copy_resume_identically(tmp_path: Path) -> None:
-    shipped = ROOT / "data" / "sessions" / "example-PotholeWorld-v0.jsonl"
+    shipped = ROOT / "pastel_lite" / "data" / "sessions" / "example-PotholeWorld-v0.jsonl"
     copy = tmp_path / "example.jsonl"
     copy.write_bytes(shipped.read_bytes())
     resumed = LabelingSession.resume(copy)
