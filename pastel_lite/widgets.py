@@ -16,228 +16,34 @@ Answer buttons run the session's next step on a background thread so the kernel 
 receiving clicks; a click that arrives while a step runs is ignored, never queued. With a
 speculating session, a second thread draws the trees and pictures of the pairs the speculation
 will show next, so the next pair appears without drawing.
+
+How one tree is drawn is in `tree_panels`, the belief and "sure enough" in `belief_view`; their
+public names are re-exported here.
 """
 
 from __future__ import annotations
 
-import base64
 import html
 import inspect
 import threading
 import time
-from collections import OrderedDict
-from dataclasses import dataclass
-from functools import lru_cache
 from typing import Callable
 
 import ipywidgets as widgets
-import numpy as np
 
-from pastel_lite import render
-from pastel_lite.features import FEATURE_NAMES
-from pastel_lite.pastel import PastelState, propose, recommend_tree, weights
-from pastel_lite.posterior import (
-    answer_information, expected_scores, recommendation_confidence, share_quantiles,
+from pastel_lite import render  # noqa: F401  (`widgets.render` stays reachable as before the split)
+from pastel_lite.belief_view import (  # noqa: F401  (re-exported: the view's belief lives there)
+    _BELIEFS, SURE_BITS, SURE_CONFIDENCE, TOL, Belief, belief, belief_html, belief_svg, weight_shares,
 )
+from pastel_lite.features import FEATURE_NAMES
+from pastel_lite.pastel import PastelState, propose, recommend_tree
 from pastel_lite.session import LabelingSession
-from pastel_lite.trees import Tree, depth, n_leaves
+from pastel_lite.tree_panels import (  # noqa: F401  (re-exported: how the view draws one tree)
+    _ERR, _OK, TEXT_RULES_LEAVES, TREE_BOX_HEIGHT, _titled, feature_table, natural_svg, png_img,
+    tree_block,
+)
 
 BUTTONS = {"left": "Left is better", "right": "Right is better", "same": "About the same"}
-SURE_CONFIDENCE = 0.95
-"""Sure enough: P(recommended tree within `TOL` of the best front tree) at least this..."""
-SURE_BITS = 0.05
-"""...and the current question's expected information below this many bits."""
-TOL = 0.02
-"""Normalised score (0 = worst front tree, 1 = best) within which a tree counts as the best."""
-TEXT_RULES_LEAVES = 15
-"""Trees with more leaves show their text rules first (the drawing stays one click away)."""
-TREE_BOX_HEIGHT = 340
-"""Height in px of the scrolling box a tree is drawn in."""
-_BAR, _GREY, _OK, _ERR = "#4c72b0", "#999", "#080", "#b00"
-
-
-def feature_table(f: np.ndarray, names: tuple[str, ...], other: np.ndarray | None = None) -> str:
-    """HTML table of the feature values `f` (d,) in [0, 1] with bars; bold where `f` beats `other`."""
-    rows = []
-    for name, value, rival in zip(names, f, other if other is not None else f):
-        weight = "bold" if value > rival else "normal"
-        bar = f'<div style="background:{_BAR};width:{100 * value:.0f}px;height:10px"></div>'
-        rows.append(f'<tr><td style="padding-right:8px">{html.escape(name)}</td>'
-                    f'<td style="font-weight:{weight};text-align:right;padding-right:8px">{value:.3f}</td>'
-                    f'<td style="width:104px">{bar}</td></tr>')
-    return f'<table style="font-size:13px">{"".join(rows)}</table>'
-
-
-def natural_svg(svg: str) -> str:
-    """Return Graphviz SVG markup that keeps its natural size (page CSS may not shrink it)."""
-    return svg.replace("<svg ", '<svg style="max-width:none;height:auto" ', 1)
-
-
-def png_img(png: bytes, alt: str) -> str:
-    """Return an `<img>` element showing `png` inline (a data URL), at most its column's width."""
-    data = base64.b64encode(png).decode("ascii")
-    return f'<img src="data:image/png;base64,{data}" alt="{html.escape(alt)}" style="max-width:100%">'
-
-
-@lru_cache(maxsize=512)
-def tree_block(tree: Tree, env_id: str, picture: bool = True) -> str:
-    """HTML of `tree` for the view: the drawing (natural size, scrolling), text rules, behaviour picture.
-
-    The text rules are a toggle (`<details>`), open first for trees of more than
-    `TEXT_RULES_LEAVES` leaves; without Graphviz only the rules are shown. Cached per tree.
-    """
-    svg = render.svg_or_none(tree, env_id)
-    if svg is None:
-        parts = [render.text_html(tree, env_id)]
-    else:
-        big = n_leaves(tree) > TEXT_RULES_LEAVES
-        box = (f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;border:1px solid #eee">'
-               f"{natural_svg(svg)}</div>")
-        rules = (f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;font-size:13px">'
-                 f'{render.text_html(tree, env_id, notice="")}</div>')
-        parts = [_toggle("drawing", box, False), _toggle("text rules", rules, True)] if big else [
-            box, _toggle("text rules", rules, False)]
-    if picture:
-        parts.append('<div style="font-size:12px;color:#555;margin-top:4px">one episode:</div>'
-                     + png_img(render.behaviour_png(tree, env_id), "what the tree does in one episode"))
-    return "".join(parts)
-
-
-def _toggle(summary: str, body: str, open_: bool) -> str:
-    return (f'<details{" open" if open_ else ""}><summary style="cursor:pointer;font-size:13px">'
-            f"{summary}</summary>{body}</details>")
-
-
-def _titled(tree: Tree, env_id: str, caption: str) -> str:
-    title = (f'<div style="font-weight:bold">{html.escape(caption)} <span style="font-weight:normal;'
-             f'color:#666">(depth {depth(tree)}, {n_leaves(tree)} leaves)</span></div>')
-    return title + tree_block(tree, env_id)
-
-
-def weight_shares(thetas: np.ndarray) -> np.ndarray:
-    """Return each row of `thetas` (n, d) divided by its sum of absolute weights (zero rows stay 0)."""
-    thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
-    total = np.abs(thetas).sum(axis=1, keepdims=True)
-    return np.divide(thetas, total, out=np.zeros_like(thetas), where=total > 0)
-
-
-@dataclass(frozen=True)
-class Belief:
-    """What the view says PASTEL believes in a state (see `belief`)."""
-
-    mean: np.ndarray
-    """(d,) posterior mean share of weight per feature."""
-    band: np.ndarray
-    """(2, d) its 10 % and 90 % posterior quantiles."""
-    estimates: np.ndarray
-    """(N, d) the anchored estimates' shares of weight (they steer the EAs)."""
-    score: float
-    """The recommended tree's expected normalised score among the front (1 = best)."""
-    confidence: float
-    """Posterior probability that the recommended tree is within `TOL` of the best front tree."""
-    bits: float | None
-    """Expected information of the current question's answer in bits (None: no question)."""
-
-    @property
-    def sure(self) -> bool:
-        """True when the view should say PASTEL is sure enough (see the module docstring)."""
-        return self.confidence >= SURE_CONFIDENCE and (self.bits is None or self.bits < SURE_BITS)
-
-
-_BELIEFS: "OrderedDict[tuple[int, frozenset | None], tuple[PastelState, Belief | None]]" = OrderedDict()
-_BELIEFS_LOCK = threading.Lock()
-
-
-def belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
-    """Return the `Belief` of `state` with `pair` (candidate indices) asked, or None without a posterior.
-
-    The last few are cached per state object (the view's prefetch computes them in advance).
-    """
-    key = (id(state), None if pair is None else frozenset(pair))
-    with _BELIEFS_LOCK:
-        hit = _BELIEFS.get(key)
-    if hit is not None and hit[0] is state:
-        return hit[1]
-    result = _belief(state, pair)
-    with _BELIEFS_LOCK:
-        _BELIEFS[key] = (state, result)  # holding `state` keeps its id from being reused
-        while len(_BELIEFS) > 16:
-            _BELIEFS.popitem(last=False)
-    return result
-
-
-def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
-    if state.particles is None:
-        return None
-    w = weights(state)
-    pool = state.front if state.config.pareto else np.arange(len(state.candidates))
-    index = int(np.flatnonzero(pool == recommend_tree(state)[0])[0])
-    F = state.F[pool]
-    bits = None
-    if pair is not None:
-        diff = (state.F[pair[0]] - state.F[pair[1]])[None]
-        bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
-    return Belief(w @ state.particles.directions, share_quantiles(state.particles, w, (0.1, 0.9)),
-                  weight_shares(state.estimates), float(expected_scores(state.particles, w, F)[index]),
-                  recommendation_confidence(state.particles, w, F, index, TOL), bits)
-
-
-def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
-    """Return an SVG chart of `b`: per feature a bar (posterior mean share), a line (10-90 %)
-    and small grey dots (the anchored estimates)."""
-    lo = min(0.0, float(b.estimates.min()))
-    x0, width, row = 128, 280, 30
-    height = 26 + row * len(names)
-
-    def x(share: float) -> float:
-        return x0 + width * (share - lo) / (1.0 - lo)
-
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{x0 + width + 16}" height="{height}" '
-             'font-family="Helvetica, Arial, sans-serif" font-size="12">']
-    for tick in (0.0, 0.25, 0.5, 0.75, 1.0):
-        parts.append(f'<line x1="{x(tick):.1f}" y1="4" x2="{x(tick):.1f}" y2="{height - 18}" stroke="#ddd"/>'
-                     f'<text x="{x(tick):.1f}" y="{height - 5}" text-anchor="middle" fill="#555">'
-                     f"{tick:g}</text>")
-    for j, name in enumerate(names):
-        y = 8 + row * j
-        q10, q90 = b.band[0, j], b.band[1, j]
-        parts.append(
-            f'<text x="{x0 - 8}" y="{y + 13}" text-anchor="end">{html.escape(name.replace("_", " "))}</text>'
-            f'<rect x="{x(0):.1f}" y="{y + 3}" width="{x(b.mean[j]) - x(0):.1f}" height="12" fill="{_BAR}"'
-            ' fill-opacity="0.75"/>'
-            '<g stroke="#000" stroke-width="2">'
-            f'<line x1="{x(q10):.1f}" y1="{y + 9}" x2="{x(q90):.1f}" y2="{y + 9}"/>'
-            f'<line x1="{x(q10):.1f}" y1="{y + 4}" x2="{x(q10):.1f}" y2="{y + 14}"/>'
-            f'<line x1="{x(q90):.1f}" y1="{y + 4}" x2="{x(q90):.1f}" y2="{y + 14}"/></g>')
-        parts += [f'<circle cx="{x(s):.1f}" cy="{y + 20}" r="2" fill="{_GREY}"/>' for s in b.estimates[:, j]]
-    return "".join(parts) + "</svg>"
-
-
-def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
-    """Return the plot and the sentences under it: what PASTEL believes and how sure it is."""
-    if b is None:
-        return ("<i>This configuration keeps no posterior (the paper's selection and vote), so the view "
-                "cannot say how sure PASTEL is.</i>")
-    question = ("" if b.bits is None else
-                f" The current question's answer would tell it <b>{b.bits:.2f} bits</b> on average.")
-    lines = [
-        '<div style="font-weight:bold;font-size:13px">What PASTEL thinks you value</div>',
-        belief_svg(b, names),
-        '<div style="font-size:12px;color:#444;max-width:440px">Bar: the posterior mean share of your '
-        "weight on each feature; black line: the range it lies in with 80 % probability (10-90 %). "
-        "The posterior picks the questions and the recommendation. Grey dots: the anchored estimates "
-        "that only steer the search for new trees.</div>",
-        f'<div style="font-size:13px;margin-top:6px;max-width:440px">PASTEL is <b>{100 * b.confidence:.0f} %'
-        f"</b> sure the recommended tree is within {TOL} of the best tree it knows (normalised score: "
-        f"1 = best, 0 = worst tree of the current front).{question}</div>",
-    ]
-    if b.sure:
-        lines.append(f'<div style="color:{_OK};font-weight:bold;font-size:13px;margin-top:4px">Sure enough: '
-                     "more answers are unlikely to change the recommendation. Press Finish when you like."
-                     "</div>")
-    elif done:
-        lines.append('<div style="font-size:13px;margin-top:4px">All questions answered.</div>')
-    return "".join(lines)
 
 
 class ComparisonWidget(widgets.VBox):

@@ -13,6 +13,7 @@ import ipywidgets as widgets
 import numpy as np
 import pytest
 
+from pastel_lite import belief_view
 from pastel_lite import widgets as W
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig, recommend_tree, weights
@@ -136,8 +137,8 @@ def test_when_sure_the_view_says_so_and_highlights_finish(session: LabelingSessi
     view = comparison_widget(session, background=False)
     assert not view.belief.sure and view.finish_button.button_style == ""
     assert "Sure enough" not in view.plot.value
-    monkeypatch.setattr(W, "SURE_CONFIDENCE", 0.0)
-    monkeypatch.setattr(W, "SURE_BITS", 100.0)
+    monkeypatch.setattr(belief_view, "SURE_CONFIDENCE", 0.0)  # the thresholds live where `sure` reads them
+    monkeypatch.setattr(belief_view, "SURE_BITS", 100.0)
     view.buttons["left"].click()
     assert view.belief.sure and view.finish_button.button_style == "success"
     assert "Sure enough" in view.plot.value and not view.buttons["left"].disabled  # may go on
