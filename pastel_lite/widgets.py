@@ -31,7 +31,6 @@ from typing import Callable
 
 import ipywidgets as widgets
 
-from pastel_lite import render  # noqa: F401  (`widgets.render` stays reachable as before the split)
 from pastel_lite.belief_view import (  # noqa: F401  (re-exported: the view's belief lives there)
     _BELIEFS, SURE_BITS, SURE_CONFIDENCE, TOL, Belief, belief, belief_html, belief_svg, weight_shares,
 )

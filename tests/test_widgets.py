@@ -13,7 +13,7 @@ import ipywidgets as widgets
 import numpy as np
 import pytest
 
-from pastel_lite import belief_view
+from pastel_lite import belief_view, render
 from pastel_lite import widgets as W
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig, recommend_tree, weights
@@ -73,7 +73,7 @@ def test_behaviour_pictures_under_the_pair_and_the_recommendation(session: Label
     for markup, tree in ((view.left.value, left), (view.right.value, right),
                          (view.recommended.value, session.recommendation())):
         [png] = pictures(markup)
-        assert png[:8] == PNG and png == W.render.behaviour_png(tree, POTHOLE)
+        assert png[:8] == PNG and png == render.behaviour_png(tree, POTHOLE)
     assert pictures(view.left.value) != pictures(view.right.value)  # two different trees
     view.finish_button.click()
     assert [p[:8] for p in pictures(view.finished.value)] == [PNG]
