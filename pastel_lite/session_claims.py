@@ -14,9 +14,6 @@ from pathlib import Path
 
 from pastel_lite.log_lock import LogLock
 
-if typing.TYPE_CHECKING:
-    from pastel_lite.session import LabelingSession
-
 
 @dataclasses.dataclass
 class _Claim:
@@ -24,10 +21,10 @@ class _Claim:
 
     lock: LogLock
     token: object = None
-    session: "weakref.ref[LabelingSession] | None" = None
+    session: "weakref.ref[typing.Any] | None" = None  # the LabelingSession (no import: no cycle)
 
-    def holder(self) -> "LabelingSession | None":
-        """The live session that holds the log, or None."""
+    def holder(self) -> typing.Any:
+        """The live `LabelingSession` that holds the log, or None."""
         return None if self.session is None else self.session()
 
 
