@@ -16,7 +16,6 @@ import numpy as np
 
 from pastel_lite.data_files import shipped
 from pastel_lite.dataset import Dataset, fit_tree
-from pastel_lite.dataset import Dataset, fit_tree
 from pastel_lite.envs import env_info
 from pastel_lite.tree_formats import trees_from_json, trees_to_json
 from pastel_lite.trees import Leaf, Split, Tree, simplify, validate
