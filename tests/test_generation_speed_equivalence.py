@@ -1,6 +1,8 @@
 """The generation-speed work changed how trees are hashed, walked, fitted and rolled out, not what
-comes out: the operators below are the code as it was before (plain sklearn fit, recursive walks,
-`reaches` on `dataset.obs`) and must give the same trees and leave the rng in the same state."""
+comes out. The `reference_*` functions below are reference implementations: the plain code each fast
+path must equal (plain sklearn fit, recursive walks, `reaches` on `dataset.obs`, the row-by-row
+descent `trees.act_plain`); the fast paths must give the same trees and leave the rng in the same
+state."""
 
 import math
 import pickle
@@ -14,14 +16,14 @@ from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.evolve import crossover, mutate_random, mutate_rebuild, mutate_remove
 from pastel_lite.population import load_population
 from pastel_lite.trees import Leaf, Split, compile_trees, depth, from_sklearn, nodes, reaches
-from pastel_lite.trees import replace_at, simplify, subtree_at
+from pastel_lite.trees import act_plain, replace_at, simplify, subtree_at
 from pastel_lite.viper import Dataset, fit_tree
 from tests.strategies import random_trees
 
-# --- the code before -------------------------------------------------------------------------
+# --- reference implementations ----------------------------------------------------------------------
 
 
-def old_fit_tree(dataset, max_depth, random_state):
+def reference_fit_tree(dataset, max_depth, random_state):
     weights = np.asarray(dataset.weights, float)
     if weights.sum() <= 0:
         weights = np.ones_like(weights)
@@ -29,53 +31,53 @@ def old_fit_tree(dataset, max_depth, random_state):
     return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))
 
 
-def old_nodes(tree, path=()):
+def reference_nodes(tree, path=()):
     yield path, tree
     if isinstance(tree, Split):
-        yield from old_nodes(tree.left, path + (0,))
-        yield from old_nodes(tree.right, path + (1,))
+        yield from reference_nodes(tree.left, path + (0,))
+        yield from reference_nodes(tree.right, path + (1,))
 
 
-def old_simplify(tree, bounds=None):
+def reference_simplify(tree, bounds=None):
     bounds = bounds or {}
     if isinstance(tree, Leaf):
         return tree
     lo, hi = bounds.get(tree.feature, (-math.inf, math.inf))
     if hi <= tree.threshold:
-        return old_simplify(tree.left, bounds)
+        return reference_simplify(tree.left, bounds)
     if lo >= tree.threshold:
-        return old_simplify(tree.right, bounds)
-    left = old_simplify(tree.left, {**bounds, tree.feature: (lo, tree.threshold)})
-    right = old_simplify(tree.right, {**bounds, tree.feature: (tree.threshold, hi)})
+        return reference_simplify(tree.right, bounds)
+    left = reference_simplify(tree.left, {**bounds, tree.feature: (lo, tree.threshold)})
+    right = reference_simplify(tree.right, {**bounds, tree.feature: (tree.threshold, hi)})
     if isinstance(left, Leaf) and left == right:
         return left
     return Split(tree.feature, tree.threshold, left, right)
 
 
-def old_random_node(tree, rng):
-    paths = [path for path, _ in old_nodes(tree)]
+def reference_random_node(tree, rng):
+    paths = [path for path, _ in reference_nodes(tree)]
     return paths[rng.integers(len(paths))]
 
 
-def old_majority(actions, weights):
+def reference_majority(actions, weights):
     if weights.sum() <= 0:
         weights = np.ones(len(actions))
     return int(np.argmax(np.bincount(actions, weights=weights)))
 
 
-def old_crossover(a, b, rng, max_depth):
-    na, nb = list(old_nodes(a)), list(old_nodes(b))
+def reference_crossover(a, b, rng, max_depth):
+    na, nb = list(reference_nodes(a)), list(reference_nodes(b))
     level_a, height_a = np.array([[len(p), depth(s)] for p, s in na]).T
     level_b, height_b = np.array([[len(p), depth(s)] for p, s in nb]).T
     ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (level_b[None, :] + height_a[:, None] <= max_depth)
     i, k = np.argwhere(ok)[rng.integers(ok.sum())]
     (pa, sa), (pb, sb) = na[i], nb[k]
-    return old_simplify(replace_at(a, pa, sb)), old_simplify(replace_at(b, pb, sa))
+    return reference_simplify(replace_at(a, pa, sb)), reference_simplify(replace_at(b, pb, sa))
 
 
-def old_mutate_random(tree, rng, env_id, dataset, max_depth):
+def reference_mutate_random(tree, rng, env_id, dataset, max_depth):
     info = env_info(env_id)
-    path = old_random_node(tree, rng)
+    path = reference_random_node(tree, rng)
     node = subtree_at(tree, path)
     here = reaches(tree, path, dataset.obs)
     states = dataset.obs[here] if here.any() else dataset.obs
@@ -92,35 +94,35 @@ def old_mutate_random(tree, rng, env_id, dataset, max_depth):
     else:
         others = [a for a in range(info.n_actions) if a != node.action]
         new = Leaf(int(rng.choice(others)))
-    return old_simplify(replace_at(tree, path, new))
+    return reference_simplify(replace_at(tree, path, new))
 
 
-def old_mutate_rebuild(tree, dataset, rng, max_depth, max_states=1000):
+def reference_mutate_rebuild(tree, dataset, rng, max_depth, max_states=1000):
     labels, weights = np.asarray(dataset.actions), np.asarray(dataset.weights, dtype=float)
-    path = old_random_node(tree, rng)
+    path = reference_random_node(tree, rng)
     rows = np.flatnonzero(reaches(tree, path, dataset.obs))
     budget = max_depth - len(path)
     if len(rows) == 0:
-        new = Leaf(old_majority(labels, weights))
+        new = Leaf(reference_majority(labels, weights))
     elif budget == 0 or (labels[rows] == labels[rows[0]]).all():
-        new = Leaf(old_majority(labels[rows], weights[rows]))
+        new = Leaf(reference_majority(labels[rows], weights[rows]))
     else:
         if len(rows) > max_states:
             rows = np.sort(rng.choice(rows, size=max_states, replace=False))
         local = Dataset(dataset.obs[rows], labels[rows], weights[rows])
-        new = old_fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
-    return old_simplify(replace_at(tree, path, new))
+        new = reference_fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
+    return reference_simplify(replace_at(tree, path, new))
 
 
-def old_mutate_remove(tree, dataset, rng):
-    splits = [path for path, node in old_nodes(tree) if isinstance(node, Split)]
+def reference_mutate_remove(tree, dataset, rng):
+    splits = [path for path, node in reference_nodes(tree) if isinstance(node, Split)]
     path = splits[rng.integers(len(splits))] if splits else ()
     mask = reaches(tree, path, dataset.obs)
     if not mask.any():
         mask = np.ones(len(mask), dtype=bool)
     weights = np.asarray(dataset.weights, dtype=float)
-    leaf = Leaf(old_majority(np.asarray(dataset.actions)[mask], weights[mask]))
-    return old_simplify(replace_at(tree, path, leaf))
+    leaf = Leaf(reference_majority(np.asarray(dataset.actions)[mask], weights[mask]))
+    return reference_simplify(replace_at(tree, path, leaf))
 
 
 # --- the same results ------------------------------------------------------------------------
@@ -141,11 +143,11 @@ def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
     trees, data, cap = list(dict.fromkeys(pop.trees))[:30], pop.dataset, MAX_DEPTH[env_id]
     for i, tree in enumerate(trees):
         other = trees[(7 * i + 3) % len(trees)]
-        same_draws(lambda r: crossover(tree, other, r, cap), lambda r: old_crossover(tree, other, r, cap), i)
+        same_draws(lambda r: crossover(tree, other, r, cap), lambda r: reference_crossover(tree, other, r, cap), i)
         same_draws(lambda r: mutate_random(tree, r, env_id, data, cap),
-                   lambda r: old_mutate_random(tree, r, env_id, data, cap), i)
-        same_draws(lambda r: mutate_rebuild(tree, data, r, cap), lambda r: old_mutate_rebuild(tree, data, r, cap), i)
-        same_draws(lambda r: mutate_remove(tree, data, r), lambda r: old_mutate_remove(tree, data, r), i)
+                   lambda r: reference_mutate_random(tree, r, env_id, data, cap), i)
+        same_draws(lambda r: mutate_rebuild(tree, data, r, cap), lambda r: reference_mutate_rebuild(tree, data, r, cap), i)
+        same_draws(lambda r: mutate_remove(tree, data, r), lambda r: reference_mutate_remove(tree, data, r), i)
 
 
 @settings(max_examples=40, deadline=None)
@@ -154,11 +156,11 @@ def test_operators_on_random_trees_match_the_code_before(data, env_id, seed):
     cap = MAX_DEPTH[env_id]
     a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
     ds = SHIPPED[env_id].dataset
-    same_draws(lambda r: crossover(a, b, r, cap), lambda r: old_crossover(a, b, r, cap), seed)
-    same_draws(lambda r: mutate_random(a, r, env_id, ds, cap), lambda r: old_mutate_random(a, r, env_id, ds, cap), seed)
-    same_draws(lambda r: mutate_rebuild(b, ds, r, cap), lambda r: old_mutate_rebuild(b, ds, r, cap), seed)
-    same_draws(lambda r: mutate_remove(b, ds, r), lambda r: old_mutate_remove(b, ds, r), seed)
-    assert list(nodes(a)) == list(old_nodes(a)) and simplify(a) == old_simplify(a)
+    same_draws(lambda r: crossover(a, b, r, cap), lambda r: reference_crossover(a, b, r, cap), seed)
+    same_draws(lambda r: mutate_random(a, r, env_id, ds, cap), lambda r: reference_mutate_random(a, r, env_id, ds, cap), seed)
+    same_draws(lambda r: mutate_rebuild(b, ds, r, cap), lambda r: reference_mutate_rebuild(b, ds, r, cap), seed)
+    same_draws(lambda r: mutate_remove(b, ds, r), lambda r: reference_mutate_remove(b, ds, r), seed)
+    assert list(nodes(a)) == list(reference_nodes(a)) and simplify(a) == reference_simplify(a)
 
 
 @pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
@@ -170,7 +172,7 @@ def test_fit_tree_equals_the_checked_sklearn_fit(env_id):
         weights = np.asarray(full.weights)[rows] * (i % 5 != 0)  # every fifth: all weights zero
         ds = Dataset(full.obs[rows], np.asarray(full.actions)[rows], weights)
         depth_, seed = int(rng.integers(1, 7)), int(rng.integers(2**31 - 1))
-        assert fit_tree(ds, depth_, seed) == old_fit_tree(ds, depth_, seed)
+        assert fit_tree(ds, depth_, seed) == reference_fit_tree(ds, depth_, seed)
     # data sklearn's check would reject still goes through it
     bad = Dataset(np.array([[0.0], [np.inf]]), np.array([0, 1]), np.ones(2))
     with pytest.raises(ValueError, match="infinity"):
@@ -206,6 +208,8 @@ def test_bound_policy_reads_f_and_c_ordered_obs_the_same(forest, seed):
     obs = (rng.normal(size=(len(rows), 4)) * 1.5).astype(np.float32)
     policy = table.bind(rows, 4)
     expected = table.act(rows, np.ascontiguousarray(obs))
+    plain = [act_plain(forest[r], obs[i : i + 1].astype(float))[0] for i, r in enumerate(rows)]
+    assert np.array_equal(expected, plain)  # the table descent is the plain one
     for _ in range(2):  # the F-ordered path reuses its buffers
         assert np.array_equal(policy(np.asfortranarray(obs)), expected)
         assert np.array_equal(policy(np.ascontiguousarray(obs)), expected)

@@ -320,3 +320,17 @@ def test_conversions_are_reexported_from_trees():
     assert trees.to_json is tree_formats.to_json and trees.from_sklearn is tree_formats.from_sklearn
     with pytest.raises(AttributeError, match="no attribute 'to_yaml'"):
         trees.to_yaml  # noqa: B018
+
+
+@settings(max_examples=60, deadline=None)
+@given(forest=st.lists(random_trees(POTHOLE), min_size=1, max_size=5), seed=st.integers(0, 2**16))
+def test_compiled_act_equals_the_plain_descent(forest, seed):
+    from pastel_lite.trees import act_plain
+
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-5, 55, size=(int(rng.integers(1, 30)), 1))
+    for tree in forest:
+        assert np.array_equal(act(tree, obs), act_plain(tree, obs))
+    rows = rng.integers(len(forest), size=len(obs))
+    expected = [act_plain(forest[r], obs[i : i + 1])[0] for i, r in enumerate(rows)]
+    assert np.array_equal(compile_trees(forest).act(rows, obs), expected)
