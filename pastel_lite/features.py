@@ -10,15 +10,14 @@ from typing import Sequence
 
 import numpy as np
 
-from pastel_lite.envs import ACTION_NAMES, CARTPOLE, MAX_DEPTH, OBS_NAMES, POTHOLE, env_info
+from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.pothole_solver import RETURN_BOTTOM, RETURN_TOP
 from pastel_lite.rollout import Rollouts, rollout_trees
 from pastel_lite.trees import Tree, features_used, n_leaves, split_features
 
 __all__ = [
-    "ACTION_NAMES", "FEATURE_NAMES", "OBS_NAMES", "cart_focus", "coverage", "feature_matrix",
-    "features_from_means", "features_from_rollouts", "return_score", "simplicity", "steadiness",
-    "tree_features",
+    "FEATURE_NAMES", "cart_focus", "coverage", "feature_matrix", "features_from_means",
+    "features_from_rollouts", "return_score", "simplicity", "steadiness", "tree_features",
 ]  # fmt: skip
 
 FEATURE_NAMES: dict[str, tuple[str, str, str, str]] = {

@@ -27,7 +27,7 @@ from pastel_lite.behaviour_pictures import (  # noqa: F401  (re-exported: render
 )
 from pastel_lite.envs import env_info
 from pastel_lite.tree_formats import ACTION_COLORS, to_dot, to_text
-from pastel_lite.trees import Tree, act, leaf_actions
+from pastel_lite.trees import Tree, act, leaf_actions, set_picture
 
 DOT_MISSING = (
     "Trees cannot be drawn as SVG: neither Graphviz's `dot` program nor `graphviz-pure` was found. "
@@ -106,6 +106,9 @@ def svg_or_none(tree: Tree, env_id: str | None = None) -> str | None:
         return tree_svg(tree, env_id)
     except RuntimeError:
         return None
+
+
+set_picture(svg_or_none)  # what trees show in notebooks (trees cannot import this module)
 
 
 def tree_text(tree: Tree, env_id: str | None = None) -> str:

@@ -3,7 +3,7 @@
 A tree is a `Leaf(action)` or a `Split(feature, threshold, left, right)`; an observation goes
 left when `obs[feature] <= threshold`. A *path* names a node by the turns from the root:
 a tuple of 0 (left) and 1 (right), `()` being the root. Conversions to and from JSON,
-scikit-learn, text, Python and DOT live in `tree_formats` and are re-exported here.
+scikit-learn, text, Python and DOT live in `tree_formats`; the compiled node table in `tree_table`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Iterator, Sequence, Union
+from typing import Callable, Iterator, Sequence, Union
 
 import numpy as np
 
@@ -23,6 +23,31 @@ _MAX_INDEX = 2**31
 """Feature and action indices lie in 0..2**31 - 1 (they are stored as int64 and name a column / an action)."""
 
 
+def _literal(value: object) -> str:
+    """Python source for a node field: ints and floats as plain literals (`float('inf')` for inf)."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return repr(int(value))
+    if isinstance(value, (float, np.floating)):
+        number = float(value)
+        return repr(number) if math.isfinite(number) else f"float('{number}')"
+    return repr(value)
+
+
+_PICTURE: list[Callable[[object], "str | None"]] = []
+"""The SVG maker of trees in notebooks, registered by `render` when it is imported (the package's
+`__init__` imports it): trees do not import the renderer, which imports trees."""
+
+
+def set_picture(make_svg: Callable[[object], "str | None"]) -> None:
+    """Register `make_svg(tree) -> svg or None` as what `_repr_svg_` shows in notebooks."""
+    _PICTURE[:] = [make_svg]
+
+
+def _picture(tree: object) -> str | None:
+    return _PICTURE[0](tree) if _PICTURE else None
+
+
+
 @dataclass(frozen=True, slots=True)
 class Leaf:
     """A leaf that always takes `action`."""
@@ -30,12 +55,10 @@ class Leaf:
     action: int
 
     def __repr__(self) -> str:
-        return f"Leaf({self.action})"
+        return f"Leaf({_literal(self.action)})"
 
     def _repr_svg_(self) -> str | None:
-        from pastel_lite.render import svg_or_none
-
-        return svg_or_none(self)
+        return _picture(self)
 
 
 _SPLIT_FIELDS = ("feature", "threshold", "left", "right")
@@ -71,12 +94,11 @@ class Split:
             object.__setattr__(self, name, value)
 
     def __repr__(self) -> str:
-        return f"Split({self.feature}, {self.threshold:.6g}, {self.left!r}, {self.right!r})"
+        """Python that rebuilds the tree exactly: `eval(repr(t)) == t` (shortest round-trip floats)."""
+        return f"Split({_literal(self.feature)}, {_literal(self.threshold)}, {self.left!r}, {self.right!r})"
 
     def _repr_svg_(self) -> str | None:
-        from pastel_lite.render import svg_or_none
-
-        return svg_or_none(self)
+        return _picture(self)
 
 
 Tree = Union[Leaf, Split]
@@ -393,19 +415,3 @@ def _plainly_valid(tree: Tree, n_actions: int, obs_dim: int, cap: int) -> bool:
 
     h = height(tree)
     return 0 <= h <= cap
-
-
-# --- conversions (tree_formats imports this module, so they are re-exported lazily) ----------
-
-_FORMATS = (
-    "to_dict", "from_dict", "to_json", "from_json", "trees_to_json", "trees_from_json",
-    "from_sklearn", "to_text", "to_python", "to_dot",
-)
-
-
-def __getattr__(name: str) -> object:
-    if name in _FORMATS:
-        from pastel_lite import tree_formats
-
-        return getattr(tree_formats, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -12,7 +12,8 @@ from pastel_lite.evolve import (
     EvolveConfig, crossover, evolve, generation, init_populations, mutate_random, mutate_rebuild,
     mutate_remove,
 )
-from pastel_lite.trees import Leaf, Split, depth, from_sklearn, n_leaves, nodes, replace_at, validate
+from pastel_lite.tree_formats import from_sklearn
+from pastel_lite.trees import Leaf, Split, depth, n_leaves, nodes, replace_at, validate
 from tests.strategies import random_trees
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from pastel_lite import experiments as ex, report
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.trees import from_json
+from pastel_lite.tree_formats import from_json
 
 
 def test_true_preferences_are_the_35_grid_vectors():

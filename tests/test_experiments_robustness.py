@@ -20,7 +20,8 @@ import pytest
 
 from pastel_lite import experiments as ex, report
 from pastel_lite.envs import POTHOLE
-from pastel_lite.trees import Leaf, to_json
+from pastel_lite.tree_formats import to_json
+from pastel_lite.trees import Leaf
 
 HEADER = (",".join(ex.COLUMNS) + "\r\n").encode()
 

@@ -5,11 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pastel_lite.envs import MAX_DEPTH
+from pastel_lite.envs import ACTION_NAMES, MAX_DEPTH, OBS_NAMES
 from pastel_lite.features import (
-    ACTION_NAMES,
     FEATURE_NAMES,
-    OBS_NAMES,
     feature_matrix,
     features_from_means,
     features_from_rollouts,
@@ -97,3 +95,13 @@ def test_bad_inputs_raise():
         tree_features(Leaf(0), "Pong-v5")
     with pytest.raises(ValueError, match="rollouts hold 1 policies for 2 trees"):
         features_from_rollouts([Leaf(0), Leaf(1)], rollout_trees([Leaf(0)], CART, 2), CART)
+
+
+def test_all_names_only_what_features_defines():
+    import pastel_lite.envs as envs
+    import pastel_lite.features as features
+
+    assert set(features.__all__).isdisjoint(vars(envs))
+    for name in features.__all__:
+        value = getattr(features, name)
+        assert getattr(value, "__module__", "pastel_lite.features") == "pastel_lite.features", name

@@ -15,7 +15,8 @@ from sklearn.tree import DecisionTreeClassifier
 from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.evolve import crossover, mutate_random, mutate_rebuild, mutate_remove
 from pastel_lite.population import load_population
-from pastel_lite.trees import Leaf, Split, compile_trees, depth, from_sklearn, nodes, reaches
+from pastel_lite.tree_formats import from_sklearn
+from pastel_lite.trees import Leaf, Split, compile_trees, depth, nodes, reaches
 from pastel_lite.trees import act_plain, replace_at, simplify, subtree_at
 from pastel_lite.viper import Dataset, fit_tree
 from tests.strategies import random_trees

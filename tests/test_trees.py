@@ -314,12 +314,36 @@ def test_validate_enforces_depth_cap():
         validate(TINY, "Nope-v0")
 
 
-def test_conversions_are_reexported_from_trees():
+def test_conversions_live_in_tree_formats_only():
     from pastel_lite import tree_formats
 
-    assert trees.to_json is tree_formats.to_json and trees.from_sklearn is tree_formats.from_sklearn
-    with pytest.raises(AttributeError, match="no attribute 'to_yaml'"):
-        trees.to_yaml  # noqa: B018
+    assert callable(tree_formats.to_json)
+    for name in ("to_json", "from_json", "from_sklearn", "to_dot"):
+        assert not hasattr(trees, name)
+
+
+_AWKWARD = st.one_of(
+    st.floats(allow_nan=False),  # inf, -0.0, subnormals, 1e308 ...
+    st.sampled_from([0.1 + 0.2, 1 / 3, 5e-324, -0.0, 2.0**53 + 1, 1e-7, 123456.789e10]),
+    st.integers(-(2**60), 2**60),
+    st.builds(np.float64, st.floats(allow_nan=False, width=32)),
+)
+_REPR_TREES = st.recursive(
+    st.builds(Leaf, st.one_of(st.integers(0, 2**31 - 1), st.builds(np.int64, st.integers(0, 9)))),
+    lambda kids: st.builds(Split, st.integers(0, 2**31 - 1), _AWKWARD, kids, kids),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(tree=_REPR_TREES)
+def test_repr_round_trips_exactly(tree):
+    back = eval(repr(tree), {"Leaf": Leaf, "Split": Split})  # noqa: S307
+    assert back == tree and repr(back) == repr(tree)
+    pairs = [(a, b) for (_, a), (_, b) in zip(nodes(tree), nodes(back))]
+    assert all(type(b) is type(a) for a, b in pairs)
+    thresholds = [(a.threshold, b.threshold) for a, b in pairs if isinstance(a, Split)]
+    assert all(a == b and math.copysign(1, a) == math.copysign(1, b) for a, b in thresholds)  # -0.0 too
 
 
 @settings(max_examples=60, deadline=None)
