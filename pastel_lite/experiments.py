@@ -51,7 +51,8 @@ from pastel_lite.report import (  # noqa: F401  (re-exported: notebooks and test
     ABLATIONS, KEY_COLUMNS, PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_atomic,
     write_report)
 from pastel_lite.tree_formats import loads
-from pastel_lite.trees import Tree, from_json, to_json
+from pastel_lite.tree_formats import from_json, to_json
+from pastel_lite.trees import Tree
 from pastel_lite.users import SimulatedUser, noise_beta
 
 RESULTS = shipped("results")
