@@ -11,6 +11,7 @@ import pytest
 from pastel_lite import exercises
 from pastel_lite.exercises import EXERCISES, check
 from pastel_lite.experiments import read_rows
+from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import sigmoid
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
@@ -61,10 +62,46 @@ def _worst_ablation():
     return min(methods, key=lambda m: np.mean([float(r["score"]) for r in rows if r["method"] == m]))
 
 
+def _angle_tree():
+    from pastel_lite.rollout import episode_returns
+
+    tree = Split(2, 0.0, Leaf(0), Leaf(1))
+    return tree, float(episode_returns(tree, "CartPole-v1", 100, seed=0).mean())
+
+
+def _best_steady_leaf():
+    from pastel_lite.rollout import rollout_trees
+
+    leaves = [Leaf(lane) for lane in range(3)]
+    return leaves[int(np.argmax(rollout_trees(leaves, "PotholeWorld-v0", 100, seed=0).returns.mean(axis=1)))]
+
+
+def _pastel_cartpole_means():
+    rows = [r for r in read_rows(exercises.RESULTS)
+            if (r["env"], r["method"], r["regime"]) == ("CartPole-v1", "PASTEL", "beta10")]
+    indices = sorted({int(r["theta_index"]) for r in rows})
+    return {t: np.mean([float(r["score"]) for r in rows if int(r["theta_index"]) == t]) for t in indices}
+
+
+def _median_rankings(reverse=False):
+    rows = [r for r in read_rows(exercises.RESULTS) if r["regime"] == "beta10"]
+    out = {}
+    for env in ("CartPole-v1", "PotholeWorld-v0"):
+        scores = {}
+        for r in rows:
+            if r["env"] == env:
+                scores.setdefault(r["method"], []).append(float(r["score"]))
+        ranking = sorted(scores, key=lambda m: -np.median(scores[m]))
+        out[env] = ranking[::-1] if reverse else ranking
+    return out
+
+
 # key -> (a right answer, a wrong answer of the right type), each computed independently of the checker
 ANSWERS = {
     "00.1": (lambda: (20, 40), (40, 20)),
     "00.2": (lambda: 1.0, 0.5),
+    "01.1": (lambda: _angle_tree(), (Split(2, 0.0, Leaf(1), Leaf(0)), 9.0)),
+    "01.3": (lambda: _best_steady_leaf(), Leaf(2)),
     "02.1": (lambda: math.log(9) / 10, 0.1),
     "02.2": (lambda: 0.5, 2.0),
     "02.3": (lambda: 0.5, 1.0),
@@ -89,6 +126,9 @@ ANSWERS = {
     "08.1": (lambda: _counts("CartPole-v1", "PASTEL", "RDPS"), -1),
     "08.2": (lambda: _worst_ablation(), "PASTEL"),
     "08.3": (lambda: _counts("CartPole-v1", "PASTEL-PFF", "PASTEL"), -1),
+    "11.1": (lambda: min(_pastel_cartpole_means(), key=_pastel_cartpole_means().get),
+             max(_pastel_cartpole_means(), key=_pastel_cartpole_means().get)),
+    "11.2": (lambda: _median_rankings(), _median_rankings(reverse=True)),
 }
 
 
