@@ -3,7 +3,8 @@
 CartPole-v1: a linear state-feedback controller `a = 1[k . s > 0]` whose gains `k` come from the
 discrete-time LQR of the cart-pole linearised about upright (gymnasium's constants, Euler step
 `tau = 0.02`), and Q(s, a) by Monte-Carlo look-ahead: take `a`, then follow the controller for
-`horizon` steps in gymnasium's own `CartPoleVectorEnv` (CartPole is deterministic given the state),
+`horizon` steps in gymnasium's own `CartPoleVectorEnv` (set to the states by `_cartpole_engine.at_states`;
+CartPole is deterministic given the state),
 counting the steps survived and adding, if still up, a terminal value: the margin to the failure box
 in [0, 1]. Without that margin every state the controller visits has max_a Q = min_a Q (both actions
 survive: 0 of 10,000 visited states differed at horizon 100), so VIPER's first fit would have all-zero weights.
@@ -16,10 +17,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol
 
-import gymnasium
 import numpy as np
 import scipy.linalg
 
+from pastel_lite import _cartpole_engine
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 
 CARTPOLE_HORIZON = 10
@@ -96,12 +97,7 @@ class CartPoleOracle:
         n = len(obs)
         if n == 0:
             return np.zeros((0, 2))
-        env = gymnasium.make_vec(CARTPOLE, num_envs=2 * n, vectorization_mode="vector_entry_point")
-        env.reset(seed=0)
-        inner = env.unwrapped
-        inner.state = np.repeat(obs, 2, axis=0).T.copy()
-        inner.steps[:] = 0
-        inner.prev_done[:] = False
+        env = _cartpole_engine.at_states(np.repeat(obs, 2, axis=0))
         actions = np.tile(np.arange(2), n)
         alive = np.ones(2 * n, dtype=bool)
         survived = np.zeros(2 * n)
@@ -110,7 +106,7 @@ class CartPoleOracle:
             survived += alive
             alive &= ~terminated
             actions = self.act(next_obs)
-        x, _, theta, _ = inner.state
+        x, _, theta, _ = _cartpole_engine.state_of(env)
         margin = 1 - np.maximum(np.abs(x) / _X_LIMIT, np.abs(theta) / _THETA_LIMIT)
         env.close()
         return (survived + alive * np.clip(margin, 0, 1)).reshape(n, 2)

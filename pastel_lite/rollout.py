@@ -10,7 +10,9 @@ of their rows have ended, so a few long episodes do not keep every short one ste
 CartPole speed (see docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step costs ~33 us
 whatever the batch, so the loop adds as little as it can per step: the tree policy is bound to
 the env slots once (`TreeTable.bind`), lengths are written only on steps where some row ended,
-and vector envs are pooled instead of created for every batch and compaction.
+and vector envs are pooled instead of created for every batch and compaction. The env handling
+that touches gymnasium's internals (start states, pooling, compaction) is `_cartpole_engine`;
+without it (an untested gymnasium) the same loop runs on gymnasium's plain sync vector env.
 `rollout_trees_watched` also reports each episode as it ends and stops the episodes its watch
 names (the adaptive evaluator's speculative next round); the other rows are unaffected.
 """
@@ -19,8 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-import threading
-from collections import OrderedDict
 from functools import lru_cache
 from typing import Callable, Sequence
 
@@ -28,6 +28,7 @@ import gymnasium
 import numpy as np
 
 import pastel_lite.pothole  # noqa: F401  (registers PotholeWorld-v0)
+from pastel_lite import _cartpole_engine
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 from pastel_lite.trees import Tree, compile_trees, validate
 
@@ -59,19 +60,6 @@ class Rollouts:
         })
 
 
-@lru_cache(maxsize=1 << 16)
-def _cartpole_start(seed: int) -> tuple[float, ...]:
-    """Return the start state gymnasium's `CartPoleEnv.reset(seed=seed)` draws (cached)."""
-    return tuple(np.random.default_rng(seed).uniform(-0.05, 0.05, 4))
-
-
-def _cartpole_starts(seeds: np.ndarray) -> np.ndarray:
-    """Return `(4, n)` start states, one generator per distinct seed (not per row)."""
-    unique, inverse = np.unique(seeds, return_inverse=True)
-    starts = np.array([_cartpole_start(int(s)) for s in unique])
-    return starts[inverse].T.copy()
-
-
 RowPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """`act(obs (k, obs_dim), rows (k,)) -> (k,)` actions for the env slots holding original rows `rows`."""
 
@@ -92,34 +80,6 @@ gymnasium's either way). 0.9 from 0.5 once envs were pooled (a compaction then c
 one EA generation's rollouts 5-8% faster, 512 theta_dot-split episodes unchanged within noise."""
 
 
-_POOL: OrderedDict[int, list[gymnasium.vector.VectorEnv]] = OrderedDict()
-_POOL_LOCK = threading.Lock()
-POOL_SIZE = 64
-"""Idle CartPole vector envs kept for reuse (creating one costs ~250 us, about 6 of its steps)."""
-
-
-def _cartpole_env(n: int) -> gymnasium.vector.VectorEnv:
-    """Return an idle CartPole vector env with `n` rows (the caller sets its state)."""
-    with _POOL_LOCK:
-        idle = _POOL.get(n)
-        if idle:
-            return idle.pop()
-    env = gymnasium.make_vec(CARTPOLE, num_envs=n, vectorization_mode="vector_entry_point")
-    env.reset(seed=0)  # seeds the autoreset of ended rows, whose states no result reads
-    return env
-
-
-def _release(env: gymnasium.vector.VectorEnv) -> None:
-    """Return a CartPole vector env to the pool (the least recently used size goes first)."""
-    with _POOL_LOCK:
-        _POOL.setdefault(env.num_envs, []).append(env)
-        _POOL.move_to_end(env.num_envs)
-        while sum(map(len, _POOL.values())) > POOL_SIZE:
-            _, idle = _POOL.popitem(last=False)
-            for old in idle:
-                old.close()
-
-
 def _size_class(k: int) -> int:
     """Rows of the env a compaction to `k` live rows moves into: at least 32 (a step costs about
     the same below), else `k` rounded up to one of 8 sizes per octave, so sizes recur and pooled
@@ -134,28 +94,10 @@ def _size_class(k: int) -> int:
 def _start(env_id: str, seeds: np.ndarray) -> tuple[gymnasium.vector.VectorEnv, np.ndarray]:
     """Return a vector env with one row per seed, reset to the common-random-number starts."""
     if env_id == CARTPOLE:
-        env = _cartpole_env(len(seeds))
-        inner = env.unwrapped
-        inner.state = _cartpole_starts(seeds)
-        inner.steps = np.zeros(len(seeds), dtype=np.int32)
-        inner.prev_done = np.zeros(len(seeds), dtype=np.bool_)
-        return env, inner.state.T.astype(np.float32)
+        return _cartpole_engine.start(seeds)
     env = gymnasium.make_vec(env_id, num_envs=len(seeds), vectorization_mode="vector_entry_point")
     obs, _ = env.reset(seed=int(seeds[0]), options={"seeds": seeds})
     return env, obs
-
-
-def _compact_cartpole(
-    env: gymnasium.vector.VectorEnv, slots: np.ndarray
-) -> gymnasium.vector.VectorEnv:
-    """Return a CartPole vector env whose row `i` continues row `slots[i]` of `env`, mid-episode."""
-    small = _cartpole_env(len(slots))
-    old, new = env.unwrapped, small.unwrapped
-    new.state = old.state[:, slots]
-    new.steps = old.steps[slots]
-    new.prev_done = old.prev_done[slots]
-    _release(env)
-    return small
 
 
 def _totals(env_id: str, n: int) -> dict[str, np.ndarray]:
@@ -212,13 +154,13 @@ def _cartpole_rows(
         n_alive = np.count_nonzero(alive)
         if n_alive == 0:
             break
-        if n_alive < COMPACT_BELOW * len(alive) and _size_class(n_alive) < len(alive):
+        if _cartpole_engine.FAST and n_alive < COMPACT_BELOW * len(alive) and _size_class(n_alive) < len(alive):
             keep = np.flatnonzero(alive)
             slots = np.r_[keep, np.full(_size_class(n_alive) - n_alive, keep[0])]  # padded, dead
-            env, rows, obs = _compact_cartpole(env, slots), rows[slots], obs[slots]
+            env, rows, obs = _cartpole_engine.compact(env, slots), rows[slots], obs[slots]
             alive = np.arange(len(slots)) < n_alive
             policy = bind(rows)
-    _release(env)
+    _cartpole_engine.release(env)
     out = {"returns": lengths.astype(float), "lengths": lengths}
     return out, _grouped_states(seen_obs, seen_rows) if record_states else None
 

@@ -4,6 +4,7 @@ import gymnasium
 import numpy as np
 import pytest
 
+import pastel_lite._cartpole_engine as engine
 import pastel_lite.rollout as rollout
 from pastel_lite.pothole import LENGTH, RETURN_TOP, oracle_tree, value_iteration
 from pastel_lite.rollout import episode_returns, rollout_policy, rollout_trees
@@ -142,8 +143,8 @@ def test_recorded_states_are_each_episodes_observations_in_order():
 def test_compacting_ended_rows_does_not_change_results(monkeypatch):
     trees = [Leaf(0), WOBBLY, BALANCER]  # short, medium and full-length episodes
     sizes = []
-    compact = rollout._compact_cartpole
-    monkeypatch.setattr(rollout, "_compact_cartpole", lambda env, slots: sizes.append(len(slots)) or compact(env, slots))
+    compact = engine.compact
+    monkeypatch.setattr(engine, "compact", lambda env, slots: sizes.append(len(slots)) or compact(env, slots))
     compacted, states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 150, seed=4, record_states=True)
     by_tree = rollout_trees(trees, CART, 40, seed=4)
     assert sizes and all(s % 8 == 0 for s in sizes), "compacted into padded envs"
@@ -167,7 +168,7 @@ def test_pooled_envs_do_not_change_results(monkeypatch):
     trees = [Leaf(0), WOBBLY, BALANCER]
     first = rollout_trees(trees, CART, 40, seed=2)  # leaves envs in the pool, mid-autoreset
     again = rollout_trees(trees, CART, 40, seed=2)
-    monkeypatch.setattr(rollout, "_POOL", type(rollout._POOL)())  # an empty pool: fresh envs
+    monkeypatch.setattr(engine, "_POOL", type(engine._POOL)())  # an empty pool: fresh envs
     fresh = rollout_trees(trees, CART, 40, seed=2)
     for other in (again, fresh):
         np.testing.assert_array_equal(first.lengths, other.lengths)
@@ -210,3 +211,47 @@ def test_watched_rollout_stops_named_episodes_and_leaves_the_others_alone(env_id
     for (t, e), r in seen.items():
         assert r == plain.returns[t, e]
     assert {(t, e) for t in range(len(trees)) for e in range(3)} <= set(seen)
+
+
+def test_fast_engine_steps_exactly_as_gymnasiums_own_envs():
+    assert engine.FAST, "gymnasium 1.x is installed: the fast engine must be on"
+    seeds = 3 + np.arange(40)
+    fast, fast_obs = engine.start(seeds)
+    plain = gymnasium.make_vec(CART, num_envs=len(seeds), vectorization_mode="sync")  # one CartPoleEnv per row
+    plain_obs, _ = plain.reset(seed=[int(s) for s in seeds])
+    np.testing.assert_array_equal(fast_obs, plain_obs)
+    actions_rng = np.random.default_rng(0)
+    alive = np.ones(len(seeds), dtype=bool)  # rows still in their first episode (autoresets differ)
+    for _ in range(120):  # long enough for most rows to end
+        actions = actions_rng.integers(2, size=len(seeds))
+        got, want = fast.step(actions), plain.step(actions)
+        for mine, theirs in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(np.asarray(mine)[alive], np.asarray(theirs)[alive])
+        alive &= ~(want[2] | want[3])
+    assert not alive.all()
+    engine.release(fast)
+    states = np.random.default_rng(1).uniform(-0.1, 0.1, (6, 4))
+    at = engine.at_states(states)
+    np.testing.assert_array_equal(engine.state_of(at), states.T)
+    vec = gymnasium.make_vec(CART, num_envs=6, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    vec.unwrapped.state = states.T.copy()
+    np.testing.assert_array_equal(at.step(np.ones(6, int))[0], vec.step(np.ones(6, int))[0])
+
+
+@pytest.mark.parametrize("tree", [WOBBLY, BALANCER, Leaf(0)])
+def test_plain_path_gives_the_episodes_of_the_fast_engine(tree, monkeypatch):
+    fast = rollout_trees([tree, WOBBLY], CART, 24, seed=7)
+    fast_states = rollout_policy(lambda obs: act(tree, obs), CART, 10, seed=2, record_states=True)
+    monkeypatch.setattr(engine, "FAST", False)  # as on an untested gymnasium
+    plain = rollout_trees([tree, WOBBLY], CART, 24, seed=7)
+    np.testing.assert_array_equal(fast.lengths, plain.lengths)
+    np.testing.assert_array_equal(fast.returns, plain.returns)
+    plain_states = rollout_policy(lambda obs: act(tree, obs), CART, 10, seed=2, record_states=True)
+    np.testing.assert_array_equal(fast_states[1], plain_states[1])
+    from pastel_lite.oracles import get_oracle
+
+    obs = np.random.default_rng(3).uniform(-0.1, 0.1, (8, 4))
+    plain_q = get_oracle(CART).q_values(obs)
+    monkeypatch.setattr(engine, "FAST", True)
+    np.testing.assert_allclose(get_oracle(CART).q_values(obs), plain_q, rtol=1e-12)
