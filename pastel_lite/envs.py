@@ -19,6 +19,8 @@ class EnvInfo:
     """Names of the discrete actions, in index order."""
     max_depth: int
     """Default depth cap for tree policies in this env."""
+    feature_names: tuple[str, ...]
+    """Names of the tree features `f = m(tree, env)` (`features`), in index order."""
 
     @property
     def obs_dim(self) -> int:
@@ -30,6 +32,11 @@ class EnvInfo:
         """Number of discrete actions."""
         return len(self.action_names)
 
+    @property
+    def n_features(self) -> int:
+        """Number of tree features, `d`: the length of a preference vector `theta`."""
+        return len(self.feature_names)
+
 
 ENVS: dict[str, EnvInfo] = {
     CARTPOLE: EnvInfo(
@@ -37,12 +44,14 @@ ENVS: dict[str, EnvInfo] = {
         ("x", "x_dot", "theta", "theta_dot"),
         ("left", "right"),
         max_depth=6,
+        feature_names=("return", "simplicity", "cart_focus", "coverage"),
     ),
     POTHOLE: EnvInfo(
         POTHOLE,
         ("x",),
         ("lane 0", "lane 1", "lane 2"),
         max_depth=6,
+        feature_names=("return", "simplicity", "steadiness", "slow_lane_share"),
     ),
 }
 ENV_IDS: tuple[str, ...] = tuple(ENVS)

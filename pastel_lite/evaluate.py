@@ -120,13 +120,15 @@ class Evaluator:
         return f"Evaluator({self.env_id!r}, {mode}, {len(self._features)} trees cached)"
 
     def features(self, trees: Sequence[Tree]) -> np.ndarray:
-        """Return the `(m, 4)` feature matrix of `trees`, rolling out only the uncached ones."""
+        """Return the `(m, d)` feature matrix of `trees` (`d` the env's feature count), rolling out only
+        the uncached ones."""
         with self._lock:
             new = list(dict.fromkeys(t for t in trees if t not in self._features))
             self.cache_hits += sum(t in self._features for t in trees)
             if new:
                 self._evaluate(new)
-            return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), 4)
+            d = env_info(self.env_id).n_features
+            return np.array([self._features[t] for t in trees], dtype=float).reshape(len(trees), d)
 
     @property
     def evaluated(self) -> list[Tree]:
@@ -184,7 +186,9 @@ class Evaluator:
             ahead = cfg.round_size(done + k) if self.speculate and done + k < cfg.rho else 0
             watch = self._watch(store, rows, done, k, ahead, cfg) if ahead else None
             out, stopped = self._rollout([trees[i] for i in rows], k + ahead, done, watch)
-            assert not stopped[:, :k].any(), "the watch stops only the next round's episodes"
+            if stopped[:, :k].any():  # an invariant of `_watch`, checked even under `python -O`
+                raise RuntimeError("the speculative watch stopped an episode of the current round; "
+                                   "it may stop only the next round's episodes (a bug in Evaluator._watch)")
             _keep(store, out, rows, np.arange(len(rows)), 0, k, done, shape)
             n[rows] += k
             self.episodes += len(rows) * k

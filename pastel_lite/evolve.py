@@ -1,6 +1,7 @@
 """The evolutionary algorithm (paper §4.3): tree operators, one EA per preference estimate.
 
-Operators take and return immutable trees and keep the depth cap. `generation` runs one step of
+Operators take and return immutable trees and keep the depth cap; they share one signature,
+`op(tree, rng, *, dataset, max_depth, env_id)` (`crossover` takes two trees). `generation` runs one step of
 N EAs at once so that all their new trees are evaluated in a single batched call; `evolve` is the
 visible loop over `generation` for one `theta`.
 """
@@ -85,9 +86,12 @@ def _majority(actions: np.ndarray, weights: np.ndarray) -> int:
 
 
 def crossover(
-    a: Tree, b: Tree, rng: np.random.Generator, max_depth: int
+    a: Tree, b: Tree, rng: np.random.Generator, *, max_depth: int,
+    dataset: Dataset | None = None, env_id: str | None = None,
 ) -> tuple[Tree, Tree]:
     """Swap a random subtree of `a` with a random subtree of `b`; both children keep the cap.
+
+    Takes the operators' keywords (`dataset`, `env_id` unused: a swap needs no data).
 
     The swap points are drawn uniformly among the pairs `(node of a, node of b)` for which both
     children stay within `max_depth` (swapping the roots always qualifies).
@@ -107,7 +111,7 @@ def crossover(
 
 
 def mutate_random(
-    tree: Tree, rng: np.random.Generator, env_id: str, dataset: Dataset, max_depth: int
+    tree: Tree, rng: np.random.Generator, *, dataset: Dataset, max_depth: int, env_id: str
 ) -> Tree:
     """Redraw a random node: a split gets a random feature and threshold, a leaf a new action.
 
@@ -142,9 +146,11 @@ def mutate_random(
 
 def mutate_rebuild(
     tree: Tree,
-    dataset: Dataset,
     rng: np.random.Generator,
+    *,
+    dataset: Dataset,
     max_depth: int,
+    env_id: str | None = None,
     oracle_actions: np.ndarray | None = None,
     max_states: int = 1000,
 ) -> Tree:
@@ -174,11 +180,15 @@ def mutate_rebuild(
     return simplify(replace_at(tree, path, new))
 
 
-def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tree:
+def mutate_remove(
+    tree: Tree, rng: np.random.Generator, *, dataset: Dataset,
+    max_depth: int | None = None, env_id: str | None = None,
+) -> Tree:
     """Replace a random split's subtree by a leaf of its states' weighted majority oracle action.
 
     A leaf input is relabelled with the majority of all data. Without data reaching the chosen
-    node, the majority of all data is used.
+    node, the majority of all data is used. `max_depth` and `env_id` are unused (a removal never
+    deepens a tree); they are accepted so every mutation is called the same way.
     """
     splits = [path for path, node, _ in _heights(tree) if isinstance(node, Split)]
     path = splits[rng.integers(len(splits))] if splits else ()
@@ -188,6 +198,11 @@ def mutate_remove(tree: Tree, dataset: Dataset, rng: np.random.Generator) -> Tre
     weights = np.asarray(dataset.weights, dtype=float)
     leaf = Leaf(_majority(np.asarray(dataset.actions)[mask], weights[mask]))
     return simplify(replace_at(tree, path, leaf))
+
+
+MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove)
+"""The mutations, in the order of `EvolveConfig.mutation_weights`; each is called
+`mutate(tree, rng, *, dataset=..., max_depth=..., env_id=...)`."""
 
 
 # --- the EA ----------------------------------------------------------------------------------
@@ -239,7 +254,7 @@ class EvolveConfig:
 EAPopulation = tuple[Tree, ...]
 
 
-def _check_thetas(thetas: np.ndarray, d: int = 4) -> np.ndarray:
+def _check_thetas(thetas: np.ndarray, d: int) -> np.ndarray:
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     if thetas.ndim != 2 or thetas.shape[1] != d:
         raise ValueError(f"theta must have length {d} (one weight per feature), got shape {thetas.shape}")
@@ -276,16 +291,11 @@ def _offspring(
     while len(children) < n:
         a, b = tournament(), tournament()
         if rng.random() < config.p_crossover:
-            a, b = crossover(a, b, rng, cap)
+            a, b = crossover(a, b, rng, max_depth=cap)
         for child in (a, b):
             if rng.random() < config.p_mutation:
-                kind = rng.choice(3, p=weights / weights.sum())
-                if kind == 0:
-                    child = mutate_random(child, rng, env_id, dataset, cap)
-                elif kind == 1:
-                    child = mutate_rebuild(child, dataset, rng, cap)
-                else:
-                    child = mutate_remove(child, dataset, rng)
+                mutate = MUTATIONS[rng.choice(len(MUTATIONS), p=weights / weights.sum())]
+                child = mutate(child, rng, dataset=dataset, max_depth=cap, env_id=env_id)
             children.append(child)
     return children[:n]
 
@@ -304,7 +314,7 @@ def generation(
     are evaluated in ONE `evaluator.features` call; known trees come from its cache.
     """
     config = config or EvolveConfig()
-    thetas = _check_thetas(thetas)
+    thetas = _check_thetas(thetas, env_info(evaluator.env_id).n_features)
     if len(populations) != len(thetas) or any(len(p) == 0 for p in populations):
         raise ValueError(
             f"need one non-empty population per theta, got {len(populations)} populations "
@@ -346,8 +356,9 @@ def evolve(
     """
     config = config or EvolveConfig()
     theta = np.asarray(theta, dtype=float)
-    if theta.shape != (4,):
-        raise ValueError(f"theta must have length 4 (one weight per feature), got shape {theta.shape}")
+    d = env_info(env_id).n_features
+    if theta.shape != (d,):
+        raise ValueError(f"theta must have length {d} (one weight per feature), got shape {theta.shape}")
     if len(seed_trees) == 0:
         raise ValueError("the seed population is empty; pass at least one tree")
     cap = config.max_depth or MAX_DEPTH[env_id]

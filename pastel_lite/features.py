@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
+from pastel_lite.envs import CARTPOLE, ENV_IDS, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.pothole_solver import RETURN_BOTTOM, RETURN_TOP
 from pastel_lite.rollout import Rollouts, rollout_trees
 from pastel_lite.trees import Tree, features_used, n_leaves, split_features
@@ -20,10 +20,8 @@ __all__ = [
     "features_from_rollouts", "return_score", "simplicity", "steadiness", "tree_features",
 ]  # fmt: skip
 
-FEATURE_NAMES: dict[str, tuple[str, str, str, str]] = {
-    CARTPOLE: ("return", "simplicity", "cart_focus", "coverage"),
-    POTHOLE: ("return", "simplicity", "steadiness", "slow_lane_share"),
-}
+FEATURE_NAMES: dict[str, tuple[str, ...]] = {env_id: env_info(env_id).feature_names for env_id in ENV_IDS}
+"""Each env's feature names (`EnvInfo.feature_names`)."""
 CARTPOLE_MAX_RETURN = 500.0
 """CartPole-v1 pays 1 per step and truncates at 500 steps."""
 

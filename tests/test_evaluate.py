@@ -171,3 +171,23 @@ def test_speculation_across_rollout_chunks_gives_the_same_features(monkeypatch, 
     fast = Evaluator(env_id, cfg)
     assert np.array_equal(fast.features(MIXED[env_id]), F)
     assert fast.env_steps - fast.discarded_steps == plain.env_steps
+
+
+def test_a_watch_stopping_a_current_round_episode_raises_even_under_python_O(monkeypatch):
+    monkeypatch.setattr(Evaluator, "_watch", lambda self, *args: lambda tree, episode, returns: [0])
+    evaluator = Evaluator("CartPole-v1", speculate=True)
+    with pytest.raises(RuntimeError, match="current round"):
+        evaluator.features([Leaf(0), Split(3, 0.0, Leaf(0), Leaf(1))])
+
+
+def test_feature_count_comes_from_the_env():
+    from pastel_lite.envs import ENV_IDS, env_info
+    from pastel_lite.evolve import evolve
+    from pastel_lite.features import FEATURE_NAMES
+
+    for env_id in ENV_IDS:
+        d = env_info(env_id).n_features
+        F = Evaluator(env_id, adaptive=None, n_episodes=2).features([Leaf(0)])
+        assert d == len(FEATURE_NAMES[env_id]) == F.shape[1]
+        with pytest.raises(ValueError, match=f"theta must have length {d}"):
+            evolve(np.ones(d + 1), [Leaf(0)], env_id, np.random.default_rng(0))

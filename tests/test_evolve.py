@@ -38,10 +38,10 @@ def test_operators_keep_trees_valid_and_within_the_cap(data, env_id, cap, seed):
     rng = np.random.default_rng(seed)
     ds = DATA[env_id]
     outputs = [
-        *crossover(a, b, rng, cap),
-        mutate_random(a, rng, env_id, ds, cap),
-        mutate_rebuild(a, ds, rng, cap),
-        mutate_remove(a, ds, rng),
+        *crossover(a, b, rng, max_depth=cap),
+        mutate_random(a, rng, dataset=ds, max_depth=cap, env_id=env_id),
+        mutate_rebuild(a, rng, dataset=ds, max_depth=cap),
+        mutate_remove(a, rng, dataset=ds),
     ]
     for out in outputs:
         validate(out, env_id, max_depth=cap)
@@ -62,7 +62,7 @@ def test_mutate_random_draws_thresholds_inside_the_data_range():
     rng = np.random.default_rng(1)
     tree = Split(0, 25.0, Leaf(0), Leaf(2))
     for _ in range(100):
-        out = mutate_random(tree, rng, POTHOLE, ds, max_depth=2)
+        out = mutate_random(tree, rng, dataset=ds, max_depth=2, env_id=POTHOLE)
         for _, node in nodes(out):
             if isinstance(node, Split) and node.threshold != 25.0:
                 assert ds.obs[:, 0].min() <= node.threshold <= ds.obs[:, 0].max()
@@ -92,7 +92,7 @@ def test_rebuild_fits_only_the_states_reaching_the_node():
     }
     wrong = replace_at(tree, (0,), _cart(ds.obs, ds.actions, ds.weights, 1))
     assert wrong not in expected.values()
-    seen = {mutate_rebuild(tree, ds, np.random.default_rng(s), max_depth=2) for s in range(40)}
+    seen = {mutate_rebuild(tree, np.random.default_rng(s), dataset=ds, max_depth=2) for s in range(40)}
     assert seen == set(expected.values())
 
 
@@ -100,7 +100,7 @@ def test_rebuild_without_data_or_budget_gives_a_majority_leaf():
     ds = _local_data()
     ds.weights = np.where(ds.actions == 2, 10.0, 1.0)  # weighted majority (2) != count majority
     nowhere = Split(0, 100.0, Leaf(0), Leaf(1))  # no state reaches the right leaf
-    outs = {mutate_rebuild(nowhere, ds, np.random.default_rng(s), max_depth=1) for s in range(30)}
+    outs = {mutate_rebuild(nowhere, np.random.default_rng(s), dataset=ds, max_depth=1) for s in range(30)}
     assert Split(0, 100.0, Leaf(2), Leaf(2)) not in outs  # the root was rebuilt (budget 1) ...
     assert Split(0, 100.0, Leaf(2), Leaf(1)) in outs  # left leaf: no budget -> majority leaf
     assert Split(0, 100.0, Leaf(0), Leaf(2)) in outs  # right leaf: no data -> majority of all
@@ -109,9 +109,9 @@ def test_rebuild_without_data_or_budget_gives_a_majority_leaf():
 def test_remove_uses_the_weighted_majority_of_the_node_states():
     ds = _local_data()
     tree = Split(0, 25.0, Split(0, 10.0, Leaf(1), Leaf(0)), Leaf(2))
-    outs = {mutate_remove(tree, ds, np.random.default_rng(s)) for s in range(30)}
+    outs = {mutate_remove(tree, np.random.default_rng(s), dataset=ds) for s in range(30)}
     heavy = SimpleNamespace(obs=ds.obs, actions=ds.actions, weights=np.where(ds.obs[:, 0] < 10, 9.0, 1.0))
-    heavy_outs = {mutate_remove(tree, heavy, np.random.default_rng(s)) for s in range(30)}
+    heavy_outs = {mutate_remove(tree, np.random.default_rng(s), dataset=heavy) for s in range(30)}
     # counts: left of 25 has more 0s (10..25) than 1s (<10); weights 9x on x<10 flip it to 1
     assert Split(0, 25.0, Leaf(0), Leaf(2)) in outs
     assert Split(0, 25.0, Leaf(1), Leaf(2)) in heavy_outs
@@ -124,7 +124,7 @@ def test_operators_reject_bad_caps():
     with pytest.raises(ValueError, match="max_depth must be at least 1"):
         crossover(Leaf(0), Leaf(1), rng, max_depth=0)
     with pytest.raises(ValueError, match="above max_depth=1"):
-        mutate_rebuild(Split(0, 0.0, Split(1, 0.0, Leaf(0), Leaf(1)), Leaf(0)), ds, rng, 1)
+        mutate_rebuild(Split(0, 0.0, Split(1, 0.0, Leaf(0), Leaf(1)), Leaf(0)), rng, dataset=ds, max_depth=1)
     with pytest.raises(ValueError, match="max_depth must be at least 1"):
         EvolveConfig(max_depth=0)
     with pytest.raises(ValueError, match="elitism"):
