@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Protocol, Sequence
 
 import numpy as np
 
-from pastel_lite.distinct import Behaviour, eligible_pairs, person_states, representatives
+from pastel_lite.distinct import Behaviour, eligible_pairs, person_states
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 from pastel_lite.estimates import ANSWERS, diff_scores, fit_estimates, init_estimates, recommend, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
@@ -99,9 +99,10 @@ class PastelConfig:
     paper's unconstrained estimates."""
     distinct: bool = True
     """Ask only pairs a person can tell apart (`pastel_lite.distinct`): trees that act alike on the
-    oracle data's states are one candidate, the simplest standing for them (in pairs and as the
-    recommendation); no two candidates are compared twice, nor two whose features all lie within
-    0.01. False is the pair choice of logs written before the field (they replay with False)."""
+    oracle data's states are one candidate, the simplest standing for them in pairs; no two
+    candidates are compared twice, nor two whose features all lie within 0.01. The
+    recommendation is unchanged. False is the pair choice of logs written before the field
+    (they replay with False)."""
 
     def __post_init__(self) -> None:
         if self.selection not in ("information", "cosine", "random"):
@@ -401,16 +402,14 @@ def recommend_tree(state: PastelState) -> tuple[int, Tree]:
     the Pareto front (all candidates if `pareto=False`): a dominated tree is worse under every
     non-negative preference, but an estimate with a negative weight can rank it first; on
     PotholeWorld this raised the vote's mean score from 0.90 to 0.94 (7 thetas x 2 seeds).
-    With `config.distinct`, the chosen tree's representative among the pool (the simplest tree
-    acting alike with it, `distinct.representatives`) is returned instead.
+    `config.distinct` does not change it: trees that act alike can still differ in their
+    structural features (docs/DECISIONS.md, "Pairs a person can tell apart").
     """
     pool = state.front if state.config.pareto else np.arange(len(state.candidates))
     if state.config.recommendation == "expected":
         j = recommend_expected(state.particles, weights(state), state.F[pool])
     else:
         j = recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))
-    if state.config.distinct:
-        j = representatives(state.behaviour, [state.candidates[i] for i in pool], pool)[j]
     index = int(pool[j])
     return index, state.candidates[index]
 

@@ -196,15 +196,10 @@ def test_same_seed_same_pairs_and_a_replay_proposes_the_same(pop):
         assert recommend_tree(state)[0] == runs[0].index
 
 
-def test_the_recommendation_is_the_simplest_front_tree_acting_alike(pop):
+def test_the_recommendation_does_not_depend_on_the_flag(pop):
     state = run_pastel(POTHOLE, user(), CONFIG, seed=0, population=pop).state
-    index, tree = recommend_tree(state)
-    plain_index, _ = recommend_tree(dataclasses.replace(state, config=dataclasses.replace(CONFIG, distinct=False)))
-    front = state.front.tolist()
-    assert index in front
-    assert state.behaviour.disagreement([tree], [state.candidates[plain_index]])[0, 0] < MIN_SHARE
-    reps = representatives(state.behaviour, [state.candidates[i] for i in front], front)
-    assert reps[front.index(index)] == front.index(index)  # it stands for itself
+    plain = dataclasses.replace(state, config=dataclasses.replace(CONFIG, distinct=False))
+    assert recommend_tree(state) == recommend_tree(plain)
 
 
 def test_undo_and_resume_replay_a_distinct_session_exactly(tmp_path: Path):
