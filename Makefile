@@ -5,7 +5,8 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab test test-unit test-notebooks test-browser test-min bench reproduce clean-notebooks
+.PHONY: setup lab test test-unit test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
+        clean-notebooks
 
 setup: $(STAMP)
 
@@ -34,6 +35,13 @@ test-browser: setup  ## click the real labelling widget in headless Chromium
 
 test-min: setup  ## the unit tests on the oldest declared dependency versions (a venv of its own)
 	bash scripts/test_min.sh
+
+test-wheel: setup  ## build the wheel, install it in a fresh venv outside the checkout, smoke-test it there
+	bash scripts/test_wheel.sh
+
+test-ray: setup  ## the sweep on a local ray instance (installs ray into .venv first: ~90 s, ~330 MB)
+	$(PY) -m pip install --quiet "ray>=2.9"
+	$(PY) -m pytest tests/ray_backend.py -p no:randomly -q
 
 bench: setup
 	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

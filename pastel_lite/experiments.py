@@ -630,20 +630,89 @@ def delayed_call(function: Callable, *args: Any) -> Any:
     return delayed(function)(*args)
 
 
+def as_finished(jobs: int | None = None, backend: Any = None) -> Callable[[Iterable], Iterator]:
+    """Return `run(calls)`: a generator of the joblib `calls`' results, each as soon as it is ready.
+
+    `backend` None (and `jobs` None) leaves the choice to joblib: its default (loky), or the
+    enclosing `joblib.parallel_config`. Backends that cannot stream results (multiprocessing,
+    ray) run the calls in chunks of two per worker, in order, so results still arrive while the
+    sweep runs and a kill loses at most the chunk in flight.
+    """
+    from joblib import Parallel, parallel_config
+
+    _register(backend)
+    chosen = contextlib.nullcontext() if backend is None else parallel_config(backend=backend)
+    with chosen:  # a backend name through parallel_config, which also knows "dask"
+        try:
+            return Parallel(n_jobs=jobs, return_as="generator_unordered")
+        except ValueError as e:
+            if "return_as" not in str(e):
+                raise
+        ordered = Parallel(n_jobs=jobs)
+
+    def run(calls: Iterable) -> Iterator:
+        calls = iter(calls)
+        with ordered:  # one pool for every chunk
+            size = 2 * max(1, ordered._effective_n_jobs())
+            while chunk := list(itertools.islice(calls, size)):
+                yield from ordered(chunk)
+
+    return run
+
+
+@contextlib.contextmanager
+def cluster(backend: str | None, scheduler: str | None = None, jobs: int | None = None) -> Iterator[str]:
+    """Connect to the cluster `backend` runs on for one command, or start a local one; yield what it is.
+
+    dask: a `distributed.Client` of the scheduler at `scheduler` (e.g. "tcp://host:8786"), else of a
+    `LocalCluster` of `jobs` single-threaded worker processes (all cores for None or -1). ray:
+    `ray.init(address=scheduler)` (e.g. "auto" on a ray cluster's node), else a local ray with
+    `jobs` CPUs. Other backends need no cluster (`scheduler` must be None).
+    """
+    if backend not in ("dask", "ray"):
+        if scheduler:
+            raise ValueError(f"a scheduler address needs backend dask or ray, got backend {backend!r}")
+        yield backend or "joblib's default backend"
+        return
+    workers = jobs if jobs is not None and jobs > 0 else None
+    if backend == "dask":
+        from distributed import Client, LocalCluster
+
+        if scheduler:
+            with Client(scheduler) as client:
+                yield f"dask scheduler {client.scheduler.address}"
+            return
+        with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as local, \
+                Client(local) as client:
+            yield f"a dask LocalCluster of {len(client.scheduler_info()['workers'])} workers"
+        return
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=scheduler, num_cpus=None if scheduler else workers, log_to_driver=False)
+    try:
+        yield f"ray at {scheduler}" if scheduler else "a local ray instance"
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Path, references: Path,
-            jobs: int = 1, backend: str = "loky", progress: bool = True) -> list[dict]:
+            jobs: int | None = None, backend: Any = None, progress: bool = True) -> list[dict]:
     """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows.
 
     Holds `results_lock(out)` throughout; repairs `out/runs.csv` first (`repair_results`), so a
-    rerun after a kill keeps every finished row and runs only the rest.
+    rerun after a kill keeps every finished row and runs only the rest. `jobs` and `backend` go to
+    joblib (`as_finished`): None leaves them to an enclosing `joblib.parallel_config` (dask, ray
+    and the like need a cluster: see `cluster`). Each row is appended as soon as its run finishes.
     """
-    from joblib import Parallel
     from tqdm.auto import tqdm
 
-    if jobs == 0 or isinstance(jobs, bool) or not isinstance(jobs, int):
-        raise ValueError(f"jobs must be a non-zero int (N workers, or -1 for all cores), got {jobs!r}")
+    if jobs is not None and (jobs == 0 or isinstance(jobs, bool) or not isinstance(jobs, int)):
+        raise ValueError(f"jobs must be a non-zero int (N workers, -1 for all cores) or None, got {jobs!r}")
     wanted = jobs_for(command, envs, config)
-    parallel = Parallel(n_jobs=jobs, backend=backend, return_as="generator_unordered")
+    parallel = as_finished(jobs, backend)
     path = Path(out) / "runs.csv"
     with results_lock(out):
         done = {tuple(r[c] for c in KEY_COLUMNS) for r in repair_results(path)}
@@ -669,8 +738,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all"])
     parser.add_argument("--quick", action="store_true", help="a few thetas, 1 seed, small budgets (minutes)")
     parser.add_argument("--jobs", type=_jobs_arg, default=1, help="parallel joblib workers (-1: all cores)")
-    parser.add_argument("--backend", type=_backend_arg, default="loky",
-                        help="joblib backend: loky, threading, multiprocessing, sequential, dask (a cluster)")
+    parser.add_argument("--backend", type=_backend_arg,
+                        help="joblib backend (default loky): loky, threading, multiprocessing, sequential, "
+                             "dask or ray (a cluster: see --scheduler)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="the cluster of --backend dask (a scheduler, tcp://host:8786) or ray (a head, "
+                             "host:6379 or auto); without it a local one with --jobs workers")
     parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
     parser.add_argument("--out", type=_folder_arg, help=f"results folder (default ./{DEFAULT_OUT}[/quick])")
     parser.add_argument("--references", type=_folder_arg,
@@ -682,6 +755,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true",
                         help="no progress bars (VIPER, references, runs)")
     args = parser.parse_args(argv)
+    if args.scheduler is not None and args.backend not in ("dask", "ray"):
+        parser.error("--scheduler needs --backend dask or --backend ray")
     config = ExperimentConfig.quick() if args.quick else ExperimentConfig()
     if args.n_thetas is not None:
         config = dataclasses.replace(config, n_thetas=args.n_thetas)
@@ -694,10 +769,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"results: {out.resolve()}; reference cache: {references.resolve()}", flush=True)
     start = time.perf_counter()
     try:
-        with results_lock(out):  # also over the report, so a second run cannot start while it is written
+        with results_lock(out), cluster(args.backend, args.scheduler, args.jobs) as where:
+            if args.backend in ("dask", "ray"):
+                print(f"running on {where}", flush=True)
             rows = run_all(args.command, envs, config, out, references, args.jobs, args.backend,
                            not args.no_progress)
-            write_report(rows, out, config)
+            write_report(rows, out, config)  # under the lock: no second run starts while it is written
     except (ResultsLocked, OSError) as e:  # another run holds `out`; a full disk (the row was not saved)
         parser.exit(1, f"{parser.prog}: error: {e}\n")
     print(f"{len(rows)} runs in {out / 'runs.csv'}; this command took {time.perf_counter() - start:.0f} s")
@@ -734,17 +811,30 @@ def _backend_arg(name: str) -> str:
     """argparse type of --backend: a joblib backend this process knows (ray is registered on request)."""
     from joblib.parallel import BACKENDS, EXTERNAL_BACKENDS
 
-    if name == "ray":
-        try:
-            from ray.util.joblib import register_ray
-        except ImportError:
-            message = "the ray backend needs ray installed (pip install 'ray[default]')"
-            raise argparse.ArgumentTypeError(message) from None
-        register_ray()
+    try:
+        _register(name)
+    except ImportError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
     known = sorted({*BACKENDS, *EXTERNAL_BACKENDS, "ray"})
     if name not in known:
         raise argparse.ArgumentTypeError(f"unknown joblib backend {name!r}; use one of {', '.join(known)}")
     return name
+
+
+def _register(backend: Any) -> None:
+    """Make joblib know `backend` "ray" (registered on request) or "dask" (needs dask's distributed)."""
+    if backend == "ray":
+        try:
+            from ray.util.joblib import register_ray
+        except ImportError:
+            raise ImportError("the ray backend needs ray (pip install 'pastel-lite[ray]')") from None
+        register_ray()
+    elif backend == "dask":
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ImportError("the dask backend needs dask's distributed scheduler installed "
+                              "(pip install 'pastel-lite[dask]')") from None
 
 
 def _folder_arg(text: str) -> Path:
