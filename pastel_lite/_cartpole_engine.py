@@ -86,7 +86,9 @@ def release(env: gymnasium.vector.VectorEnv) -> None:
                 old.close()
 
 
-def _write(env: gymnasium.vector.VectorEnv, state: np.ndarray, steps: np.ndarray, prev_done: np.ndarray) -> None:
+def _write(
+    env: gymnasium.vector.VectorEnv, state: np.ndarray, steps: np.ndarray, prev_done: np.ndarray
+) -> None:
     """Set a `CartPoleVectorEnv`'s private per-row state (the fast path's only writes)."""
     inner = env.unwrapped
     inner.state, inner.steps, inner.prev_done = state, steps, prev_done

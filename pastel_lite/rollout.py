@@ -154,7 +154,8 @@ def _cartpole_rows(
         n_alive = np.count_nonzero(alive)
         if n_alive == 0:
             break
-        if _cartpole_engine.FAST and n_alive < COMPACT_BELOW * len(alive) and _size_class(n_alive) < len(alive):
+        shrink = n_alive < COMPACT_BELOW * len(alive) and _size_class(n_alive) < len(alive)
+        if shrink and _cartpole_engine.FAST:
             keep = np.flatnonzero(alive)
             slots = np.r_[keep, np.full(_size_class(n_alive) - n_alive, keep[0])]  # padded, dead
             env, rows, obs = _cartpole_engine.compact(env, slots), rows[slots], obs[slots]

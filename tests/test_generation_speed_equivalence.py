@@ -144,11 +144,14 @@ def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
     trees, data, cap = list(dict.fromkeys(pop.trees))[:30], pop.dataset, MAX_DEPTH[env_id]
     for i, tree in enumerate(trees):
         other = trees[(7 * i + 3) % len(trees)]
-        same_draws(lambda r: crossover(tree, other, r, max_depth=cap), lambda r: reference_crossover(tree, other, r, cap), i)
+        same_draws(lambda r: crossover(tree, other, r, max_depth=cap),
+                   lambda r: reference_crossover(tree, other, r, cap), i)
         same_draws(lambda r: mutate_random(tree, r, dataset=data, max_depth=cap, env_id=env_id),
                    lambda r: reference_mutate_random(tree, r, env_id, data, cap), i)
-        same_draws(lambda r: mutate_rebuild(tree, r, dataset=data, max_depth=cap), lambda r: reference_mutate_rebuild(tree, data, r, cap), i)
-        same_draws(lambda r: mutate_remove(tree, r, dataset=data), lambda r: reference_mutate_remove(tree, data, r), i)
+        same_draws(lambda r: mutate_rebuild(tree, r, dataset=data, max_depth=cap),
+                   lambda r: reference_mutate_rebuild(tree, data, r, cap), i)
+        same_draws(lambda r: mutate_remove(tree, r, dataset=data),
+                   lambda r: reference_mutate_remove(tree, data, r), i)
 
 
 @settings(max_examples=40, deadline=None)
@@ -158,8 +161,10 @@ def test_operators_on_random_trees_match_the_code_before(data, env_id, seed):
     a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
     ds = SHIPPED[env_id].dataset
     same_draws(lambda r: crossover(a, b, r, max_depth=cap), lambda r: reference_crossover(a, b, r, cap), seed)
-    same_draws(lambda r: mutate_random(a, r, dataset=ds, max_depth=cap, env_id=env_id), lambda r: reference_mutate_random(a, r, env_id, ds, cap), seed)
-    same_draws(lambda r: mutate_rebuild(b, r, dataset=ds, max_depth=cap), lambda r: reference_mutate_rebuild(b, ds, r, cap), seed)
+    same_draws(lambda r: mutate_random(a, r, dataset=ds, max_depth=cap, env_id=env_id),
+               lambda r: reference_mutate_random(a, r, env_id, ds, cap), seed)
+    same_draws(lambda r: mutate_rebuild(b, r, dataset=ds, max_depth=cap),
+               lambda r: reference_mutate_rebuild(b, ds, r, cap), seed)
     same_draws(lambda r: mutate_remove(b, r, dataset=ds), lambda r: reference_mutate_remove(b, ds, r), seed)
     assert list(nodes(a)) == list(reference_nodes(a)) and simplify(a) == reference_simplify(a)
 

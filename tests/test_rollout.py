@@ -217,7 +217,7 @@ def test_fast_engine_steps_exactly_as_gymnasiums_own_envs():
     assert engine.FAST, "gymnasium 1.x is installed: the fast engine must be on"
     seeds = 3 + np.arange(40)
     fast, fast_obs = engine.start(seeds)
-    plain = gymnasium.make_vec(CART, num_envs=len(seeds), vectorization_mode="sync")  # one CartPoleEnv per row
+    plain = gymnasium.make_vec(CART, num_envs=len(seeds), vectorization_mode="sync")  # a CartPoleEnv per row
     plain_obs, _ = plain.reset(seed=[int(s) for s in seeds])
     np.testing.assert_array_equal(fast_obs, plain_obs)
     actions_rng = np.random.default_rng(0)
