@@ -75,3 +75,13 @@ def test_a_scheduler_needs_a_cluster_backend(capsys):
     with pytest.raises(ValueError, match="a scheduler address needs backend dask or ray"):
         with ex.cluster("loky", "tcp://127.0.0.1:8786"):
             pass
+
+
+def test_a_scheduler_address_runs_the_calls_on_that_cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as running:
+        with ex.cluster("dask", running.scheduler_address) as where:
+            assert where == f"dask scheduler {running.scheduler_address}"
+            ran = list(ex.as_finished(None, "dask")(delayed(_where)(i) for i in range(4)))
+    assert len(ran) == 4 and os.getpid() not in {pid for pid, _ in ran}  # in the workers, not here
