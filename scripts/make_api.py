@@ -87,7 +87,7 @@ def _value(value: Any) -> str:
         text = repr(value)
     elif isinstance(value, dict):
         simple = all(isinstance(v, (int, float, str, bool)) for v in [*value, *value.values()])
-        text = repr(value) if simple else f"dict of {len(value)}"
+        text = repr(value) if simple else "dict"  # no size: registries fill up as modules import
     else:
         text = _clean(repr(value))
     return text if len(text) <= 80 else type(value).__name__

@@ -260,8 +260,9 @@ def test_parallel_replay_gives_the_same_results(tmp_path):
     one, two = load_class(tmp_path, n_jobs=1), load_class(tmp_path, n_jobs=2)
     assert [s.student for s in one.students] == [s.student for s in two.students] == ["a", "b", "c", "d"]
     assert one.candidates == two.candidates and one.class_index == two.class_index
-    np.testing.assert_array_equal(one.scores, two.scores)
-    np.testing.assert_array_equal(one.shares, two.shares)
+    # Equal to rounding: on numpy 1.26 (make test-min) a worker's BLAS sums differ by ~4e-16.
+    np.testing.assert_allclose(one.scores, two.scores, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one.shares, two.shares, rtol=0, atol=1e-12)
 
 
 def test_a_trail_reuses_states_without_changing_the_replay(tmp_path):
