@@ -86,7 +86,7 @@ def _value(value: Any) -> str:
     elif isinstance(value, (tuple, frozenset, list)) and all(isinstance(v, (int, float, str)) for v in value):
         text = repr(value)
     elif isinstance(value, dict):
-        simple = all(isinstance(v, (int, float, str, bool)) for v in [*value, *value.values()])
+        simple = bool(value) and all(isinstance(v, (int, float, str, bool)) for v in [*value, *value.values()])
         text = repr(value) if simple else "dict"  # no size: registries fill up as modules import
     else:
         text = _clean(repr(value))
