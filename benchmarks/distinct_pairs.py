@@ -46,7 +46,8 @@ SCORE_COLUMNS = ["env", "theta_index", "seed", "distinct", "score", "seconds"]
 def session(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
     """Run one session and return its counts (pairs, indistinguishable, repeats, trees shown, ms)."""
     theta = ex.true_preferences()[theta_index]
-    user = SimulatedUser(theta, 10.0, np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7, theta_index))))
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(7, theta_index)))  # as run_job's
+    user = SimulatedUser(theta, 10.0, rng)
     state = init_state(env_id, PastelConfig(distinct=distinct), seed)
     judge = Behaviour(person_states(state.dataset.obs), env_info(env_id).n_actions)  # the same for both arms
     pairs, propose_ms = [], []
@@ -69,7 +70,8 @@ def session(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
     behaviours = len(set(representatives(judge, shown).tolist()))
     return dict(env=env_id, theta_index=theta_index, seed=seed, distinct=distinct, pairs=len(pairs),
                 indistinguishable=bad, repeated=repeated, alike_repeats=alike_repeats, trees=len(shown),
-                behaviours=behaviours, propose_ms=float(np.mean(propose_ms)), propose_max_ms=float(np.max(propose_ms)))
+                behaviours=behaviours, propose_ms=float(np.mean(propose_ms)),
+                propose_max_ms=float(np.max(propose_ms)))
 
 
 def sessions_table(envs: list[str], thetas: list[int], seeds: int) -> None:
@@ -81,10 +83,12 @@ def sessions_table(envs: list[str], thetas: list[int], seeds: int) -> None:
     for env_id in envs:
         for distinct in (False, True):
             rows = [session(env_id, i, s, distinct) for i in thetas for s in range(seeds)]
-            total = {k: sum(r[k] for r in rows) for k in ("pairs", "indistinguishable", "repeated", "alike_repeats")}
-            print(f"| {env_id} | {distinct} | {len(rows)} | {total['pairs']} | {total['indistinguishable']} | "
-                  f"{total['repeated']} | {total['alike_repeats']} | {np.mean([r['trees'] for r in rows]):.1f} | "
-                  f"{np.mean([r['behaviours'] for r in rows]):.1f} | {np.mean([r['propose_ms'] for r in rows]):.1f} | "
+            total = {k: sum(r[k] for r in rows)
+                     for k in ("pairs", "indistinguishable", "repeated", "alike_repeats")}
+            mean = {k: np.mean([r[k] for r in rows]) for k in ("trees", "behaviours", "propose_ms")}
+            print(f"| {env_id} | {distinct} | {len(rows)} | {total['pairs']} | "
+                  f"{total['indistinguishable']} | {total['repeated']} | {total['alike_repeats']} | {mean['trees']:.1f} | "
+                  f"{mean['behaviours']:.1f} | {mean['propose_ms']:.1f} | "
                   f"{max(r['propose_max_ms'] for r in rows):.1f} |", flush=True)
 
 
@@ -101,7 +105,7 @@ def score_job(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
 def paired(rows: list[dict], env_id: str) -> tuple[int, float, float, float, float]:
     """Return (pairs, mean False, mean True, mean difference True - False, its s.e.) for `env_id`."""
     by = {(r["theta_index"], r["seed"], r["distinct"]): float(r["score"]) for r in rows if r["env"] == env_id}
-    keys = sorted({(i, s) for i, s, _ in by} & {(i, s) for i, s, d in by if d} & {(i, s) for i, s, d in by if not d})
+    keys = sorted({(i, s) for i, s, d in by if d} & {(i, s) for i, s, d in by if not d})
     off = np.array([by[(i, s, False)] for i, s in keys])
     on = np.array([by[(i, s, True)] for i, s in keys])
     diff = on - off
@@ -110,7 +114,8 @@ def paired(rows: list[dict], env_id: str) -> tuple[int, float, float, float, flo
 
 
 def baseline_rows(path: Path) -> list[dict]:
-    """Return the PASTEL beta10 rows of a results CSV (`pastel_lite/data/results/runs.csv`) as `distinct=False` rows."""
+    """Return the PASTEL beta10 rows of a results CSV (`pastel_lite/data/results/runs.csv`), as
+    `distinct=False` rows."""
     return [dict(env=r["env"], theta_index=int(r["theta_index"]), seed=int(r["seed"]), distinct=False,
                  score=r["score"], seconds=r["seconds"])
             for r in ex.read_rows(path) if r["method"] == "PASTEL" and r["regime"] == "beta10"]
@@ -129,8 +134,8 @@ def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None
         if not out.exists():
             return []
         with out.open(newline="") as fh:
-            return [dict(r, theta_index=int(r["theta_index"]), seed=int(r["seed"]), distinct=r["distinct"] == "True")
-                    for r in csv.DictReader(fh)]
+            return [dict(r, theta_index=int(r["theta_index"]), seed=int(r["seed"]),
+                         distinct=r["distinct"] == "True") for r in csv.DictReader(fh)]
 
     config = ex.ExperimentConfig()
     known = baseline_rows(baseline) if baseline else []
@@ -171,7 +176,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["sessions", "scores"])
     ap.add_argument("--env", nargs="+", default=list(ENV_IDS))
-    ap.add_argument("--thetas", nargs="+", type=int, default=[5, 17, 29], help="indices into true_preferences()")
+    ap.add_argument("--thetas", nargs="+", type=int, default=[5, 17, 29],
+                    help="indices into true_preferences()")
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 of the sessions")
     ap.add_argument("--jobs", type=int, default=2, help="joblib workers of `scores`")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("distinct_scores.csv"))

@@ -66,8 +66,9 @@ class Behaviour:
         return self._rows(trees, self._actions, np.int8)
 
     def disagreement(self, trees_a: Sequence[Tree], trees_b: Sequence[Tree]) -> np.ndarray:
-        """Return the (m_a, m_b) share of the states on which tree `i` of `trees_a` and `k` of `trees_b` differ."""
-        agree = self._rows(trees_a, self._one_hot, np.float32) @ self._rows(trees_b, self._one_hot, np.float32).T
+        """Return the (m_a, m_b) share of the states on which `trees_a[i]` and `trees_b[k]` differ."""
+        hot_a, hot_b = (self._rows(t, self._one_hot, np.float32) for t in (trees_a, trees_b))
+        agree = hot_a @ hot_b.T
         return 1.0 - agree.astype(float) / len(self.states)  # agree: whole counts up to s, exact in float32
 
     def _rows(self, trees: Sequence[Tree], cache: dict[Tree, np.ndarray], dtype: type) -> np.ndarray:
@@ -94,7 +95,8 @@ def simplest_first(trees: Sequence[Tree], order: ArrayLike | None = None) -> np.
     return np.array(sorted(range(len(trees)), key=keys.__getitem__), dtype=int)
 
 
-def representatives(behaviour: Behaviour, trees: Sequence[Tree], order: ArrayLike | None = None) -> np.ndarray:
+def representatives(behaviour: Behaviour, trees: Sequence[Tree],
+                    order: ArrayLike | None = None) -> np.ndarray:
     """Return (m,) positions: `out[j]` is the tree of `trees` that stands for tree `j`.
 
     Greedy, simplest first (`simplest_first(trees, order)`): a tree whose actions differ from an
@@ -140,7 +142,8 @@ def eligible_pairs(behaviour: Behaviour, candidates: Sequence[Tree], F: ArrayLik
         if any(len(p) != 2 or not 0 <= min(p) <= max(p) < len(candidates) for p in pairs):
             raise ValueError(f"asked pairs must hold two candidate indices in 0..{len(candidates) - 1}")
         at = {c: j for j, c in enumerate(trees)}
-        alike = behaviour.disagreement([candidates[c] for c in trees], [candidates[r] for r in reps]) < MIN_SHARE
+        D = behaviour.disagreement([candidates[c] for c in trees], [candidates[r] for r in reps])
+        alike = D < MIN_SHARE
         done = np.zeros((len(reps), len(reps)), dtype=bool)
         for x, y in pairs:
             done |= np.outer(alike[at[x]], alike[at[y]])
@@ -148,7 +151,8 @@ def eligible_pairs(behaviour: Behaviour, candidates: Sequence[Tree], F: ArrayLik
     return np.stack([reps[i][ok], reps[k][ok]], axis=1).reshape(-1, 2)
 
 
-def indistinguishable(behaviour: Behaviour, tree_a: Tree, tree_b: Tree, f_a: ArrayLike, f_b: ArrayLike) -> bool:
+def indistinguishable(behaviour: Behaviour, tree_a: Tree, tree_b: Tree, f_a: ArrayLike,
+                      f_b: ArrayLike) -> bool:
     """Return whether a person cannot tell the pair apart: acts alike, or all features within `MIN_GAP`."""
     gap = np.max(np.abs(np.asarray(f_a, dtype=float) - np.asarray(f_b, dtype=float)))
     return bool(behaviour.disagreement([tree_a], [tree_b])[0, 0] < MIN_SHARE or gap <= MIN_GAP)

@@ -156,7 +156,8 @@ def diff_scores(estimates: ArrayLike, F: ArrayLike, pairs: ArrayLike, eta: float
     F = _features(F, "F", E.shape[1])
     pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
     if len(pairs) and not (0 <= pairs.min() and pairs.max() < len(F)):
-        raise ValueError(f"pairs must hold row indices of F in 0..{len(F) - 1}, got {pairs.min()}..{pairs.max()}")
+        raise ValueError(f"pairs must hold row indices of F in 0..{len(F) - 1}, "
+                         f"got {pairs.min()}..{pairs.max()}")
     return _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
 
 

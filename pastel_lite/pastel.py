@@ -20,7 +20,8 @@ import numpy as np
 
 from pastel_lite.distinct import Behaviour, eligible_pairs, person_states
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
-from pastel_lite.estimates import ANSWERS, diff_scores, fit_estimates, init_estimates, recommend, select_pair, update
+from pastel_lite.estimates import ANSWERS, diff_scores, fit_estimates, init_estimates, recommend
+from pastel_lite.estimates import select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
 from pastel_lite.pareto import pareto_front
@@ -346,7 +347,8 @@ def propose(state: PastelState) -> tuple[int, int]:
 def _pair_scores(state: PastelState, pairs: np.ndarray) -> np.ndarray:
     """The (P,) selection scores of candidate pairs `pairs` (P, 2), lower asked first (ties: the first)."""
     if state.config.selection == "information":
-        return -answer_information(state.particles, weights(state), state.F[pairs[:, 0]] - state.F[pairs[:, 1]])
+        diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
+        return -answer_information(state.particles, weights(state), diffs)
     if state.config.selection == "cosine":
         return diff_scores(state.estimates, state.F, pairs, state.config.eta)
     return _stream(state.seed, _RANDOM_PAIR, state.t).random(len(pairs))  # argmin: uniform among them

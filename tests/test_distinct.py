@@ -156,7 +156,8 @@ def test_once_the_front_is_used_up_a_front_tree_meets_another_candidate(pop):
     state = run_pastel(POTHOLE, user(), config, seed=0, population=pop).state
     front = state.front.tolist()
     assert len(eligible_pairs(state.behaviour, state.candidates, state.F, front, state.asked)) == 0
-    everyone = eligible_pairs(state.behaviour, state.candidates, state.F, range(len(state.candidates)), state.asked)
+    every_row = range(len(state.candidates))
+    everyone = eligible_pairs(state.behaviour, state.candidates, state.F, every_row, state.asked)
     near = everyone[np.isin(everyone, front).any(axis=1)]
     assert 0 < len(near) < len(everyone)  # the rule has a choice to make at both stages
     info = answer_information(state.particles, weights(state), state.F[near[:, 0]] - state.F[near[:, 1]])
