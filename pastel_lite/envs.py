@@ -41,7 +41,7 @@ class EnvInfo:
 ENVS: dict[str, EnvInfo] = {
     CARTPOLE: EnvInfo(
         CARTPOLE,
-        ("x", "x_dot", "theta", "theta_dot"),
+        ("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity"),
         ("left", "right"),
         max_depth=6,
         feature_names=("return", "simplicity", "cart_focus", "coverage"),
@@ -58,6 +58,19 @@ ENV_IDS: tuple[str, ...] = tuple(ENVS)
 OBS_NAMES: dict[str, tuple[str, ...]] = {k: v.obs_names for k, v in ENVS.items()}
 ACTION_NAMES: dict[str, tuple[str, ...]] = {k: v.action_names for k, v in ENVS.items()}
 MAX_DEPTH: dict[str, int] = {k: v.max_depth for k, v in ENVS.items()}
+LEGACY_OBS_NAMES: dict[str, tuple[tuple[str, ...], ...]] = {
+    CARTPOLE: (("x", "x_dot", "theta", "theta_dot"),),
+}
+"""Observation names older documents and logs carry, per env id; they read as today's `OBS_NAMES`.
+
+CartPole-v1's variables were named `x, x_dot, theta, theta_dot` until they took Gymnasium's
+documented names, so that `theta` means only a preference vector."""
+
+
+def reads_as_obs_names(env_id: str, names: object) -> bool:
+    """Whether `names` (a saved list) are `env_id`'s observation names, today's or a legacy set."""
+    known = (env_info(env_id).obs_names, *LEGACY_OBS_NAMES.get(env_id, ()))
+    return isinstance(names, list) and any(names == list(k) for k in known)
 
 
 def env_info(env_id: str) -> EnvInfo:

@@ -79,7 +79,7 @@ class CartPoleOracle:
     """The LQR bang-bang controller with Monte-Carlo look-ahead Q-values in [1, horizon + 2]."""
 
     gains: np.ndarray
-    """(4,) gains `k` on (x, x_dot, theta, theta_dot); push right (action 1) when `k . s > 0`."""
+    """(4,) gains `k` on the 4 CartPole observations (`OBS_NAMES`); push right (action 1) when `k . s > 0`."""
     horizon: int = CARTPOLE_HORIZON
     """Controller steps simulated after the first action."""
     env_id: str = CARTPOLE

@@ -19,7 +19,7 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from pastel_lite.envs import EnvInfo, env_info
+from pastel_lite.envs import EnvInfo, env_info, reads_as_obs_names
 from pastel_lite.trees import _MAX_INDEX, Leaf, Split, Tree, features_used
 
 SCHEMA, TREES_SCHEMA, VERSION = "pastel_lite/tree", "pastel_lite/trees", 1
@@ -264,9 +264,12 @@ def _env_of(doc: dict[str, Any], env_id: str | None) -> str | None:
     if env is None:
         return None
     info = env_info(env)
-    for key, names in (("obs_names", info.obs_names), ("action_names", info.action_names)):
-        if key in doc and doc[key] != list(names):
-            raise ValueError(f"{key}: the document says {_show(doc[key])} but {env} has {list(names)!r}")
+    if "obs_names" in doc and not reads_as_obs_names(env, doc["obs_names"]):
+        raise ValueError(f"obs_names: the document says {_show(doc['obs_names'])} but {env} has "
+                         f"{list(info.obs_names)!r}")
+    if "action_names" in doc and doc["action_names"] != list(info.action_names):
+        raise ValueError(f"action_names: the document says {_show(doc['action_names'])} but {env} has "
+                         f"{list(info.action_names)!r}")
     return env
 
 

@@ -37,7 +37,8 @@ def trees_for(env_id):
 def test_names():
     assert FEATURE_NAMES[CART] == ("return", "simplicity", "cart_focus", "coverage")
     assert FEATURE_NAMES[POT] == ("return", "simplicity", "steadiness", "slow_lane_share")
-    assert OBS_NAMES[CART] == ("x", "x_dot", "theta", "theta_dot") and len(ACTION_NAMES[POT]) == 3
+    assert OBS_NAMES[CART] == ("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity")
+    assert len(ACTION_NAMES[POT]) == 3
 
 
 def test_cartpole_features_of_telling_trees():

@@ -36,7 +36,8 @@ def _texts_and_fills(svg):
 def test_svg_shows_env_names_branch_labels_and_action_colours():
     texts, fills = _texts_and_fills(render.tree_svg(TINY, CARTPOLE))
     assert sorted(texts) == sorted(
-        ["theta <= 0.05", "theta_dot <= -0.5", "left", "right", "right", "true", "false", "true", "false"]
+        ["pole_angle <= 0.05", "pole_angular_velocity <= -0.5", "left", "right", "right",
+         "true", "false", "true", "false"]
     )
     assert {ACTION_COLORS[0].lower(), ACTION_COLORS[1].lower()} <= fills
 
@@ -54,7 +55,8 @@ def test_trees_and_views_display_richly_in_notebooks():
     assert TINY._repr_svg_() == render.tree_svg(TINY)
     view = render.TreeView(TINY, CARTPOLE)
     assert view._repr_svg_() == render.tree_svg(TINY, CARTPOLE)
-    assert str(view) == to_text(TINY, ("x", "x_dot", "theta", "theta_dot"), ("left", "right"))
+    names = ("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity")
+    assert str(view) == to_text(TINY, names, ("left", "right"))
 
 
 def test_print_tree_writes_the_named_rules(capsys):
@@ -67,7 +69,7 @@ def test_print_tree_writes_the_named_rules(capsys):
 def test_pair_html_puts_two_titled_svgs_side_by_side():
     page = render.pair_html(TINY, Leaf(0), CARTPOLE, titles=("left <tree>", "right"))
     assert page.count("<svg") == 2 and "display:flex" in page
-    assert "<h4>left &lt;tree&gt;</h4>" in page and page.index("theta") < page.index("<h4>right</h4>")
+    assert "<h4>left &lt;tree&gt;</h4>" in page and page.index("pole_angle") < page.index("<h4>right</h4>")
     assert render.show_pair(TINY, Leaf(0), CARTPOLE, ("left <tree>", "right"))._repr_html_() == page
 
 

@@ -1,6 +1,7 @@
 """Conversions: golden text/DOT/Python strings, JSON round trips and errors, scikit-learn import."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.tree import DecisionTreeClassifier
 
-from pastel_lite.envs import ACTION_NAMES, CARTPOLE, OBS_NAMES, POTHOLE
+from pastel_lite.envs import (
+    ACTION_NAMES, CARTPOLE, LEGACY_OBS_NAMES, OBS_NAMES, POTHOLE, reads_as_obs_names,
+)
 from pastel_lite.tree_formats import (
     ACTION_COLORS, from_dict, from_json, from_sklearn, to_dict, to_dot, to_json, to_python,
     to_text, trees_from_json, trees_to_json,
@@ -24,12 +27,12 @@ CP_NAMES = (OBS_NAMES[CARTPOLE], ACTION_NAMES[CARTPOLE])
 
 def test_text_golden():
     assert to_text(TINY, *CP_NAMES) == (
-        "|--- theta <= 0.05\n"
-        "|   |--- theta_dot <= -0.5\n"
+        "|--- pole_angle <= 0.05\n"
+        "|   |--- pole_angular_velocity <= -0.5\n"
         "|   |   |--- action: left\n"
-        "|   |--- theta_dot >  -0.5\n"
+        "|   |--- pole_angular_velocity >  -0.5\n"
         "|   |   |--- action: right\n"
-        "|--- theta >  0.05\n"
+        "|--- pole_angle >  0.05\n"
         "|   |--- action: right\n"
     )
     assert to_text(Split(0, 1 / 3, Leaf(0), Leaf(2))) == (
@@ -48,8 +51,8 @@ HEADER = (
 
 def test_dot_golden():
     assert to_dot(TINY, *CP_NAMES) == HEADER + (
-        '  n0 [label="theta <= 0.05"];\n'
-        '  n1 [label="theta_dot <= -0.5"];\n'
+        '  n0 [label="pole_angle <= 0.05"];\n'
+        '  n1 [label="pole_angular_velocity <= -0.5"];\n'
         '  n2 [label="left", fillcolor="#56B4E9"];\n'
         '  n1 -> n2 [label="true"];\n'
         '  n3 [label="right", fillcolor="#E69F00"];\n'
@@ -77,10 +80,10 @@ def test_python_golden_with_and_without_names():
     assert to_python(TINY, *CP_NAMES) == (
         "def policy(obs):\n"
         '    """Return the action (an int) of the tree policy for one observation."""\n'
-        "    theta = obs[2]\n"
-        "    theta_dot = obs[3]\n"
-        "    if theta <= 0.05:\n"
-        "        if theta_dot <= -0.5:\n"
+        "    pole_angle = obs[2]\n"
+        "    pole_angular_velocity = obs[3]\n"
+        "    if pole_angle <= 0.05:\n"
+        "        if pole_angular_velocity <= -0.5:\n"
         "            return 0  # left\n"
         "        else:\n"
         "            return 1  # right\n"
@@ -196,7 +199,8 @@ LEAF = {"action": 0}
          r"tree\.right\.threshold: threshold must be finite, got nan"),
         (_doc({"action": True}), r"tree\.action: expected a non-negative integer below 2\*\*31, got True"),
         (_doc({"feature": 4, "threshold": 1.0, "left": LEAF, "right": LEAF}, env_id=CARTPOLE),
-         r"tree\.feature: feature 4 is out of range; CartPole-v1 observations have 4 \(x, x_dot, theta, theta_dot\)"),
+         r"tree\.feature: feature 4 is out of range; CartPole-v1 observations have 4 "
+         r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)"),
         (_doc({"action": 3}, env_id=POTHOLE), r"tree\.action: action 3 is out of range; PotholeWorld-v0 has 3"),
         (_doc(LEAF, env_id="Nope-v0"), "unknown env id 'Nope-v0'"),
         (_doc(LEAF, env_id=POTHOLE, obs_names=["position"]),
@@ -388,3 +392,31 @@ def test_from_sklearn_errors():
     multi = DecisionTreeClassifier().fit(np.arange(4.0)[:, None], np.array([[0, 1], [1, 0], [0, 1], [1, 0]]))
     with pytest.raises(ValueError, match="single-output classifier, got 2 outputs"):
         from_sklearn(multi)
+
+
+# --- legacy observation names ------------------------------------------------------------------
+
+
+def test_documents_with_legacy_cartpole_obs_names_read_to_the_same_tree():
+    data = Path(__file__).resolve().parents[1] / "pastel_lite" / "data"
+    old = json.loads((data / "references" / "CartPole-v1.json").read_text())["entries"]["0"]["tree_max"]
+    assert json.loads(old)["obs_names"] == ["x", "x_dot", "theta", "theta_dot"]  # a shipped, older document
+    tree = from_json(old)
+    assert from_json(to_json(tree, CARTPOLE)) == tree == from_json(old, CARTPOLE)
+    new = json.loads(old) | {"obs_names": list(OBS_NAMES[CARTPOLE])}
+    assert from_json(json.dumps(new)) == tree
+    population = (data / "populations" / "CartPole-v1.json").read_text()
+    assert json.loads(population)["obs_names"] == list(LEGACY_OBS_NAMES[CARTPOLE][0])
+    assert len(trees_from_json(population)[0]) > 0
+
+
+def test_mixed_or_unknown_obs_names_are_still_refused():
+    doc = json.loads(to_json(TINY, CARTPOLE))
+    for names in (["x", "x_dot", "pole_angle", "pole_angular_velocity"], ["x"], "x"):
+        with pytest.raises(ValueError, match="obs_names: the document says .* but CartPole-v1 has"):
+            from_json(json.dumps(doc | {"obs_names": names}))
+    assert POTHOLE not in LEGACY_OBS_NAMES  # PotholeWorld's `x` never changed
+    assert reads_as_obs_names(CARTPOLE, ["x", "x_dot", "theta", "theta_dot"])
+    assert not reads_as_obs_names(POTHOLE, ["x", "x_dot", "theta", "theta_dot"])
+    with pytest.raises(ValueError, match="unknown env id 'Nope-v0'"):
+        reads_as_obs_names("Nope-v0", ["x"])

@@ -16,7 +16,7 @@ from pastel_lite.trees import (
 )
 from tests.strategies import observations, random_trees, trees_with_observations
 
-# theta <= 0.05 ? (theta_dot <= -0.5 ? left : right) : right
+# pole_angle <= 0.05 ? (pole_angular_velocity <= -0.5 ? left : right) : right
 TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
 
 
@@ -285,7 +285,8 @@ def test_random_valid_trees_validate(tree):
     "tree, env_id, message",
     [
         (Split(7, 0.0, Leaf(0), Leaf(1)), CARTPOLE,
-         r"the root: tree uses feature 7 but CartPole-v1 observations have 4 \(x, x_dot, theta, theta_dot\)"),
+         r"the root: tree uses feature 7 but CartPole-v1 observations have 4 "
+         r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)"),
         (Split(0, 1.0, Leaf(0), Leaf(3)), POTHOLE,
          r"path \(1,\): action 3 is out of range; PotholeWorld-v0 has 3 actions \(lane 0, lane 1, lane 2\)"),
         (Split(0, math.nan, Leaf(0), Leaf(1)), POTHOLE, "threshold must be finite, got nan"),
