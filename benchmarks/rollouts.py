@@ -31,7 +31,7 @@ PLAIN_CAP = 512
 """The plain loop runs at most this many episodes: its steps/s does not depend on the count."""
 TREES: dict[str, list[tuple[str, Tree]]] = {
     CARTPOLE: [
-        ("theta_dot split", Split(3, 0.0, Leaf(0), Leaf(1))),
+        ("pole_angular_velocity split", Split(3, 0.0, Leaf(0), Leaf(1))),
         ("depth-2 balancer", BALANCER),
     ],
     POTHOLE: [

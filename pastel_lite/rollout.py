@@ -77,7 +77,7 @@ COMPACT_BELOW = 0.9
 """A CartPole batch moves its live rows into a smaller vector env (of `_size_class` rows) once
 fewer than this share of its rows are live, so ended episodes stop costing steps (the physics is
 gymnasium's either way). 0.9 from 0.5 once envs were pooled (a compaction then costs ~50 us):
-one EA generation's rollouts 5-8% faster, 512 theta_dot-split episodes unchanged within noise."""
+one EA generation's rollouts 5-8% faster, 512 pole_angular_velocity-split episodes unchanged within noise."""
 
 
 def _size_class(k: int) -> int:
