@@ -18,6 +18,7 @@ from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.session_log import Answer, append_record, read_log, rewrite_log, scan_log
 from pastel_lite.trees import Leaf, Split
+from tests.disk_faults import FailingDisk
 
 CONFIG = dataclasses.replace(PastelConfig.quick(), n_queries=4)
 FUZZ_EXAMPLES = int(os.environ.get("PASTEL_FUZZ_EXAMPLES", "300"))
@@ -39,20 +40,6 @@ def write_log(path: Path, n_answers: int) -> list[bytes]:
     lines = [(json.dumps(r) + "\n").encode() for r in records]
     path.write_bytes(b"".join(lines))
     return lines
-
-
-class FailingDisk:
-    """Stands in for `os.write`: the first `room` bytes reach the file, then ENOSPC."""
-
-    def __init__(self, room: int) -> None:
-        self.room, self.real = room, os.write
-
-    def __call__(self, fd: int, data: bytes) -> int:
-        if self.room <= 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        written = self.real(fd, bytes(data[:self.room]))
-        self.room -= written
-        return written
 
 
 @pytest.mark.parametrize("room", [0, 1, 37, 300])

@@ -20,6 +20,7 @@ import pytest
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.session import LabelingSession, read_log
+from tests.disk_faults import FailingDisk
 
 CONFIG = dataclasses.replace(PastelConfig.quick(), n_queries=6)
 ROOT = Path(__file__).parents[1]
@@ -42,20 +43,6 @@ def assert_same_session(a: LabelingSession, b: LabelingSession) -> None:
 
 
 # --- a full disk ----------------------------------------------------------------------------------
-
-
-class FailingDisk:
-    """Stands in for `os.write`: the first `room` bytes reach the file, then ENOSPC."""
-
-    def __init__(self, room: int) -> None:
-        self.room, self.real = room, os.write
-
-    def __call__(self, fd: int, data: bytes) -> int:
-        if self.room <= 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        written = self.real(fd, bytes(data[:self.room]))
-        self.room -= written
-        return written
 
 
 def test_a_full_disk_loses_no_answer_and_keeps_the_pair(tmp_path: Path, monkeypatch) -> None:
