@@ -174,7 +174,8 @@ def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None
 def main() -> int:
     """Command line: `sessions` or `scores` (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["sessions", "scores"])
+    ap.add_argument("what", nargs="?", default="sessions", choices=["sessions", "scores"],
+                    help="sessions (default: what `make bench` runs) or the paired scores (long)")
     ap.add_argument("--env", nargs="+", default=list(ENV_IDS))
     ap.add_argument("--thetas", nargs="+", type=int, default=[5, 17, 29],
                     help="indices into true_preferences()")
