@@ -8,9 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Callable
 
 import numpy as np
+
+from pastel_lite.data_files import shipped
+
+RESULTS = shipped("results", "runs.csv")
+"""The shipped runs.csv the exercises of notebooks 08 and 11 read."""
 
 
 @dataclass(frozen=True)
@@ -85,3 +91,16 @@ def as_function(answer: Any, what: str) -> Callable:
     if not callable(answer):
         raise TypeError(f"{what} must be a function, got {type(answer).__name__}")
     return answer
+
+
+@lru_cache(maxsize=1)
+def beta10_scores() -> dict[tuple[str, str], dict[int, list[float]]]:
+    """(env, method) -> {theta_index: scores over seeds} for the beta = 10 rows of the shipped runs.csv."""
+    from pastel_lite.experiments import read_rows
+
+    groups: dict[tuple[str, str], dict[int, list[float]]] = {}
+    for row in read_rows(RESULTS):
+        if row["regime"] == "beta10":
+            cell = groups.setdefault((row["env"], row["method"]), {})
+            cell.setdefault(int(row["theta_index"]), []).append(float(row["score"]))
+    return groups

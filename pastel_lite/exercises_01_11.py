@@ -7,16 +7,13 @@ at the widget or are about randomness, so they are open-ended and have no check.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from pastel_lite.data_files import shipped
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.exercise_checks import as_number, close_to, equal_integer, register
+from pastel_lite.exercise_checks import as_number, beta10_scores, close_to, equal_integer, register
 
-RESULTS = shipped("results", "runs.csv")
 """The committed results that the notebook 11 exercises are checked against."""
 
 EPISODES = 100
@@ -86,19 +83,6 @@ def _steady_best(answer: Any) -> str | None:
 
 # --- 11 reproducing the paper --------------------------------------------------------------------
 
-@lru_cache(maxsize=1)
-def _beta10_scores() -> dict[tuple[str, str], dict[int, list[float]]]:
-    """(env, method) -> {theta_index: scores over seeds} for the beta = 10 rows of runs.csv."""
-    from pastel_lite.experiments import read_rows
-
-    groups: dict[tuple[str, str], dict[int, list[float]]] = {}
-    for row in read_rows(RESULTS):
-        if row["regime"] == "beta10":
-            cell = groups.setdefault((row["env"], row["method"]), {})
-            cell.setdefault(int(row["theta_index"]), []).append(float(row["score"]))
-    return groups
-
-
 @register("11.1", "an int: the theta_index of CartPole-v1's true preference with the lowest mean PASTEL "
            "score over its seeds (beta = 10 rows of runs.csv)",
            "Keep the rows with env CartPole-v1, method PASTEL and regime beta10; average score per "
@@ -106,7 +90,7 @@ def _beta10_scores() -> dict[tuple[str, str], dict[int, list[float]]]:
 def _hardest(answer: Any) -> str | None:
     if isinstance(answer, (str, tuple, list, np.ndarray)) and np.size(answer) != 1:
         return f"give the theta_index column's number (an int), not theta itself: got {answer!r}"
-    means = {t: float(np.mean(s)) for t, s in _beta10_scores()[(CARTPOLE, "PASTEL")].items()}
+    means = {t: float(np.mean(s)) for t, s in beta10_scores()[(CARTPOLE, "PASTEL")].items()}
     hardest = min(means, key=means.get)
     problem = equal_integer(answer, hardest, "the theta_index")
     index = as_number(answer, "the theta_index")
@@ -120,7 +104,7 @@ def _hardest(answer: Any) -> str | None:
 def _medians(env_id: str) -> dict[str, float]:
     """Method -> median beta = 10 score over all of its runs (preferences x seeds) in `env_id`."""
     return {method: float(np.median([s for scores in by_theta.values() for s in scores]))
-            for (env, method), by_theta in _beta10_scores().items() if env == env_id}
+            for (env, method), by_theta in beta10_scores().items() if env == env_id}
 
 
 @register("11.2", "a dict {env_id: [method, ...]}: for CartPole-v1 and PotholeWorld-v0, every method ordered "

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from pastel_lite.data_files import shipped
 from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE
-from pastel_lite.exercise_checks import arrays_close, as_function, close_to, equal_integer, register
+from pastel_lite.exercise_checks import (
+    arrays_close, as_function, beta10_scores, close_to, equal_integer, register,
+)
 
-RESULTS = shipped("results", "runs.csv")
 """The committed results that the notebook 08 exercises are checked against."""
 
 
@@ -137,14 +137,7 @@ def _expected(answer: Any) -> str | None:
 @lru_cache(maxsize=1)
 def _mean_by_theta() -> dict[tuple[str, str], dict[int, float]]:
     """(env, method) -> {theta_index: mean score over seeds} for the beta = 10 rows of runs.csv."""
-    from pastel_lite.experiments import read_rows
-
-    groups: dict[tuple[str, str], dict[int, list[float]]] = {}
-    for row in read_rows(RESULTS):
-        if row["regime"] == "beta10":
-            cell = groups.setdefault((row["env"], row["method"]), {})
-            cell.setdefault(int(row["theta_index"]), []).append(float(row["score"]))
-    return {key: {t: float(np.mean(s)) for t, s in by.items()} for key, by in groups.items()}
+    return {key: {t: float(np.mean(s)) for t, s in by.items()} for key, by in beta10_scores().items()}
 
 
 def _wins(env_id: str, method: str, other: str) -> int:

@@ -22,7 +22,7 @@ MOVED = [  # (old module, new module, names the old module re-exports)
     ("widgets", "tree_panels", ["feature_table", "natural_svg", "png_img", "tree_block",
                                 "TEXT_RULES_LEAVES", "TREE_BOX_HEIGHT"]),
     ("exercises", "exercise_checks", ["EXERCISES", "Exercise"]),
-    ("exercises", "exercises_05_08", ["RESULTS"]),
+    ("exercises", "exercise_checks", ["RESULTS"]),
 ]
 
 
