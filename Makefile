@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab test test-unit test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
+.PHONY: setup lab lint format test test-unit test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
         clean-notebooks
 
 setup: $(STAMP)
@@ -21,7 +21,17 @@ lab: setup  ## open JupyterLab on the first notebook (localhost only, with a tok
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) --ServerApp.root_dir=$(CURDIR) \
 	  notebooks/00_start_here.ipynb
 
-test: setup test-unit test-notebooks  ## unit tests, doctests, every notebook in quick mode
+test: setup lint test-unit test-notebooks  ## lint, unit tests, doctests, every notebook in quick mode
+
+# ruff's linter and formatter (config in pyproject.toml; `make format` applies the formatter).
+LINTED := pastel_lite tests benchmarks scripts
+lint: setup
+	$(VENV)/bin/ruff check $(LINTED)
+	$(VENV)/bin/ruff format --check $(LINTED)
+
+format: setup
+	$(VENV)/bin/ruff format $(LINTED)
+	$(VENV)/bin/ruff check --fix $(LINTED)
 
 # pytest exits 5 when it collected no test: that is a failure here like any other non-zero exit.
 test-unit: setup

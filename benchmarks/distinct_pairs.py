@@ -68,28 +68,46 @@ def session(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
                 break
     shown = list(dict.fromkeys(t for ta, tb, *_ in pairs for t in (ta, tb)))
     behaviours = len(set(representatives(judge, shown).tolist()))
-    return dict(env=env_id, theta_index=theta_index, seed=seed, distinct=distinct, pairs=len(pairs),
-                indistinguishable=bad, repeated=repeated, alike_repeats=alike_repeats, trees=len(shown),
-                behaviours=behaviours, propose_ms=float(np.mean(propose_ms)),
-                propose_max_ms=float(np.max(propose_ms)))
+    return dict(
+        env=env_id,
+        theta_index=theta_index,
+        seed=seed,
+        distinct=distinct,
+        pairs=len(pairs),
+        indistinguishable=bad,
+        repeated=repeated,
+        alike_repeats=alike_repeats,
+        trees=len(shown),
+        behaviours=behaviours,
+        propose_ms=float(np.mean(propose_ms)),
+        propose_max_ms=float(np.max(propose_ms)),
+    )
 
 
 def sessions_table(envs: list[str], thetas: list[int], seeds: int) -> None:
     """Print one row per env and arm: sums over the sessions, and propose's mean / max ms."""
     print(f"{len(thetas)} theta {thetas} x seeds 0-{seeds - 1}, beta 10, default config")
-    print("| env | distinct | sessions | pairs | indistinguishable | repeated | repeated in behaviour "
-          "| trees shown (mean) | behaviours shown (mean) | propose ms (mean) | propose ms (max) |")
+    print(
+        "| env | distinct | sessions | pairs | indistinguishable | repeated | repeated in behaviour "
+        "| trees shown (mean) | behaviours shown (mean) | propose ms (mean) | propose ms (max) |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         for distinct in (False, True):
             rows = [session(env_id, i, s, distinct) for i in thetas for s in range(seeds)]
-            total = {k: sum(r[k] for r in rows)
-                     for k in ("pairs", "indistinguishable", "repeated", "alike_repeats")}
+            total = {
+                k: sum(r[k] for r in rows)
+                for k in ("pairs", "indistinguishable", "repeated", "alike_repeats")
+            }
             mean = {k: np.mean([r[k] for r in rows]) for k in ("trees", "behaviours", "propose_ms")}
-            print(f"| {env_id} | {distinct} | {len(rows)} | {total['pairs']} | "
-                  f"{total['indistinguishable']} | {total['repeated']} | {total['alike_repeats']} | {mean['trees']:.1f} | "
-                  f"{mean['behaviours']:.1f} | {mean['propose_ms']:.1f} | "
-                  f"{max(r['propose_max_ms'] for r in rows):.1f} |", flush=True)
+            print(
+                f"| {env_id} | {distinct} | {len(rows)} | {total['pairs']} | "
+                f"{total['indistinguishable']} | {total['repeated']} | {total['alike_repeats']} | "
+                f"{mean['trees']:.1f} | "
+                f"{mean['behaviours']:.1f} | {mean['propose_ms']:.1f} | "
+                f"{max(r['propose_max_ms'] for r in rows):.1f} |",
+                flush=True,
+            )
 
 
 def score_job(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
@@ -98,8 +116,14 @@ def score_job(env_id: str, theta_index: int, seed: int, distinct: bool) -> dict:
     config = dataclasses.replace(config, pastel=dataclasses.replace(config.pastel, distinct=distinct))
     bounds = ex._load_json(ex.REFERENCES / f"{env_id}.json", config.settings())[str(theta_index)]
     row = ex.run_job(ex.Job(env_id, "PASTEL", "beta10", theta_index, seed), config, bounds)
-    return dict(env=env_id, theta_index=theta_index, seed=seed, distinct=distinct, score=row["score"],
-                seconds=row["seconds"])
+    return dict(
+        env=env_id,
+        theta_index=theta_index,
+        seed=seed,
+        distinct=distinct,
+        score=row["score"],
+        seconds=row["seconds"],
+    )
 
 
 def paired(rows: list[dict], env_id: str) -> tuple[int, float, float, float, float]:
@@ -116,9 +140,18 @@ def paired(rows: list[dict], env_id: str) -> tuple[int, float, float, float, flo
 def baseline_rows(path: Path) -> list[dict]:
     """Return the PASTEL beta10 rows of a results CSV (`pastel_lite/data/results/runs.csv`), as
     `distinct=False` rows."""
-    return [dict(env=r["env"], theta_index=int(r["theta_index"]), seed=int(r["seed"]), distinct=False,
-                 score=r["score"], seconds=r["seconds"])
-            for r in ex.read_rows(path) if r["method"] == "PASTEL" and r["regime"] == "beta10"]
+    return [
+        dict(
+            env=r["env"],
+            theta_index=int(r["theta_index"]),
+            seed=int(r["seed"]),
+            distinct=False,
+            score=r["score"],
+            seconds=r["seconds"],
+        )
+        for r in ex.read_rows(path)
+        if r["method"] == "PASTEL" and r["regime"] == "beta10"
+    ]
 
 
 def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None:
@@ -134,14 +167,27 @@ def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None
         if not out.exists():
             return []
         with out.open(newline="") as fh:
-            return [dict(r, theta_index=int(r["theta_index"]), seed=int(r["seed"]),
-                         distinct=r["distinct"] == "True") for r in csv.DictReader(fh)]
+            return [
+                dict(
+                    r,
+                    theta_index=int(r["theta_index"]),
+                    seed=int(r["seed"]),
+                    distinct=r["distinct"] == "True",
+                )
+                for r in csv.DictReader(fh)
+            ]
 
     config = ex.ExperimentConfig()
     known = baseline_rows(baseline) if baseline else []
     done = {(r["env"], r["theta_index"], r["seed"], r["distinct"]) for r in read() + known}
-    todo = [(e, i, s, d) for e in envs for i in config.thetas() for s in config.seeds for d in (False, True)
-            if (e, i, s, d) not in done]
+    todo = [
+        (e, i, s, d)
+        for e in envs
+        for i in config.thetas()
+        for s in config.seeds
+        for d in (False, True)
+        if (e, i, s, d) not in done
+    ]
     for env_id in envs:
         load_population(env_id)
     new_file = not out.exists()
@@ -159,8 +205,11 @@ def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None
     rows = read()
     if known:
         ran = {(r["env"], r["theta_index"], r["seed"]): float(r["score"]) for r in rows if not r["distinct"]}
-        same = [float(r["score"]) == ran[key] for r in known
-                if (key := (r["env"], r["theta_index"], r["seed"])) in ran]
+        same = [
+            float(r["score"]) == ran[key]
+            for r in known
+            if (key := (r["env"], r["theta_index"], r["seed"])) in ran
+        ]
         print(f"distinct=False rerun on this code: {sum(same)} of {len(same)} scores identical to {baseline}")
         ran_keys = set(ran)
         rows += [r for r in known if (r["env"], r["theta_index"], r["seed"]) not in ran_keys]
@@ -174,11 +223,17 @@ def scores(envs: list[str], out: Path, jobs: int, baseline: Path | None) -> None
 def main() -> int:
     """Command line: `sessions` or `scores` (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", nargs="?", default="sessions", choices=["sessions", "scores"],
-                    help="sessions (default: what `make bench` runs) or the paired scores (long)")
+    ap.add_argument(
+        "what",
+        nargs="?",
+        default="sessions",
+        choices=["sessions", "scores"],
+        help="sessions (default: what `make bench` runs) or the paired scores (long)",
+    )
     ap.add_argument("--env", nargs="+", default=list(ENV_IDS))
-    ap.add_argument("--thetas", nargs="+", type=int, default=[5, 17, 29],
-                    help="indices into true_preferences()")
+    ap.add_argument(
+        "--thetas", nargs="+", type=int, default=[5, 17, 29], help="indices into true_preferences()"
+    )
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 of the sessions")
     ap.add_argument("--jobs", type=int, default=2, help="joblib workers of `scores`")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("distinct_scores.csv"))

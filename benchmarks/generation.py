@@ -2,8 +2,9 @@
 
 Batched: the N EAs' new trees go to the evaluator in one call per generation (one rollout per
 round); unbatched: one `generation` call per estimate. Adaptive vs fixed: the stopping rule vs
-`rho` episodes for every tree. Generation 1 warms the cache; later generations are timed (CPU time of this process, the
-number the one-core target is about, and wall time, which a busy machine inflates); "of which
+`rho` episodes for every tree. Generation 1 warms the cache; later generations are timed (CPU time
+of this process, the number the one-core target is about, and wall time, which a busy machine
+inflates); "of which
 evaluating" is the CPU time inside `Evaluator.features` (rollouts and features), the rest is the
 EA's operators and bookkeeping. Adaptive rounds: a first round of `AdaptiveConfig.first`
 episodes, then `batch` each; the evaluator plays each round together with the next one
@@ -47,8 +48,9 @@ def run(env_id: str, batched: bool, adaptive: bool, n_est: int, generations: int
     def step(pops):
         if batched:
             return generation(thetas, pops, ev, pop.dataset, rng, config)[0]
-        return [generation(thetas[j : j + 1], [p], ev, pop.dataset, rng, config)[0][0]
-                for j, p in enumerate(pops)]
+        return [
+            generation(thetas[j : j + 1], [p], ev, pop.dataset, rng, config)[0][0] for j, p in enumerate(pops)
+        ]
 
     pops = step(pops)  # warm-up: the cache now holds the previous generation
     spent = [0.0]  # CPU seconds inside the evaluator (rollouts and features)
@@ -67,8 +69,10 @@ def run(env_id: str, batched: bool, adaptive: bool, n_est: int, generations: int
     seconds = (time.process_time() - cpu) / generations
     wall = (time.perf_counter() - wall) / generations
     after = ev.stats()
-    per = {k: (after[k] - before[k]) / generations
-           for k in ("env_steps", "discarded_steps", "episodes", "rollout_calls")}
+    per = {
+        k: (after[k] - before[k]) / generations
+        for k in ("env_steps", "discarded_steps", "episodes", "rollout_calls")
+    }
     return dict(seconds=seconds, wall=wall, evaluation=spent[0] / generations, **per)
 
 
@@ -84,11 +88,16 @@ def ranking(env_id: str, seed: int) -> dict:
     trees = list(dict.fromkeys([*pop.trees, *(t for p in pops for t in p)]))
     fixed, adaptive = Evaluator(env_id, None, n_episodes=rho), Evaluator(env_id, AdaptiveConfig())
     r_fixed, r_adapt = fixed.features(trees)[:, 0], adaptive.features(trees)[:, 0]
-    return dict(trees=len(trees), fixed_steps=fixed.env_steps, adaptive_steps=adaptive.env_steps,
-                adaptive_discarded=adaptive.discarded_steps,
-                fixed_episodes=fixed.episodes, adaptive_episodes=adaptive.episodes,
-                spearman=spearmanr(r_fixed, r_adapt).statistic,
-                kendall=kendalltau(r_fixed, r_adapt).statistic)
+    return dict(
+        trees=len(trees),
+        fixed_steps=fixed.env_steps,
+        adaptive_steps=adaptive.env_steps,
+        adaptive_discarded=adaptive.discarded_steps,
+        fixed_episodes=fixed.episodes,
+        adaptive_episodes=adaptive.episodes,
+        spearman=spearmanr(r_fixed, r_adapt).statistic,
+        kendall=kendalltau(r_fixed, r_adapt).statistic,
+    )
 
 
 def main() -> None:
@@ -101,22 +110,41 @@ def main() -> None:
     args = parser.parse_args()
     envs = args.env or list(ENV_IDS)
     print(f"### One generation, N = {args.estimates} estimates x K = 16 trees (cache warm)\n")
-    print("| env | batching | evaluation | CPU s / gen | of which evaluating | wall s / gen | env-steps / gen | of which discarded | episodes / gen | rollout calls / gen |")
+    print(
+        "| env | batching | evaluation | CPU s / gen | of which evaluating | wall s / gen | env-steps / gen "
+        "| of which discarded | episodes / gen | rollout calls / gen |"
+    )
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         for batched in (True, False):
             for adaptive in (True, False):
                 r = run(env_id, batched, adaptive, args.estimates, args.generations, args.seed)
-                print(f"| {env_id} | {'across estimates' if batched else 'per estimate'} | "
-                      f"{'adaptive' if adaptive else 'fixed rho'} | {r['seconds']:.3f} | {r['evaluation']:.3f} | {r['wall']:.3f} | "
-                      f"{r['env_steps']:,.0f} | {r['discarded_steps']:,.0f} | {r['episodes']:,.0f} | {r['rollout_calls']:.1f} |")
+                cells = [
+                    env_id,
+                    "across estimates" if batched else "per estimate",
+                    "adaptive" if adaptive else "fixed rho",
+                    f"{r['seconds']:.3f}",
+                    f"{r['evaluation']:.3f}",
+                    f"{r['wall']:.3f}",
+                    f"{r['env_steps']:,.0f}",
+                    f"{r['discarded_steps']:,.0f}",
+                    f"{r['episodes']:,.0f}",
+                    f"{r['rollout_calls']:.1f}",
+                ]
+                print("| " + " | ".join(cells) + " |")
     print("\n### Adaptive vs fixed rho = 32 episodes: cost and ranking of the return feature\n")
-    print("| env | trees | env-steps fixed | env-steps adaptive | of which discarded | episodes fixed | episodes adaptive | Spearman | Kendall |")
+    print(
+        "| env | trees | env-steps fixed | env-steps adaptive | of which discarded | episodes fixed "
+        "| episodes adaptive | Spearman | Kendall |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for env_id in envs:
         r = ranking(env_id, args.seed)
-        print(f"| {env_id} | {r['trees']} | {r['fixed_steps']:,} | {r['adaptive_steps']:,} | {r['adaptive_discarded']:,} | "
-              f"{r['fixed_episodes']:,} | {r['adaptive_episodes']:,} | {r['spearman']:.3f} | {r['kendall']:.3f} |")
+        print(
+            f"| {env_id} | {r['trees']} | {r['fixed_steps']:,} | {r['adaptive_steps']:,} | "
+            f"{r['adaptive_discarded']:,} | {r['fixed_episodes']:,} | {r['adaptive_episodes']:,} | "
+            f"{r['spearman']:.3f} | {r['kendall']:.3f} |"
+        )
 
 
 if __name__ == "__main__":

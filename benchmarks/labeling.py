@@ -29,7 +29,9 @@ MEDIAN_TARGET, P95_TARGET = 0.3, 0.6
 THETA = np.array([0.5, 0.2, 0.2, 0.1])
 
 
-def answer_latencies(env_id: str, n_queries: int | None, mode: str, think: float, seed: int = 0) -> np.ndarray:
+def answer_latencies(
+    env_id: str, n_queries: int | None, mode: str, think: float, seed: int = 0
+) -> np.ndarray:
     """Seconds per answer, (T,), of a session answered by a Bradley-Terry user (beta 10)."""
     user = SimulatedUser(THETA, beta=10.0, rng=np.random.default_rng(seed))
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,8 +62,10 @@ def main() -> int:
     ap.add_argument("--think", type=float, default=2.0, help="seconds the simulated person reads a pair")
     ap.add_argument("--env", nargs="+", default=list(ENV_IDS))
     args = ap.parse_args()
-    print(f"targets: median <= {MEDIAN_TARGET} s, p95 <= {P95_TARGET} s (answer -> next pair shown); "
-          f"think time {args.think} s")
+    print(
+        f"targets: median <= {MEDIAN_TARGET} s, p95 <= {P95_TARGET} s (answer -> next pair shown); "
+        f"think time {args.think} s"
+    )
     print(f"{'env':<18}{'mode':<13}{'answers':>8}{'median s':>10}{'p95 s':>8}{'max s':>8}")
     ok = True
     for env_id in args.env:

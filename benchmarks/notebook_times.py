@@ -27,8 +27,9 @@ def run_seconds(path: Path, quick: bool) -> float:
     nb = nbformat.read(path, as_version=4)
     os.environ.update(PASTEL_QUICK="1" if quick else "0", PASTEL_HEADLESS="1")
     start = time.perf_counter()
-    NotebookClient(nb, timeout=900, kernel_name="python3",
-                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    NotebookClient(
+        nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    ).execute()
     return time.perf_counter() - start
 
 
@@ -39,8 +40,9 @@ def main() -> None:
     parser.add_argument("--full-only", action="store_true", help="skip the quick-mode runs")
     parser.add_argument("--only", nargs="*", help="notebook number prefixes, e.g. 03 07")
     args = parser.parse_args()
-    paths = sorted(p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb")
-                   if not args.only or p.name[:2] in args.only)
+    paths = sorted(
+        p for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb") if not args.only or p.name[:2] in args.only
+    )
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     print("| notebook | code cells | full s | quick s |\n|---|---:|---:|---:|")
     total_full = total_quick = 0.0
@@ -52,7 +54,10 @@ def main() -> None:
         total_quick += quick or 0.0
         shown = ["-" if t is None else f"{t:.1f}" for t in (full, quick)]
         print(f"| {path.stem} | {cells} | {shown[0]} | {shown[1]} |", flush=True)
-    sums = ["-" if skip else f"{t:.1f}" for skip, t in ((args.quick_only, total_full), (args.full_only, total_quick))]
+    sums = [
+        "-" if skip else f"{t:.1f}"
+        for skip, t in ((args.quick_only, total_full), (args.full_only, total_quick))
+    ]
     print(f"| **sequence** | | {sums[0]} | {sums[1]} |")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 

@@ -1,6 +1,6 @@
 """Time `pareto_front` and report front sizes, for uniform points and for an all-front worst case.
 
-    .venv/bin/python benchmarks/pareto.py
+.venv/bin/python benchmarks/pareto.py
 """
 
 from __future__ import annotations

@@ -68,21 +68,27 @@ def bench(env_id: str, seeds: int) -> None:
         total = result.seconds
         ea_ops = clock["generation"] - clock["rollouts in generation"]
         other = total - clock["rollouts"] - clock["posterior"] - ea_ops
-        print(f"  seed {seed}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
-              f"posterior {clock['posterior'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
-              f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes")
+        print(
+            f"  seed {seed}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
+            f"posterior {clock['posterior'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
+            f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes"
+        )
     mean = float(np.mean(times))
     verdict = "meets" if mean <= TARGET[env_id] else "MISSES"
-    print(f"{env_id}: {mean:.2f} s per run (T = {pastel.PastelConfig().queries(env_id)}), "
-          f"{verdict} the {TARGET[env_id]:.0f} s target")
+    print(
+        f"{env_id}: {mean:.2f} s per run (T = {pastel.PastelConfig().queries(env_id)}), "
+        f"{verdict} the {TARGET[env_id]:.0f} s target"
+    )
 
 
 def reproduction_time() -> None:
     log = RESULTS / "reproduce.log"
     found = re.findall(r"this command took (\d+) s", log.read_text()) if log.exists() else []
     if found:
-        print(f"reproduction (`experiments all --jobs 2`, from {log.name}): {int(found[-1]) / 60:.1f} min "
-              f"(target 45 min)")
+        print(
+            f"reproduction (`experiments all --jobs 2`, from {log.name}): {int(found[-1]) / 60:.1f} min "
+            f"(target 45 min)"
+        )
     else:
         print(f"no finished reproduction log at {log}; run `make reproduce 2>&1 | tee {log}`")
 

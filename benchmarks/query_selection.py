@@ -22,8 +22,15 @@ from pastel_lite.users import SimulatedUser
 
 
 def learning_curve(
-    seed: int, selection: str, alpha: float, eta: float, m: int = 60, queries: int = 40,
-    n_estimates: int = 8, beta: float = 10.0, skip_asked: bool = True,
+    seed: int,
+    selection: str,
+    alpha: float,
+    eta: float,
+    m: int = 60,
+    queries: int = 40,
+    n_estimates: int = 8,
+    beta: float = 10.0,
+    skip_asked: bool = True,
 ) -> np.ndarray:
     """Return the (queries,) cosine of the mean estimate to the hidden theta after each query."""
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
@@ -54,9 +61,11 @@ def report(label: str, cos: np.ndarray, rnd: np.ndarray, at: tuple[int, ...] = (
     for t in at:
         c, r = cos[:, t - 1], rnd[:, t - 1]
         diff = c - r
-        print(f"{label:<26} after {t:>2} queries: cosine-selection {c.mean():.3f}   random {r.mean():.3f}   "
-              f"paired diff {diff.mean():+.3f} ± {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} (s.e.)   "
-              f"wins {np.sum(diff > 0)}/{len(diff)}")
+        print(
+            f"{label:<26} after {t:>2} queries: cosine-selection {c.mean():.3f}   random {r.mean():.3f}   "
+            f"paired diff {diff.mean():+.3f} ± {diff.std(ddof=1) / np.sqrt(len(diff)):.3f} (s.e.)   "
+            f"wins {np.sum(diff > 0)}/{len(diff)}"
+        )
 
 
 def main() -> None:

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pastel_lite import seeding
 from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.pastel import PAPER_QUERIES, User, check_answer
@@ -19,7 +20,7 @@ from pastel_lite.trees import Tree
 if TYPE_CHECKING:
     from pastel_lite.population import Population
 
-VIPER_SEED = 10_000
+VIPER_SEED = seeding.VIPER_SEED
 """Base episode seed of the return comparison that picks the VIPER baseline's tree."""
 
 
@@ -37,9 +38,15 @@ class RdpsResult:
     """Π0, the trees `champions` index into."""
 
 
-def rdps(env_id: str, user: User, T: int | None = None, seed: int = 0,
-         population: "Population | None" = None, evaluator: Evaluator | None = None,
-         adaptive: AdaptiveConfig | None = AdaptiveConfig()) -> RdpsResult:
+def rdps(
+    env_id: str,
+    user: User,
+    T: int | None = None,
+    seed: int = 0,
+    population: Population | None = None,
+    evaluator: Evaluator | None = None,
+    adaptive: AdaptiveConfig | None = AdaptiveConfig(),  # noqa: B008 (frozen, shared safely)
+) -> RdpsResult:
     """Run T duels (default: the paper's budget): champion vs a uniformly random other tree of Π0.
 
     The champion starts uniformly at random; the duel's winner is the next champion ("about
@@ -57,7 +64,7 @@ def rdps(env_id: str, user: User, T: int | None = None, seed: int = 0,
     if len(trees) < 2:
         raise ValueError(f"RDPS needs at least 2 distinct trees in Π0, got {len(trees)}")
     F = (evaluator or Evaluator(env_id, adaptive=adaptive)).features(trees)
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
+    rng = seeding.stream(seed, seeding.RDPS)
     champions = [int(rng.integers(len(trees)))]
     for _ in range(T):
         champion = champions[-1]
@@ -69,8 +76,9 @@ def rdps(env_id: str, user: User, T: int | None = None, seed: int = 0,
     return RdpsResult(trees[index], index, F[index].copy(), tuple(champions), trees)
 
 
-def viper_trees(env_id: str, seed: int = 0, max_depth: int | None = None,
-                iterations: int = 10, episodes: int = 10) -> list[Tree]:
+def viper_trees(
+    env_id: str, seed: int = 0, max_depth: int | None = None, iterations: int = 10, episodes: int = 10
+) -> list[Tree]:
     """Return the distinct trees of VIPER runs at depths 1..max_depth (default the env's cap)."""
     from pastel_lite.viper import viper
 
@@ -78,14 +86,19 @@ def viper_trees(env_id: str, seed: int = 0, max_depth: int | None = None,
     streams = np.random.SeedSequence(seed).spawn(max_depth)
     trees: list[Tree] = []
     for depth, stream in zip(range(1, max_depth + 1), streams):
-        result = viper(env_id, depth, np.random.default_rng(stream), iterations=iterations,
-                       episodes=episodes)
+        result = viper(env_id, depth, np.random.default_rng(stream), iterations=iterations, episodes=episodes)
         trees.extend(result.trees)
     return list(dict.fromkeys(trees))
 
 
-def viper_baseline(env_id: str, seed: int = 0, max_depth: int | None = None,
-                   iterations: int = 10, episodes: int = 10, n_episodes: int = 100) -> Tree:
+def viper_baseline(
+    env_id: str,
+    seed: int = 0,
+    max_depth: int | None = None,
+    iterations: int = 10,
+    episodes: int = 10,
+    n_episodes: int = 100,
+) -> Tree:
     """Return the VIPER tree (depths 1..max_depth) with the best mean return over `n_episodes`.
 
     Independent of any preference: compute it once per seed and score it under every theta.
@@ -93,4 +106,4 @@ def viper_baseline(env_id: str, seed: int = 0, max_depth: int | None = None,
     from pastel_lite.viper import best_by_return
 
     trees = viper_trees(env_id, seed, max_depth, iterations, episodes)
-    return best_by_return(trees, env_id, n_episodes=n_episodes, seed=VIPER_SEED + 1000 * seed)
+    return best_by_return(trees, env_id, n_episodes=n_episodes, seed=seeding.VIPER_SEED + 1000 * seed)

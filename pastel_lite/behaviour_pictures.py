@@ -61,8 +61,13 @@ def _episode(tree: Tree, env_id: str, seed: int) -> _Episode:
         rewards.append(reward)
         hits.append(lane_rewards is not None and reward < lane_rewards[action] - 1e-9)
     env.close()
-    return _Episode(np.array(states, dtype=float), np.array(actions, dtype=np.int64),
-                    np.array(rewards, dtype=float), np.array(hits, dtype=bool), bool(truncated))
+    return _Episode(
+        np.array(states, dtype=float),
+        np.array(actions, dtype=np.int64),
+        np.array(rewards, dtype=float),
+        np.array(hits, dtype=bool),
+        bool(truncated),
+    )
 
 
 def _checked_episode(tree: Tree, env_id: str, seed: int) -> _Episode:
@@ -90,8 +95,9 @@ def _potholes_met(episode: _Episode) -> set[tuple[int, float, float]]:
     for t in np.flatnonzero(episode.hits):
         lane, x0, x1 = int(episode.actions[t]), episode.obs[t, 0], episode.obs[t + 1, 0]
         slack = 1e-4  # the positions are float32 observations; the env tested its float64 ones
-        met |= {(lane, start, end) for start, end in POTHOLES[lane]
-                if x0 - slack <= end and x1 + slack >= start}
+        met |= {
+            (lane, start, end) for start, end in POTHOLES[lane] if x0 - slack <= end and x1 + slack >= start
+        }
     return met
 
 
@@ -146,8 +152,15 @@ def _draw_road(tree: Tree, episode: _Episode, summary: dict[str, Any]) -> Any:
     cuts = np.r_[0, np.flatnonzero(np.diff(lanes)) + 1, len(grid) - 1]
     for lo, hi in zip(cuts[:-1], cuts[1:]):  # one shaded run per stretch of equal lanes
         lane = int(lanes[lo])
-        ax.axhspan(lane - 0.5, lane + 0.5, xmin=grid[lo] / pothole.LENGTH, xmax=grid[hi] / pothole.LENGTH,
-                   color=ACTION_COLORS[lane % len(ACTION_COLORS)], alpha=0.55, lw=0)
+        ax.axhspan(
+            lane - 0.5,
+            lane + 0.5,
+            xmin=grid[lo] / pothole.LENGTH,
+            xmax=grid[hi] / pothole.LENGTH,
+            color=ACTION_COLORS[lane % len(ACTION_COLORS)],
+            alpha=0.55,
+            lw=0,
+        )
     for lane, holes in enumerate(pothole.POTHOLES):
         ax.broken_barh([(s, e - s) for s, e in holes], (lane - 0.3, 0.6), color="#303030", zorder=2)
     for y in (0.5, 1.5):
@@ -165,9 +178,12 @@ def _draw_road(tree: Tree, episode: _Episode, summary: dict[str, Any]) -> Any:
     ax.tick_params(axis="x", labelsize=FONT)
     ax.set_xlabel("x (road position)", fontsize=FONT)
     hits, holes, changes = summary["hits"], summary["potholes"], summary["lane_changes"]
-    ax.set_title(f"{hits} hit{'s' * (hits != 1)} on {holes} pothole{'s' * (holes != 1)}, "
-                 f"{changes} lane change{'s' * (changes != 1)}, return {summary['return']:.1f} "
-                 f"(seed {summary['seed']})", fontsize=FONT + 1)
+    ax.set_title(
+        f"{hits} hit{'s' * (hits != 1)} on {holes} pothole{'s' * (holes != 1)}, "
+        f"{changes} lane change{'s' * (changes != 1)}, return {summary['return']:.1f} "
+        f"(seed {summary['seed']})",
+        fontsize=FONT + 1,
+    )
     return fig
 
 
@@ -176,8 +192,10 @@ def _draw_cartpole(episode: _Episode, summary: dict[str, Any]) -> Any:
     fig = _figure()
     axes = fig.subplots(2, 1, sharex=True)
     t = np.arange(len(episode.obs))
-    rows = ((np.degrees(episode.obs[:, 2]), np.degrees(THETA_LIMIT), "angle (°)"),
-            (episode.obs[:, 0], X_LIMIT, "cart x"))
+    rows = (
+        (np.degrees(episode.obs[:, 2]), np.degrees(THETA_LIMIT), "angle (°)"),
+        (episode.obs[:, 0], X_LIMIT, "cart x"),
+    )
     for ax, (values, limit, label) in zip(axes, rows):
         ax.axhspan(-limit, limit, color="#e8f4e8", lw=0)
         ax.axhline(limit, color="#c01818", lw=0.8, ls="--")
@@ -190,8 +208,11 @@ def _draw_cartpole(episode: _Episode, summary: dict[str, Any]) -> Any:
     axes[1].set_xlim(0, max(len(t) - 1, 1))
     axes[1].set_xlabel("step", fontsize=FONT)
     steps = summary["steps"]
-    title = (f"balanced {steps}/{steps} steps" if summary["ended"] == "balanced"
-             else f"fell after {steps} steps: {summary['ended']}")
+    title = (
+        f"balanced {steps}/{steps} steps"
+        if summary["ended"] == "balanced"
+        else f"fell after {steps} steps: {summary['ended']}"
+    )
     axes[0].set_title(f"{title} (seed {summary['seed']})", fontsize=FONT + 1)
     return fig
 

@@ -16,7 +16,10 @@ import numpy as np
 
 from pastel_lite.pastel import PastelState, recommend_tree, weights
 from pastel_lite.posterior import (
-    answer_information, expected_scores, recommendation_confidence, share_quantiles,
+    answer_information,
+    expected_scores,
+    recommendation_confidence,
+    share_quantiles,
 )
 from pastel_lite.tree_panels import _BAR, _GREY, _OK
 
@@ -58,7 +61,7 @@ class Belief:
         return self.confidence >= SURE_CONFIDENCE and (self.bits is None or self.bits < SURE_BITS)
 
 
-_BELIEFS: "OrderedDict[tuple[int, frozenset | None], tuple[PastelState, Belief | None]]" = OrderedDict()
+_BELIEFS: OrderedDict[tuple[int, frozenset | None], tuple[PastelState, Belief | None]] = OrderedDict()
 _BELIEFS_LOCK = threading.Lock()
 
 
@@ -91,9 +94,14 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     if pair is not None:
         diff = (state.F[pair[0]] - state.F[pair[1]])[None]
         bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
-    return Belief(w @ state.particles.directions, share_quantiles(state.particles, w, (0.1, 0.9)),
-                  weight_shares(state.estimates), float(expected_scores(state.particles, w, F)[index]),
-                  recommendation_confidence(state.particles, w, F, index, TOL), bits)
+    return Belief(
+        w @ state.particles.directions,
+        share_quantiles(state.particles, w, (0.1, 0.9)),
+        weight_shares(state.estimates),
+        float(expected_scores(state.particles, w, F)[index]),
+        recommendation_confidence(state.particles, w, F, index, TOL),
+        bits,
+    )
 
 
 def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
@@ -106,12 +114,16 @@ def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
     def x(share: float) -> float:
         return x0 + width * (share - lo) / (1.0 - lo)
 
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{x0 + width + 16}" height="{height}" '
-             'font-family="Helvetica, Arial, sans-serif" font-size="12">']
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{x0 + width + 16}" height="{height}" '
+        'font-family="Helvetica, Arial, sans-serif" font-size="12">'
+    ]
     for tick in (0.0, 0.25, 0.5, 0.75, 1.0):
-        parts.append(f'<line x1="{x(tick):.1f}" y1="4" x2="{x(tick):.1f}" y2="{height - 18}" stroke="#ddd"/>'
-                     f'<text x="{x(tick):.1f}" y="{height - 5}" text-anchor="middle" fill="#555">'
-                     f"{tick:g}</text>")
+        parts.append(
+            f'<line x1="{x(tick):.1f}" y1="4" x2="{x(tick):.1f}" y2="{height - 18}" stroke="#ddd"/>'
+            f'<text x="{x(tick):.1f}" y="{height - 5}" text-anchor="middle" fill="#555">'
+            f"{tick:g}</text>"
+        )
     for j, name in enumerate(names):
         y = 8 + row * j
         q10, q90 = b.band[0, j], b.band[1, j]
@@ -122,7 +134,8 @@ def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
             '<g stroke="#000" stroke-width="2">'
             f'<line x1="{x(q10):.1f}" y1="{y + 9}" x2="{x(q90):.1f}" y2="{y + 9}"/>'
             f'<line x1="{x(q10):.1f}" y1="{y + 4}" x2="{x(q10):.1f}" y2="{y + 14}"/>'
-            f'<line x1="{x(q90):.1f}" y1="{y + 4}" x2="{x(q90):.1f}" y2="{y + 14}"/></g>')
+            f'<line x1="{x(q90):.1f}" y1="{y + 4}" x2="{x(q90):.1f}" y2="{y + 14}"/></g>'
+        )
         parts += [f'<circle cx="{x(s):.1f}" cy="{y + 20}" r="2" fill="{_GREY}"/>' for s in b.estimates[:, j]]
     return "".join(parts) + "</svg>"
 
@@ -130,10 +143,15 @@ def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
 def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
     """Return the plot and the sentences under it: what PASTEL believes and how sure it is."""
     if b is None:
-        return ("<i>This configuration keeps no posterior (the paper's selection and vote), so the view "
-                "cannot say how sure PASTEL is.</i>")
-    question = ("" if b.bits is None else
-                f" The current question's answer would tell it <b>{b.bits:.2f} bits</b> on average.")
+        return (
+            "<i>This configuration keeps no posterior (the paper's selection and vote), so the view "
+            "cannot say how sure PASTEL is.</i>"
+        )
+    question = (
+        ""
+        if b.bits is None
+        else f" The current question's answer would tell it <b>{b.bits:.2f} bits</b> on average."
+    )
     lines = [
         '<div style="font-weight:bold;font-size:13px">What PASTEL thinks you value</div>',
         belief_svg(b, names),
@@ -146,9 +164,11 @@ def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
         f"1 = best, 0 = worst tree of the current front).{question}</div>",
     ]
     if b.sure:
-        lines.append(f'<div style="color:{_OK};font-weight:bold;font-size:13px;margin-top:4px">Sure enough: '
-                     "more answers are unlikely to change the recommendation. Press Finish when you like."
-                     "</div>")
+        lines.append(
+            f'<div style="color:{_OK};font-weight:bold;font-size:13px;margin-top:4px">Sure enough: '
+            "more answers are unlikely to change the recommendation. Press Finish when you like."
+            "</div>"
+        )
     elif done:
         lines.append('<div style="font-size:13px;margin-top:4px">All questions answered.</div>')
     return "".join(lines)

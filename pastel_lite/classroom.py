@@ -93,8 +93,9 @@ class Trail:
     """The state before any answer and after each of `answers`."""
 
 
-def replay_log(path: str | Path, env_id: str | None = None, trail: Trail | None = None
-               ) -> tuple[PastelState, str]:
+def replay_log(
+    path: str | Path, env_id: str | None = None, trail: Trail | None = None
+) -> tuple[PastelState, str]:
     """Return the state after every answer in the log at `path` and the text of a cut-off last line.
 
     The same replay as `LabelingSession.resume` (every logged pair must be the pair the replay
@@ -127,9 +128,11 @@ def replay_log(path: str | Path, env_id: str | None = None, trail: Trail | None 
         shown = (state.candidates[a], state.candidates[b])[:: 1 if on_left else -1]
         logged = (answer.t, answer.pair, answer.left_is_a, (answer.left, answer.right))
         if logged != (t + 1, pair, on_left, shown):
-            raise ValueError(f"answer {t + 1} was about candidates {answer.pair}, but replaying proposes "
-                             f"{pair}: the log does not belong to this code/config (written by pastel_lite "
-                             f"{header.get('library_version')}, this is {library_version()})")
+            raise ValueError(
+                f"answer {t + 1} was about candidates {answer.pair}, but replaying proposes "
+                f"{pair}: the log does not belong to this code/config (written by pastel_lite "
+                f"{header.get('library_version')}, this is {library_version()})"
+            )
         if answer.choice not in CHOICES:
             raise ValueError(f"answer {t + 1} has choice {answer.choice!r}, not one of {CHOICES}")
         answers.append(answer.o)
@@ -162,8 +165,11 @@ def read_student(path: str | Path, env_id: str | None = None, trail: Trail | Non
     try:
         state, dropped = replay_log(path, env_id, trail)
     except (ValueError, OSError, KeyError, TypeError) as exc:  # any damage is reported, never raised
-        reason = str(exc).replace(str(path), path.name) if isinstance(exc, (ValueError, OSError)) else (
-            f"not a readable session log ({type(exc).__name__}: {exc})")
+        reason = (
+            str(exc).replace(str(path), path.name)
+            if isinstance(exc, (ValueError, OSError))
+            else (f"not a readable session log ({type(exc).__name__}: {exc})")
+        )
         return StudentLog(path.stem, path, "invalid", reason, _peek(path)[0])
     budget = state.config.queries(state.env_id)
     if state.t == 0:
@@ -174,13 +180,26 @@ def read_student(path: str | Path, env_id: str | None = None, trail: Trail | Non
         reason = ""
     if dropped:
         reason = ((reason + "; ") if reason else "") + (
-            f"the last line was cut off mid-write ({len(dropped)} characters), so that answer is missing")
+            f"the last line was cut off mid-write ({len(dropped)} characters), so that answer is missing"
+        )
     particles, w = posterior_of(state)
     status = "complete" if state.t >= budget else "incomplete"
     front = tuple(state.candidates[i] for i in state.front)
-    return StudentLog(path.stem, path, status, reason, state.env_id, state.t, budget,
-                      w @ particles.directions, recommend_tree(state)[1], front, state.F[state.front],
-                      particles, w)
+    return StudentLog(
+        path.stem,
+        path,
+        status,
+        reason,
+        state.env_id,
+        state.t,
+        budget,
+        w @ particles.directions,
+        recommend_tree(state)[1],
+        front,
+        state.F[state.front],
+        particles,
+        w,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -275,35 +294,50 @@ class ClassResults:
         S = self.shares
         if not len(S):
             return {}
-        return {name: {"mean": float(S[:, j].mean()), "std": float(S[:, j].std()),
-                       "min": float(S[:, j].min()), "max": float(S[:, j].max())}
-                for j, name in enumerate(self.feature_names)}
+        return {
+            name: {
+                "mean": float(S[:, j].mean()),
+                "std": float(S[:, j].std()),
+                "min": float(S[:, j].min()),
+                "max": float(S[:, j].max()),
+            }
+            for j, name in enumerate(self.feature_names)
+        }
 
     def table_html(self) -> str:
         """HTML table of every log: student, answers, status, reason, shares and recommended tree."""
         names = "".join(f"<th>{html.escape(n)}</th>" for n in self.feature_names)
         rows = []
         for s in self.students:
-            shares = (["<td></td>"] * len(self.feature_names) if s.shares is None
-                      else [f"<td>{v:.2f}</td>" for v in s.shares])
+            shares = (
+                ["<td></td>"] * len(self.feature_names)
+                if s.shares is None
+                else [f"<td>{v:.2f}</td>" for v in s.shares]
+            )
             tree = ""
             if s.tree is not None:
                 leaves = n_leaves(s.tree)
                 tree = f"{leaves} lea{'f' if leaves == 1 else 'ves'}, depth {depth(s.tree)}"
                 tree = f"candidate {self.candidates.index(s.tree)}: {tree}" if s.counted else tree
             answers = "" if s.n_queries is None else f"{s.answers} / {s.n_queries}"
-            rows.append(f"<tr><td style='white-space:nowrap'>{html.escape(s.student)}</td>"
-                        f"<td style='white-space:nowrap'>{answers}</td><td>{s.status}</td>"
-                        f"<td style='text-align:left'>{html.escape(s.reason)}</td>{''.join(shares)}"
-                        f"<td style='white-space:nowrap'>{tree}</td></tr>")
-        head = (f"<tr><th>student</th><th>answers</th><th>status</th><th>reason</th>{names}"
-                "<th>recommended tree</th></tr>")
+            rows.append(
+                f"<tr><td style='white-space:nowrap'>{html.escape(s.student)}</td>"
+                f"<td style='white-space:nowrap'>{answers}</td><td>{s.status}</td>"
+                f"<td style='text-align:left'>{html.escape(s.reason)}</td>{''.join(shares)}"
+                f"<td style='white-space:nowrap'>{tree}</td></tr>"
+            )
+        head = (
+            f"<tr><th>student</th><th>answers</th><th>status</th><th>reason</th>{names}"
+            "<th>recommended tree</th></tr>"
+        )
         return f"<table style='font-size:12px'>{head}{''.join(rows)}</table>"
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{n} {status}" for status, n in self.counts().items())
-        return (f"ClassResults({str(self.directory)!r}, {self.env_id}: {len(self.students)} logs ({counts}), "
-                f"{len(self.candidates)} candidate trees, class tree {self.class_index})")
+        return (
+            f"ClassResults({str(self.directory)!r}, {self.env_id}: {len(self.students)} logs ({counts}), "
+            f"{len(self.candidates)} candidate trees, class tree {self.class_index})"
+        )
 
 
 def _peek(path: Path) -> tuple[str | None, tuple]:
@@ -330,12 +364,16 @@ def load_class(directory: str | Path, env_id: str | None = None, n_jobs: int = 2
     """
     directory = Path(directory)
     if not directory.is_dir():
-        raise ValueError(f"{directory} is not a folder; point load_class at the folder of collected "
-                         "session logs (the *.jsonl files the labelling widget writes)")
+        raise ValueError(
+            f"{directory} is not a folder; point load_class at the folder of collected "
+            "session logs (the *.jsonl files the labelling widget writes)"
+        )
     paths = sorted(p for p in directory.glob("*.jsonl") if not p.is_dir())
     if not paths:
-        raise ValueError(f"{directory} holds no *.jsonl session logs; copy the students' logs "
-                         "(sessions/*.jsonl next to notebook 09 on their machines) into it")
+        raise ValueError(
+            f"{directory} holds no *.jsonl session logs; copy the students' logs "
+            "(sessions/*.jsonl next to notebook 09 on their machines) into it"
+        )
     if n_jobs < 1:
         raise ValueError(f"n_jobs must be at least 1, got {n_jobs}")
     peeks = {p: _peek(p) for p in paths}
@@ -351,8 +389,11 @@ def load_class(directory: str | Path, env_id: str | None = None, n_jobs: int = 2
     else:
         from joblib import Parallel, delayed
 
-        done = [s for g in Parallel(n_jobs=len(groups))(delayed(_read_group)(g, env_id) for g in groups)
-                for s in g]
+        done = [
+            s
+            for g in Parallel(n_jobs=len(groups))(delayed(_read_group)(g, env_id) for g in groups)
+            for s in g
+        ]
     students = sorted(done, key=lambda s: s.path.name)
     counted = [s for s in students if s.counted]
     features: dict[Tree, np.ndarray] = {}

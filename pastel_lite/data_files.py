@@ -23,8 +23,10 @@ def shipped(*parts: str) -> Path:
     """
     root = resources.files("pastel_lite") / "data"
     if not isinstance(root, Path):  # e.g. imported from a zip file: the data are not plain files
-        raise RuntimeError(f"pastel_lite's data are not on the file system ({root}); install the package "
-                           "with pip (wheels unpack to plain files) instead of importing it from an archive")
+        raise RuntimeError(
+            f"pastel_lite's data are not on the file system ({root}); install the package "
+            "with pip (wheels unpack to plain files) instead of importing it from an archive"
+        )
     return root.joinpath(*parts)
 
 

@@ -44,7 +44,7 @@ class Dataset:
         mean = f", mean weight {w.mean():.3g}" if len(w) else ""
         return f"Dataset({len(self)} states of dim {np.shape(self.obs)[1]}{mean})"
 
-    def concat(self, other: "Dataset") -> "Dataset":
+    def concat(self, other: Dataset) -> Dataset:
         """Return the rows of `self` followed by the rows of `other`."""
         return Dataset(
             np.concatenate([self.obs, other.obs]),
@@ -52,7 +52,7 @@ class Dataset:
             np.concatenate([self.weights, other.weights]),
         )
 
-    def subsample(self, size: int, rng: np.random.Generator) -> "Dataset":
+    def subsample(self, size: int, rng: np.random.Generator) -> Dataset:
         """Return at most `size` rows drawn without replacement (kept in their original order)."""
         if len(self) <= size:
             return self
@@ -72,7 +72,11 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     # sees the same float32 data and the same RandomState state). Data whose float32 sum is not
     # finite (NaN, inf, overflow) and unusual arguments take sklearn's checked path.
     X = np.asarray(dataset.obs, dtype=np.float32)
-    plain = isinstance(max_depth, numbers.Integral) and max_depth >= 1 and isinstance(random_state, numbers.Integral)
+    plain = (
+        isinstance(max_depth, numbers.Integral)
+        and max_depth >= 1
+        and isinstance(random_state, numbers.Integral)
+    )
     if not (plain and np.isfinite(X.sum())):
         clf = DecisionTreeClassifier(max_depth=max_depth, random_state=random_state)
         return from_sklearn(clf.fit(dataset.obs, dataset.actions, sample_weight=weights))

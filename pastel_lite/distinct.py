@@ -16,7 +16,7 @@ before joins the same two candidates (a tree joins every representative it acts 
 from __future__ import annotations
 
 import threading
-from typing import Collection, Sequence
+from collections.abc import Collection, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -95,8 +95,9 @@ def simplest_first(trees: Sequence[Tree], order: ArrayLike | None = None) -> np.
     return np.array(sorted(range(len(trees)), key=keys.__getitem__), dtype=int)
 
 
-def representatives(behaviour: Behaviour, trees: Sequence[Tree],
-                    order: ArrayLike | None = None) -> np.ndarray:
+def representatives(
+    behaviour: Behaviour, trees: Sequence[Tree], order: ArrayLike | None = None
+) -> np.ndarray:
     """Return (m,) positions: `out[j]` is the tree of `trees` that stands for tree `j`.
 
     Greedy, simplest first (`simplest_first(trees, order)`): a tree whose actions differ from an
@@ -117,8 +118,13 @@ def representatives(behaviour: Behaviour, trees: Sequence[Tree],
     return out
 
 
-def eligible_pairs(behaviour: Behaviour, candidates: Sequence[Tree], F: ArrayLike, rows: ArrayLike,
-                   asked: Collection[Collection[int]] = ()) -> np.ndarray:
+def eligible_pairs(
+    behaviour: Behaviour,
+    candidates: Sequence[Tree],
+    F: ArrayLike,
+    rows: ArrayLike,
+    asked: Collection[Collection[int]] = (),
+) -> np.ndarray:
     """Return the (P, 2) candidate-index pairs `(i, k)`, i < k, that may be asked among `rows`.
 
     `rows` are candidate indices (e.g. the Pareto front) of `candidates` with features `F` (m, d);
@@ -151,8 +157,9 @@ def eligible_pairs(behaviour: Behaviour, candidates: Sequence[Tree], F: ArrayLik
     return np.stack([reps[i][ok], reps[k][ok]], axis=1).reshape(-1, 2)
 
 
-def indistinguishable(behaviour: Behaviour, tree_a: Tree, tree_b: Tree, f_a: ArrayLike,
-                      f_b: ArrayLike) -> bool:
+def indistinguishable(
+    behaviour: Behaviour, tree_a: Tree, tree_b: Tree, f_a: ArrayLike, f_b: ArrayLike
+) -> bool:
     """Return whether a person cannot tell the pair apart: acts alike, or all features within `MIN_GAP`."""
     gap = np.max(np.abs(np.asarray(f_a, dtype=float) - np.asarray(f_b, dtype=float)))
     return bool(behaviour.disagreement([tree_a], [tree_b])[0, 0] < MIN_SHARE or gap <= MIN_GAP)

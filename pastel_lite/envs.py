@@ -78,6 +78,4 @@ def env_info(env_id: str) -> EnvInfo:
     try:
         return ENVS[env_id]
     except (KeyError, TypeError):
-        raise ValueError(
-            f"unknown env id {env_id!r}; pastel_lite knows {', '.join(ENV_IDS)}"
-        ) from None
+        raise ValueError(f"unknown env id {env_id!r}; pastel_lite knows {', '.join(ENV_IDS)}") from None

@@ -11,7 +11,7 @@ Cosine similarity with a zero vector is defined as 0 (as in scikit-learn's `cosi
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -50,9 +50,7 @@ def init_estimates(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(-r, r, size=(n, d))
 
 
-def update(
-    estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float
-) -> np.ndarray:
+def update(estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float) -> np.ndarray:
     """Return new (n, d) estimates after answer `o` on pair (a, b) (paper Eq. 8).
 
     `theta += alpha * (o - sigmoid(theta @ (f_a - f_b))) * (f_a - f_b)`: one gradient-ascent step
@@ -82,8 +80,9 @@ def fit_estimates(
     D = _features(diffs, "diffs", d)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if len(O) != len(D) or not np.isin(O, ANSWERS).all():
-        raise ValueError(f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for "
-                         f"{len(D)} rows")
+        raise ValueError(
+            f"need one answer in {ANSWERS} per row of diffs, got {len(O)} answers for {len(D)} rows"
+        )
     lam = 1.0 / _positive(prior_scale, "prior_scale") ** 2
     out = np.maximum(A, 0.0) if nonnegative else A.copy()
     if len(D):
@@ -92,8 +91,9 @@ def fit_estimates(
     return out
 
 
-def _map_fit(theta: np.ndarray, anchor: np.ndarray, D: np.ndarray, O: np.ndarray, lam: float,
-             nonnegative: bool) -> np.ndarray:
+def _map_fit(
+    theta: np.ndarray, anchor: np.ndarray, D: np.ndarray, O: np.ndarray, lam: float, nonnegative: bool
+) -> np.ndarray:
     """Projected Newton (Bertsekas 1982) on the anchored log-loss, from `theta`."""
 
     def objective(th: np.ndarray) -> float:
@@ -156,8 +156,9 @@ def diff_scores(estimates: ArrayLike, F: ArrayLike, pairs: ArrayLike, eta: float
     F = _features(F, "F", E.shape[1])
     pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
     if len(pairs) and not (0 <= pairs.min() and pairs.max() < len(F)):
-        raise ValueError(f"pairs must hold row indices of F in 0..{len(F) - 1}, "
-                         f"got {pairs.min()}..{pairs.max()}")
+        raise ValueError(
+            f"pairs must hold row indices of F in 0..{len(F) - 1}, got {pairs.min()}..{pairs.max()}"
+        )
     return _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
 
 
@@ -188,8 +189,9 @@ def select_pair(
     return lowest_fresh_pair(pairs, scores, F, asked)
 
 
-def lowest_fresh_pair(pairs: np.ndarray, scores: np.ndarray, F: np.ndarray,
-                      asked: Iterable[tuple[int, int]] = ()) -> tuple[int, int]:
+def lowest_fresh_pair(
+    pairs: np.ndarray, scores: np.ndarray, F: np.ndarray, asked: Iterable[tuple[int, int]] = ()
+) -> tuple[int, int]:
     """Return the pair `(i, k)` of `pairs` (P, 2) with the lowest `scores` (P,) among the best tier.
 
     Tiers: pairs not in `asked` (unordered), then asked ones, then pairs of identical rows of `F`
@@ -201,7 +203,9 @@ def lowest_fresh_pair(pairs: np.ndarray, scores: np.ndarray, F: np.ndarray,
     for pair in asked:
         i, k = sorted(int(x) for x in pair)
         if i == k or not 0 <= i < m or not 0 <= k < m:
-            raise ValueError(f"asked pair {tuple(pair)} must hold two different row indices of F (0..{m - 1})")
+            raise ValueError(
+                f"asked pair {tuple(pair)} must hold two different row indices of F (0..{m - 1})"
+            )
         asked_keys.append(i * m + k)
     tier[np.isin(pairs[:, 0] * m + pairs[:, 1], asked_keys)] = 1
     tier[np.all(F[pairs[:, 0]] == F[pairs[:, 1]], axis=1)] = 2

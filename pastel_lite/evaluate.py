@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -141,15 +141,22 @@ class Evaluator:
 
     def stats(self) -> dict[str, int]:
         """Return the counters (trees, episodes, env_steps, discarded_steps, cache_hits, rollout_calls)."""
-        return dict(trees=len(self._features), episodes=self.episodes, env_steps=self.env_steps,
-                    discarded_steps=self.discarded_steps, cache_hits=self.cache_hits,
-                    rollout_calls=self.rollout_calls)
+        return dict(
+            trees=len(self._features),
+            episodes=self.episodes,
+            env_steps=self.env_steps,
+            discarded_steps=self.discarded_steps,
+            cache_hits=self.cache_hits,
+            rollout_calls=self.rollout_calls,
+        )
 
-    def _rollout(self, trees: list[Tree], n_episodes: int, first_episode: int,
-                 watch: EpisodeWatch | None = None) -> tuple[Rollouts, np.ndarray]:
+    def _rollout(
+        self, trees: list[Tree], n_episodes: int, first_episode: int, watch: EpisodeWatch | None = None
+    ) -> tuple[Rollouts, np.ndarray]:
         """Roll out and count the call and its env-steps (the caller counts the episodes it uses)."""
-        out, stopped = rollout_trees_watched(trees, self.env_id, n_episodes, seed=self.seed,
-                                             first_episode=first_episode, watch=watch)
+        out, stopped = rollout_trees_watched(
+            trees, self.env_id, n_episodes, seed=self.seed, first_episode=first_episode, watch=watch
+        )
         self.rollout_calls += 1
         self.env_steps += int(out.lengths.sum())
         return out, stopped
@@ -187,8 +194,10 @@ class Evaluator:
             watch = self._watch(store, rows, done, k, ahead, cfg) if ahead else None
             out, stopped = self._rollout([trees[i] for i in rows], k + ahead, done, watch)
             if stopped[:, :k].any():  # an invariant of `_watch`, checked even under `python -O`
-                raise RuntimeError("the speculative watch stopped an episode of the current round; "
-                                   "it may stop only the next round's episodes (a bug in Evaluator._watch)")
+                raise RuntimeError(
+                    "the speculative watch stopped an episode of the current round; "
+                    "it may stop only the next round's episodes (a bug in Evaluator._watch)"
+                )
             _keep(store, out, rows, np.arange(len(rows)), 0, k, done, shape)
             n[rows] += k
             self.episodes += len(rows) * k
@@ -200,8 +209,9 @@ class Evaluator:
                 _keep(store, out, rows[more], more, k, ahead, done + k, shape)
                 n[rows[more]] += ahead
                 self.episodes += len(more) * ahead
-                active[rows[more]] = ~self._stops(store["returns"][rows[more], : done + k + ahead],
-                                                  n[rows[more]], cfg)
+                active[rows[more]] = ~self._stops(
+                    store["returns"][rows[more], : done + k + ahead], n[rows[more]], cfg
+                )
                 used[more] = True
             # else a kept tree's `ahead` episode was stopped (the watch's rounding differed from
             # the rule's): every kept tree plays that round again in the next rollout
@@ -214,8 +224,9 @@ class Evaluator:
         scaled = return_score(returns.mean(axis=1), self.env_id)  # the return feature's own [0, 1] scaling
         return should_stop(scaled, n, cfg)
 
-    def _watch(self, store: dict, rows: np.ndarray, done: int, k: int, ahead: int,
-               cfg: AdaptiveConfig) -> EpisodeWatch:
+    def _watch(
+        self, store: dict, rows: np.ndarray, done: int, k: int, ahead: int, cfg: AdaptiveConfig
+    ) -> EpisodeWatch:
         """Return the rollout's watch: once all `k` round episodes of a tree have ended, apply the
         rule to its `done + k` episodes, and if it stops, stop the tree's `ahead` episodes."""
         seen = np.zeros((len(rows), k))
@@ -240,8 +251,16 @@ class Evaluator:
         return watch
 
 
-def _keep(store: dict, out: Rollouts, rows: np.ndarray, took: np.ndarray, start: int, k: int,
-          done: int, shape: tuple[int, int]) -> None:
+def _keep(
+    store: dict,
+    out: Rollouts,
+    rows: np.ndarray,
+    took: np.ndarray,
+    start: int,
+    k: int,
+    done: int,
+    shape: tuple[int, int],
+) -> None:
     """Copy episodes `start .. start + k - 1` of rollout rows `took` into `store` rows `rows`, columns
     `done .. done + k - 1` (each field's array, `shape` = (trees, rho), is made on first use)."""
     for f in dataclasses.fields(out):

@@ -9,16 +9,27 @@ visible loop over `generation` for one `theta`.
 from __future__ import annotations
 
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pastel_lite.envs import MAX_DEPTH, env_info
-from pastel_lite.trees import Leaf, Path, Split, Tree, depth, reaches, replace_at, simplify
-from pastel_lite.trees import subtree_at, validate
 from pastel_lite.dataset import Dataset, fit_tree
+from pastel_lite.envs import MAX_DEPTH, env_info
+from pastel_lite.trees import (
+    Leaf,
+    Path,
+    Split,
+    Tree,
+    depth,
+    reaches,
+    replace_at,
+    simplify,
+    subtree_at,
+    validate,
+)
 
 if TYPE_CHECKING:
     from pastel_lite.evaluate import Evaluator
@@ -35,7 +46,7 @@ def _check_cap(max_depth: int, *trees: Tree) -> None:
             raise ValueError(f"input tree has depth {depth(tree)}, above max_depth={max_depth}")
 
 
-_OBS64: "weakref.WeakKeyDictionary[Dataset, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
+_OBS64: weakref.WeakKeyDictionary[Dataset, tuple[np.ndarray, np.ndarray]] = weakref.WeakKeyDictionary()
 
 
 def _obs64(dataset: Dataset) -> np.ndarray:
@@ -65,7 +76,11 @@ def _heights(tree: Tree) -> tuple[tuple[Path, Tree, int], ...]:
     def visit(node: Tree, path: Path) -> int:
         i = len(out)
         out.append(None)
-        h = 0 if isinstance(node, Leaf) else 1 + max(visit(node.left, path + (0,)), visit(node.right, path + (1,)))
+        h = (
+            0
+            if isinstance(node, Leaf)
+            else 1 + max(visit(node.left, path + (0,)), visit(node.right, path + (1,)))
+        )
         out[i] = (path, node, h)
         return h
 
@@ -86,8 +101,13 @@ def _majority(actions: np.ndarray, weights: np.ndarray) -> int:
 
 
 def crossover(
-    a: Tree, b: Tree, rng: np.random.Generator, *, max_depth: int,
-    dataset: Dataset | None = None, env_id: str | None = None,
+    a: Tree,
+    b: Tree,
+    rng: np.random.Generator,
+    *,
+    max_depth: int,
+    dataset: Dataset | None = None,
+    env_id: str | None = None,
 ) -> tuple[Tree, Tree]:
     """Swap a random subtree of `a` with a random subtree of `b`; both children keep the cap.
 
@@ -181,8 +201,12 @@ def mutate_rebuild(
 
 
 def mutate_remove(
-    tree: Tree, rng: np.random.Generator, *, dataset: Dataset,
-    max_depth: int | None = None, env_id: str | None = None,
+    tree: Tree,
+    rng: np.random.Generator,
+    *,
+    dataset: Dataset,
+    max_depth: int | None = None,
+    env_id: str | None = None,
 ) -> Tree:
     """Replace a random split's subtree by a leaf of its states' weighted majority oracle action.
 
@@ -232,8 +256,7 @@ class EvolveConfig:
     def __post_init__(self) -> None:
         if not 1 <= self.elitism < self.population:
             raise ValueError(
-                f"need 1 <= elitism < population, got elitism={self.elitism}, "
-                f"population={self.population}"
+                f"need 1 <= elitism < population, got elitism={self.elitism}, population={self.population}"
             )
         if self.tournament < 1 or self.generations < 0:
             raise ValueError("tournament must be >= 1 and generations >= 0")
@@ -246,7 +269,7 @@ class EvolveConfig:
             raise ValueError(f"max_depth must be at least 1, got {self.max_depth}")
 
     @classmethod
-    def quick(cls) -> "EvolveConfig":
+    def quick(cls) -> EvolveConfig:
         """A small preset for tests, CI and the notebooks' quick mode."""
         return cls(population=8, elitism=2, generations=2)
 
@@ -279,8 +302,14 @@ def init_populations(
 
 
 def _offspring(
-    parents: EAPopulation, fitness: np.ndarray, n: int, rng: np.random.Generator,
-    env_id: str, dataset: Dataset, config: EvolveConfig, cap: int,
+    parents: EAPopulation,
+    fitness: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    env_id: str,
+    dataset: Dataset,
+    config: EvolveConfig,
+    cap: int,
 ) -> list[Tree]:
     def tournament() -> Tree:
         drawn = rng.integers(len(parents), size=config.tournament)
@@ -303,7 +332,7 @@ def _offspring(
 def generation(
     thetas: np.ndarray,
     populations: Sequence[EAPopulation],
-    evaluator: "Evaluator",
+    evaluator: Evaluator,
     dataset: Dataset,
     rng: np.random.Generator,
     config: EvolveConfig | None = None,
@@ -347,7 +376,7 @@ def evolve(
     env_id: str,
     rng: np.random.Generator,
     config: EvolveConfig | None = None,
-    evaluator: "Evaluator | None" = None,
+    evaluator: Evaluator | None = None,
     dataset: Dataset | None = None,
 ) -> Tree:
     """Return the best tree under `theta` (d,) after `config.generations` generations.

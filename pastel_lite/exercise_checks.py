@@ -7,9 +7,10 @@ helpers turn an answer into a number, array or function and say what is wrong wi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -37,13 +38,16 @@ EXERCISES: dict[str, Exercise] = {}
 
 def register(key: str, expects: str, hint: str) -> Callable[[Callable[[Any], str | None]], Callable]:
     """Decorator: register the checker it wraps as exercise `key` in `EXERCISES`."""
+
     def add(checker: Callable[[Any], str | None]) -> Callable[[Any], str | None]:
         EXERCISES[key] = Exercise(key, expects, checker, hint)
         return checker
+
     return add
 
 
 # --- shared helpers ------------------------------------------------------------------------------
+
 
 def as_number(answer: Any, what: str) -> float:
     """`answer` as a finite float, or a TypeError/ValueError saying it is not one number."""
@@ -74,8 +78,9 @@ def equal_integer(answer: Any, reference: int, what: str) -> str | None:
     return None if int(value) == reference else f"{what} is {int(value)}, which is not it."
 
 
-def arrays_close(got: Any, reference: np.ndarray, what: str, rtol: float = 1e-6,
-                 atol: float = 1e-9) -> str | None:
+def arrays_close(
+    got: Any, reference: np.ndarray, what: str, rtol: float = 1e-6, atol: float = 1e-9
+) -> str | None:
     """None if `got` has `reference`'s shape and values, else the shape or the entry that differs most."""
     got = np.asarray(got, dtype=float)
     if got.shape != reference.shape:

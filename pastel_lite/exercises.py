@@ -16,8 +16,12 @@ from __future__ import annotations
 from typing import Any
 
 from pastel_lite import exercises_00_04, exercises_01_11, exercises_05_08  # noqa: F401  (registers checks)
-from pastel_lite.exercise_checks import EXERCISES, Exercise, register  # noqa: F401  (re-exported)
-from pastel_lite.exercise_checks import RESULTS  # noqa: F401  (re-exported: tests read the same rows)
+from pastel_lite.exercise_checks import (  # noqa: F401  (re-exported)
+    EXERCISES,
+    RESULTS,  # noqa: F401  (re-exported: tests read the same rows)
+    Exercise,
+    register,
+)
 
 
 def check(key: str, answer: Any) -> bool:

@@ -31,10 +31,14 @@ def _tree(answer: Any, what: str) -> Any:
 
 # --- 01 tree policies and feature maps -----------------------------------------------------------
 
-@register("01.1", "a tuple (tree, mean_return): a depth-1 CartPole-v1 tree on the pole angle obs[2] that "
-           "pushes the way the pole leans, and the mean of episode_returns(tree, CARTPOLE, 100, seed=0)",
-           "Split(2, threshold, Leaf(0), Leaf(1)) with a threshold near 0: a pole leaning right (angle > 0) "
-           "needs a push right (action 1); then average episode_returns(tree, CARTPOLE, 100, seed=0).")
+
+@register(
+    "01.1",
+    "a tuple (tree, mean_return): a depth-1 CartPole-v1 tree on the pole angle obs[2] that "
+    "pushes the way the pole leans, and the mean of episode_returns(tree, CARTPOLE, 100, seed=0)",
+    "Split(2, threshold, Leaf(0), Leaf(1)) with a threshold near 0: a pole leaning right (angle > 0) "
+    "needs a push right (action 1); then average episode_returns(tree, CARTPOLE, 100, seed=0).",
+)
 def _angle_split(answer: Any) -> str | None:
     from pastel_lite.behaviour_pictures import THETA_LIMIT
     from pastel_lite.rollout import episode_returns
@@ -51,19 +55,26 @@ def _angle_split(answer: Any) -> str | None:
     if not (isinstance(tree.left, Leaf) and isinstance(tree.right, Leaf)):
         return "both children of the split must be leaves."
     if (tree.left.action, tree.right.action) != (0, 1):
-        return (f"its leaves push {tree.left.action} (angle <= threshold) and {tree.right.action} "
-                "(angle above): push left (0) when the pole leans left and right (1) when it leans right.")
+        return (
+            f"its leaves push {tree.left.action} (angle <= threshold) and {tree.right.action} "
+            "(angle above): push left (0) when the pole leans left and right (1) when it leans right."
+        )
     if abs(tree.threshold) >= THETA_LIMIT:
-        return (f"a threshold of {tree.threshold:g} rad is outside the angles an episode reaches "
-                f"(+-{THETA_LIMIT:.3f} rad), so the tree always pushes one way.")
+        return (
+            f"a threshold of {tree.threshold:g} rad is outside the angles an episode reaches "
+            f"(+-{THETA_LIMIT:.3f} rad), so the tree always pushes one way."
+        )
     reference = float(episode_returns(tree, CARTPOLE, EPISODES, seed=0).mean())
     what = f"the mean return of {tree!r} over {EPISODES} episodes"
     return close_to(mean_return, reference, what, rtol=1e-6)
 
 
-@register("01.3", "a tree: a PotholeWorld-v0 tree with steadiness 1 and the best return feature among "
-           "such trees", "Steadiness 1 means no lane change at all, so the tree keeps one lane: compare the "
-           "return feature of Leaf(0), Leaf(1) and Leaf(2) with features.feature_matrix.")
+@register(
+    "01.3",
+    "a tree: a PotholeWorld-v0 tree with steadiness 1 and the best return feature among such trees",
+    "Steadiness 1 means no lane change at all, so the tree keeps one lane: compare the "
+    "return feature of Leaf(0), Leaf(1) and Leaf(2) with features.feature_matrix.",
+)
 def _steady_best(answer: Any) -> str | None:
     from pastel_lite.features import FEATURE_NAMES, feature_matrix
     from pastel_lite.trees import Leaf, validate
@@ -83,10 +94,14 @@ def _steady_best(answer: Any) -> str | None:
 
 # --- 11 reproducing the paper --------------------------------------------------------------------
 
-@register("11.1", "an int: the theta_index of CartPole-v1's true preference with the lowest mean PASTEL "
-           "score over its seeds (beta = 10 rows of runs.csv)",
-           "Keep the rows with env CartPole-v1, method PASTEL and regime beta10; average score per "
-           "theta_index; take the index of the smallest mean.")
+
+@register(
+    "11.1",
+    "an int: the theta_index of CartPole-v1's true preference with the lowest mean PASTEL "
+    "score over its seeds (beta = 10 rows of runs.csv)",
+    "Keep the rows with env CartPole-v1, method PASTEL and regime beta10; average score per "
+    "theta_index; take the index of the smallest mean.",
+)
 def _hardest(answer: Any) -> str | None:
     if isinstance(answer, (str, tuple, list, np.ndarray)) and np.size(answer) != 1:
         return f"give the theta_index column's number (an int), not theta itself: got {answer!r}"
@@ -103,14 +118,20 @@ def _hardest(answer: Any) -> str | None:
 
 def _medians(env_id: str) -> dict[str, float]:
     """Method -> median beta = 10 score over all of its runs (preferences x seeds) in `env_id`."""
-    return {method: float(np.median([s for scores in by_theta.values() for s in scores]))
-            for (env, method), by_theta in beta10_scores().items() if env == env_id}
+    return {
+        method: float(np.median([s for scores in by_theta.values() for s in scores]))
+        for (env, method), by_theta in beta10_scores().items()
+        if env == env_id
+    }
 
 
-@register("11.2", "a dict {env_id: [method, ...]}: for CartPole-v1 and PotholeWorld-v0, every method ordered "
-           "by its median beta = 10 score, highest first (tied methods in any order)",
-           "Per env, take the median of score over all beta10 rows of a method (every preference and seed), "
-           "then sort the methods by it, largest first.")
+@register(
+    "11.2",
+    "a dict {env_id: [method, ...]}: for CartPole-v1 and PotholeWorld-v0, every method ordered "
+    "by its median beta = 10 score, highest first (tied methods in any order)",
+    "Per env, take the median of score over all beta10 rows of a method (every preference and seed), "
+    "then sort the methods by it, largest first.",
+)
 def _median_ranking(answer: Any) -> str | None:
     if not isinstance(answer, Mapping):
         return f"give a dict {{env_id: [methods, best first]}}, got {type(answer).__name__}"
@@ -122,6 +143,8 @@ def _median_ranking(answer: Any) -> str | None:
             return f"{env_id}: list each of the methods {sorted(medians)} once, got {ranking}"
         for above, below in zip(ranking, ranking[1:]):
             if medians[above] < medians[below] - 1e-12:
-                return (f"{env_id}: {above} (median {medians[above]:.4f}) is ranked above {below} "
-                        f"(median {medians[below]:.4f}).")
+                return (
+                    f"{env_id}: {above} (median {medians[above]:.4f}) is ranked above {below} "
+                    f"(median {medians[below]:.4f})."
+                )
     return None

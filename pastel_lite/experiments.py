@@ -35,12 +35,14 @@ import socket
 import sys
 import time
 import warnings
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
+from pastel_lite import seeding
 from pastel_lite.data_files import shipped, user_cache_dir
 from pastel_lite.envs import ENV_IDS, POTHOLE
 from pastel_lite.estimates import cosine_to
@@ -48,10 +50,17 @@ from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EvolveConfig, generation, init_populations
 from pastel_lite.pastel import PastelConfig, run_pastel
 from pastel_lite.report import (  # noqa: F401  (re-exported: notebooks and tests use ex.markdown_tables etc.)
-    ABLATIONS, KEY_COLUMNS, PAPER, REGIME_LABELS, markdown_tables, queries_to_reach, summarize, write_atomic,
-    write_report)
-from pastel_lite.tree_formats import loads
-from pastel_lite.tree_formats import from_json, to_json
+    ABLATIONS,
+    KEY_COLUMNS,
+    PAPER,
+    REGIME_LABELS,
+    markdown_tables,
+    queries_to_reach,
+    summarize,
+    write_atomic,
+    write_report,
+)
+from pastel_lite.tree_formats import from_json, loads, to_json
 from pastel_lite.trees import Tree
 from pastel_lite.users import SimulatedUser, noise_beta
 
@@ -61,25 +70,33 @@ REFERENCES = shipped("references")
 """The committed reference bounds and VIPER trees (package data), used for any entry a cache lacks."""
 DEFAULT_OUT = Path("pastel-results")
 """The CLI's results folder without `--out`, relative to the current folder (`quick/` inside for --quick)."""
-SCORE_SEED = 1_000_000
+SCORE_SEED = seeding.SCORE_SEED
 """Base episode seed of the fixed scoring evaluation (disjoint from the runs' episodes 0..)."""
-REFERENCE_SEED = 2_000_000
+REFERENCE_SEED = seeding.REFERENCE_SEED
 """Base episode seed and stream seed of the reference EAs."""
 
 _PAPER_ELICITATION = {"selection": "cosine", "recommendation": "vote"}
 METHODS: dict[str, dict] = {
-    "PASTEL": {}, "PASTEL-DTEA": {"use_ea": False}, "PASTEL-ITER": {"iterative": False},
-    "PASTEL-PFF": {"pareto": False}, "PASTEL-CSS": {"selection": "random"},
+    "PASTEL": {},
+    "PASTEL-DTEA": {"use_ea": False},
+    "PASTEL-ITER": {"iterative": False},
+    "PASTEL-PFF": {"pareto": False},
+    "PASTEL-CSS": {"selection": "random"},
     "PASTEL-EQ7": _PAPER_ELICITATION,
-    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION}, "RDPS": {}, "VIPER": {},
+    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION},
+    "RDPS": {},
+    "VIPER": {},
 }
 """Method -> its `PastelConfig` flags (docs/DESIGN.md, "Ablations and baselines"). Two rows undo our
 defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
 particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
 own estimates (one unconstrained Eq. 8 step per answer)."""
 
-REGIMES: dict[str, tuple[str, float]] = {"beta10": ("beta", 10.0), "eps0.05": ("eps", 0.05),
-                                          "eps0.25": ("eps", 0.25)}
+REGIMES: dict[str, tuple[str, float]] = {
+    "beta10": ("beta", 10.0),
+    "eps0.05": ("eps", 0.05),
+    "eps0.25": ("eps", 0.25),
+}
 """User noise: a fixed beta, or the beta at which Π0's best beats its worst w.p. 1 - eps."""
 
 
@@ -102,7 +119,9 @@ class ExperimentConfig:
     pastel: PastelConfig = field(default_factory=lambda: PastelConfig(distinct=False))
     """Config of every PASTEL variant (ablations replace its flags). `distinct=False`: the committed
     runs predate the distinct-pairs rule (docs/DECISIONS.md, "Pairs a person can tell apart")."""
-    reference: EvolveConfig = field(default_factory=lambda: EvolveConfig(population=32, elitism=4, generations=30))
+    reference: EvolveConfig = field(
+        default_factory=lambda: EvolveConfig(population=32, elitism=4, generations=30)
+    )
     """The reference EA for v_max (theta) and v_min (-theta): a larger budget than a run's."""
     score_episodes: int = 100
     """Episodes of the fixed evaluation every chosen tree is scored with."""
@@ -121,10 +140,16 @@ class ExperimentConfig:
             raise ValueError(f"seeds must be a non-empty tuple of ints >= 0, got {self.seeds!r}")
 
     @classmethod
-    def quick(cls) -> "ExperimentConfig":
+    def quick(cls) -> ExperimentConfig:
         """A few thetas, one seed, small EAs and evaluations."""
-        return cls(pastel=PastelConfig.quick(), reference=EvolveConfig(population=8, elitism=2, generations=4),
-                   score_episodes=20, viper=dict(iterations=2, episodes=2, max_depth=3), n_thetas=3, seeds=(0,))
+        return cls(
+            pastel=PastelConfig.quick(),
+            reference=EvolveConfig(population=8, elitism=2, generations=4),
+            score_episodes=20,
+            viper=dict(iterations=2, episodes=2, max_depth=3),
+            n_thetas=3,
+            seeds=(0,),
+        )
 
     def thetas(self) -> list[int]:
         """Indices into `true_preferences()` this config runs."""
@@ -134,8 +159,12 @@ class ExperimentConfig:
 
     def settings(self) -> dict:
         """The fields the cached references depend on (JSON-able), with a fingerprint of each Π0."""
-        settings = dict(reference=dataclasses.asdict(self.reference), score_episodes=self.score_episodes,
-                        reference_seeds=REFERENCE_SEEDS, populations=_population_fingerprints())
+        settings = dict(
+            reference=dataclasses.asdict(self.reference),
+            score_episodes=self.score_episodes,
+            reference_seeds=REFERENCE_SEEDS,
+            populations=_population_fingerprints(),
+        )
         return json.loads(json.dumps(settings))  # tuples -> lists, as they come back from the cache
 
 
@@ -150,8 +179,10 @@ def _population_fingerprints() -> dict[str, str]:
 
     from pastel_lite.population import population_paths
 
-    return {env_id: hashlib.sha256(population_paths(env_id)[0].read_bytes()).hexdigest()[:16]
-            for env_id in ENV_IDS}
+    return {
+        env_id: hashlib.sha256(population_paths(env_id)[0].read_bytes()).hexdigest()[:16]
+        for env_id in ENV_IDS
+    }
 
 
 # --- per-process caches (each joblib worker builds its own) -----------------------------------
@@ -179,6 +210,7 @@ def score_features(env_id: str, trees: Sequence[Tree], episodes: int = 100) -> n
 
 # --- stage 1 and 2: VIPER trees and reference bounds --------------------------------------------
 
+
 def _viper_entry(env_id: str, seed: int, settings: dict) -> tuple[str, int, str]:
     from pastel_lite.baselines import viper_baseline
 
@@ -204,8 +236,12 @@ def extreme_trees(env_id: str) -> list[Tree]:
         if lo == hi:
             return Leaf((lo + shift) % info.n_actions)
         mid = (lo + hi) // 2
-        return Split(feature, float(thresholds[mid]), full(feature, thresholds, shift, lo, mid),
-                     full(feature, thresholds, shift, mid + 1, hi))
+        return Split(
+            feature,
+            float(thresholds[mid]),
+            full(feature, thresholds, shift, lo, mid),
+            full(feature, thresholds, shift, mid + 1, hi),
+        )
 
     trees: list[Tree] = [Leaf(a) for a in range(info.n_actions)]
     for f in range(info.obs_dim):
@@ -215,12 +251,13 @@ def extreme_trees(env_id: str) -> list[Tree]:
     return trees
 
 
-def _reference_entry(env_id: str, i: int, config: "ExperimentConfig", known: list[Tree]) -> tuple[int, dict]:
+def _reference_entry(env_id: str, i: int, config: ExperimentConfig, known: list[Tree]) -> tuple[int, dict]:
     return i, reference_bounds(env_id, true_preferences()[i], config, known)
 
 
-def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
-                     known: Sequence[Tree] = ()) -> dict:
+def reference_bounds(
+    env_id: str, theta: np.ndarray, config: ExperimentConfig, known: Sequence[Tree] = ()
+) -> dict:
     """Return `{"v_min", "v_max", ...}` for `theta` from reference EAs with `theta` and `-theta`.
 
     Two pairs of EAs (for `theta` and `-theta`): one starts from Π0, `known` (e.g. the VIPER
@@ -234,21 +271,27 @@ def reference_bounds(env_id: str, theta: np.ndarray, config: ExperimentConfig,
     cornered = list(dict.fromkeys(plain + extreme_trees(env_id)))
     evaluator = Evaluator(env_id, seed=REFERENCE_SEED)
     pool = list(cornered)
-    for seeding, seeds in enumerate((cornered, plain)):
+    for pair, seeds in enumerate((cornered, plain)):
         for sign in (1.0, -1.0):
-            entropy = [REFERENCE_SEED, *np.round(theta * 1e6).astype(int).tolist(), int(sign > 0)]
-            entropy += [seeding] * seeding  # the first pair's streams are those of a single pair
-            rng = np.random.default_rng(np.random.SeedSequence(entropy))
-            pops = init_populations(sign * theta[None], seeds, evaluator.features(seeds), config.reference.population)
+            rng = seeding.reference_stream(theta, sign, pair)
+            pops = init_populations(
+                sign * theta[None], seeds, evaluator.features(seeds), config.reference.population
+            )
             for _ in range(config.reference.generations):
-                pops, _best = generation(sign * theta[None], pops, evaluator, _population(env_id).dataset, rng,
-                                         config.reference)
+                pops, _best = generation(
+                    sign * theta[None], pops, evaluator, _population(env_id).dataset, rng, config.reference
+                )
             pool.extend(pops[0])
     pool = list(dict.fromkeys(pool))
     v = score_features(env_id, pool, config.score_episodes) @ theta
     hi, lo = int(np.argmax(v)), int(np.argmin(v))
-    return dict(theta=theta.tolist(), v_max=float(v[hi]), v_min=float(v[lo]),
-                tree_max=to_json(pool[hi], env_id), tree_min=to_json(pool[lo], env_id))
+    return dict(
+        theta=theta.tolist(),
+        v_max=float(v[hi]),
+        v_min=float(v[lo]),
+        tree_max=to_json(pool[hi], env_id),
+        tree_min=to_json(pool[lo], env_id),
+    )
 
 
 def _theta_key(theta: np.ndarray) -> str:
@@ -288,8 +331,13 @@ def _save_json(path: Path, settings: dict, entries: dict) -> None:
     write_atomic(path, json.dumps(dict(settings=settings, entries=entries), indent=1, sort_keys=True) + "\n")
 
 
-def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: ExperimentConfig | None = None,
-                     references: Path = REFERENCES) -> float:
+def normalized_score(
+    env_id: str,
+    theta: np.ndarray,
+    tree: Tree,
+    config: ExperimentConfig | None = None,
+    references: Path = REFERENCES,
+) -> float:
     """Return `tree`'s score in [0, 1] under `theta` (d,): `(v - v_min) / (v_max - v_min)`, clipped.
 
     Bounds come from the cache in `references` (else the shipped one) when `theta` is one of
@@ -308,6 +356,7 @@ def normalized_score(env_id: str, theta: np.ndarray, tree: Tree, config: Experim
 
 
 # --- stage 3: one run --------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Job:
@@ -329,7 +378,9 @@ def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
     kind, value = REGIMES[regime]
     if kind == "beta":
         return value
-    return noise_beta(theta, _run_evaluator(env_id, AdaptiveConfig()).features(_population(env_id).trees), value)
+    return noise_beta(
+        theta, _run_evaluator(env_id, AdaptiveConfig()).features(_population(env_id).trees), value
+    )
 
 
 def _score(v: np.ndarray, bounds: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -342,7 +393,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
     start = time.perf_counter()
     theta = true_preferences()[job.theta_index]
     beta = _user_beta(job.env_id, theta, job.regime)
-    user = SimulatedUser(theta, beta, np.random.default_rng(np.random.SeedSequence(job.seed, spawn_key=(7, job.theta_index))))
+    user = SimulatedUser(theta, beta, seeding.user_stream(job.seed, job.theta_index))
     population, cosines = _population(job.env_id), []
     adaptive = config.pastel.adaptive
     if job.method == "VIPER":
@@ -350,28 +401,71 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
     elif job.method == "RDPS":
         from pastel_lite.baselines import rdps
 
-        result = rdps(job.env_id, user, config.pastel.queries(job.env_id), job.seed, population,
-                      _run_evaluator(job.env_id, adaptive))
+        result = rdps(
+            job.env_id,
+            user,
+            config.pastel.queries(job.env_id),
+            job.seed,
+            population,
+            _run_evaluator(job.env_id, adaptive),
+        )
         curve_trees = [result.trees[i] for i in result.champions[1:]]
     else:
         pastel_config = dataclasses.replace(config.pastel, **METHODS[job.method])
-        result = run_pastel(job.env_id, user, pastel_config, job.seed, population, _run_evaluator(job.env_id, adaptive))
+        result = run_pastel(
+            job.env_id, user, pastel_config, job.seed, population, _run_evaluator(job.env_id, adaptive)
+        )
         curve_trees = [result.state.candidates[r.recommendation] for r in result.history] or [result.tree]
         cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
     F = score_features(job.env_id, curve_trees, config.score_episodes)
     scores, raw = _score(F @ theta, bounds)
-    return dict(env=job.env_id, method=job.method, regime=job.regime, theta_index=job.theta_index,
-                seed=job.seed, theta=_theta_key(theta), beta=round(beta, 6), score=float(scores[-1]),
-                raw_score=float(raw[-1]), clipped=int(not 0.0 <= raw[-1] <= 1.0), utility=float(F[-1] @ theta),
-                v_min=bounds["v_min"], v_max=bounds["v_max"], **{f"f{j}": float(x) for j, x in enumerate(F[-1])},
-                queries=0 if job.method == "VIPER" else len(curve_trees),
-                seconds=round(time.perf_counter() - start, 3),
-                curve=json.dumps([round(float(s), 5) for s in scores]), cosine=json.dumps([round(c, 5) for c in cosines]),
-                tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")))
+    return dict(
+        env=job.env_id,
+        method=job.method,
+        regime=job.regime,
+        theta_index=job.theta_index,
+        seed=job.seed,
+        theta=_theta_key(theta),
+        beta=round(beta, 6),
+        score=float(scores[-1]),
+        raw_score=float(raw[-1]),
+        clipped=int(not 0.0 <= raw[-1] <= 1.0),
+        utility=float(F[-1] @ theta),
+        v_min=bounds["v_min"],
+        v_max=bounds["v_max"],
+        **{f"f{j}": float(x) for j, x in enumerate(F[-1])},
+        queries=0 if job.method == "VIPER" else len(curve_trees),
+        seconds=round(time.perf_counter() - start, 3),
+        curve=json.dumps([round(float(s), 5) for s in scores]),
+        cosine=json.dumps([round(c, 5) for c in cosines]),
+        tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")),
+    )
 
 
-COLUMNS = ["env", "method", "regime", "theta_index", "seed", "theta", "beta", "score", "raw_score", "clipped",
-           "utility", "v_min", "v_max", "f0", "f1", "f2", "f3", "queries", "seconds", "curve", "cosine", "tree"]
+COLUMNS = [
+    "env",
+    "method",
+    "regime",
+    "theta_index",
+    "seed",
+    "theta",
+    "beta",
+    "score",
+    "raw_score",
+    "clipped",
+    "utility",
+    "v_min",
+    "v_max",
+    "f0",
+    "f1",
+    "f2",
+    "f3",
+    "queries",
+    "seconds",
+    "curve",
+    "cosine",
+    "tree",
+]
 """The results CSV's columns; f0..f3 are the chosen tree's scoring features (`FEATURE_NAMES[env]`)."""
 
 
@@ -420,9 +514,11 @@ def _scan_results(raw: bytes) -> tuple[list[dict], list[tuple[int, bytes]]]:
             if n != 1:
                 bad.append((n, part + b"\n"))
         elif fields and fields[0] == "env" and n == 1:
-            raise ValueError(f"the results file has the columns {fields}, not {COLUMNS}: it was written by "
-                             "another version; move it away or pass another --out")
-        elif len(fields) == len(COLUMNS) and all(fields[:len(KEY_COLUMNS)]):
+            raise ValueError(
+                f"the results file has the columns {fields}, not {COLUMNS}: it was written by "
+                "another version; move it away or pass another --out"
+            )
+        elif len(fields) == len(COLUMNS) and all(fields[: len(KEY_COLUMNS)]):
             rows.append(dict(zip(COLUMNS, fields)))
         else:
             bad.append((n, part + b"\n"))
@@ -444,8 +540,11 @@ def read_rows(path: Path) -> list[dict]:
     rows, bad = _scan_results(path.read_bytes())
     lines = [n for n, _ in bad if n]
     if lines:
-        warnings.warn(f"{path}: skipped {len(lines)} torn or malformed line(s) (line {_numbers(lines)}); "
-                      "the next run moves them to a .damaged file and redoes their runs", stacklevel=2)
+        warnings.warn(
+            f"{path}: skipped {len(lines)} torn or malformed line(s) (line {_numbers(lines)}); "
+            "the next run moves them to a .damaged file and redoes their runs",
+            stacklevel=2,
+        )
     return rows
 
 
@@ -475,8 +574,11 @@ def repair_results(path: Path) -> list[dict]:
             handle.flush()
             os.fsync(handle.fileno())
         lines = _numbers([n for n, _ in moved])
-        warnings.warn(f"{path}: moved {len(moved)} torn or malformed line(s) (line {lines}) to {damaged}; "
-                      "their runs will be redone", stacklevel=2)
+        warnings.warn(
+            f"{path}: moved {len(moved)} torn or malformed line(s) (line {lines}) to {damaged}; "
+            "their runs will be redone",
+            stacklevel=2,
+        )
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=COLUMNS)
     writer.writeheader()
@@ -501,13 +603,16 @@ def append_row(fd: int, row: dict) -> None:
     try:
         view = memoryview(data)
         while view:  # one write unless the system writes part of it (then the rest; a kill there tears it)
-            view = view[os.write(fd, view):]
+            view = view[os.write(fd, view) :]
         os.fsync(fd)
     except OSError as e:
         with contextlib.suppress(OSError):
             os.ftruncate(fd, start)
-        raise OSError(e.errno, f"the row of {row.get('method')} on {row.get('env')} was not saved "
-                      f"({e.strerror}); rerun the command to redo it") from e
+        raise OSError(
+            e.errno,
+            f"the row of {row.get('method')} on {row.get('env')} was not saved "
+            f"({e.strerror}); rerun the command to redo it",
+        ) from e
 
 
 def _lock(fd: int) -> None:
@@ -550,8 +655,9 @@ def results_lock(out: Path) -> Iterator[Path]:
             _lock(fd)
         except OSError:
             holder = path.read_text(errors="replace").strip() or "a process that has not written its name yet"
-            raise ResultsLocked(f"{out} is in use by another run ({holder}); wait for it to finish, or pass "
-                                "another --out") from None
+            raise ResultsLocked(
+                f"{out} is in use by another run ({holder}); wait for it to finish, or pass another --out"
+            ) from None
         command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv and sys.argv[0] else "python"
         os.ftruncate(fd, 0)
         started = time.strftime("%Y-%m-%d %H:%M:%S")
@@ -588,8 +694,13 @@ def _drop_invalid(entries: dict, valid: Callable[[str, Any], bool], path: Path) 
     return {k: v for k, v in entries.items() if k not in bad}
 
 
-def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path,
-                 parallel: Callable[[Iterable], Iterable], progress: bool = True) -> dict[str, str]:
+def ensure_viper(
+    envs: Iterable[str],
+    config: ExperimentConfig,
+    references: Path,
+    parallel: Callable[[Iterable], Iterable],
+    progress: bool = True,
+) -> dict[str, str]:
     """Return `{"env/seed": tree JSON}` of the VIPER baseline, computing and caching missing ones."""
     from tqdm.auto import tqdm
 
@@ -604,9 +715,15 @@ def ensure_viper(envs: Iterable[str], config: ExperimentConfig, references: Path
     return viper
 
 
-def ensure_references(env_id: str, thetas: Iterable[int], config: ExperimentConfig, references: Path,
-                      viper: dict[str, str], parallel: Callable[[Iterable], Iterable],
-                      progress: bool = True) -> dict[str, dict]:
+def ensure_references(
+    env_id: str,
+    thetas: Iterable[int],
+    config: ExperimentConfig,
+    references: Path,
+    viper: dict[str, str],
+    parallel: Callable[[Iterable], Iterable],
+    progress: bool = True,
+) -> dict[str, dict]:
     """Return `{theta_index: bounds}` for `env_id`, computing and caching the missing thetas."""
     from tqdm.auto import tqdm
 
@@ -682,8 +799,10 @@ def cluster(backend: str | None, scheduler: str | None = None, jobs: int | None 
             with Client(scheduler) as client:
                 yield f"dask scheduler {client.scheduler.address}"
             return
-        with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as local, \
-                Client(local) as client:
+        with (
+            LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as local,
+            Client(local) as client,
+        ):
             yield f"a dask LocalCluster of {len(client.scheduler_info()['workers'])} workers"
         return
     import ray
@@ -698,8 +817,16 @@ def cluster(backend: str | None, scheduler: str | None = None, jobs: int | None 
             ray.shutdown()
 
 
-def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Path, references: Path,
-            jobs: int | None = None, backend: Any = None, progress: bool = True) -> list[dict]:
+def run_all(
+    command: str,
+    envs: Sequence[str],
+    config: ExperimentConfig,
+    out: Path,
+    references: Path,
+    jobs: int | None = None,
+    backend: Any = None,
+    progress: bool = True,
+) -> list[dict]:
     """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows.
 
     Holds `results_lock(out)` throughout; repairs `out/runs.csv` first (`repair_results`), so a
@@ -719,10 +846,24 @@ def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Pa
         todo = [j for j in wanted if j.key not in done]
         todo_envs = sorted({j.env_id for j in todo})
         viper = ensure_viper(todo_envs, config, references, parallel, progress)
-        bounds = {e: ensure_references(e, {j.theta_index for j in todo if j.env_id == e}, config, references,
-                                       viper, parallel, progress) for e in todo_envs}
-        calls = (delayed_call(run_job, j, config, bounds[j.env_id][str(j.theta_index)],
-                              viper[f"{j.env_id}/{j.seed}"]) for j in todo)
+        bounds = {
+            e: ensure_references(
+                e,
+                {j.theta_index for j in todo if j.env_id == e},
+                config,
+                references,
+                viper,
+                parallel,
+                progress,
+            )
+            for e in todo_envs
+        }
+        calls = (
+            delayed_call(
+                run_job, j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"]
+            )
+            for j in todo
+        )
         fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         try:
             for row in tqdm(parallel(calls), total=len(todo), desc="runs", disable=not progress):
@@ -734,26 +875,41 @@ def run_all(command: str, envs: Sequence[str], config: ExperimentConfig, out: Pa
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: run what `command` needs, then write tables and plots to the results folder."""
-    parser = argparse.ArgumentParser(prog="python -m pastel_lite.experiments", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m pastel_lite.experiments", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all"])
     parser.add_argument("--quick", action="store_true", help="a few thetas, 1 seed, small budgets (minutes)")
     parser.add_argument("--jobs", type=_jobs_arg, default=1, help="parallel joblib workers (-1: all cores)")
-    parser.add_argument("--backend", type=_backend_arg,
-                        help="joblib backend (default loky): loky, threading, multiprocessing, sequential, "
-                             "dask or ray (a cluster: see --scheduler)")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="the cluster of --backend dask (a scheduler, tcp://host:8786) or ray (a head, "
-                             "host:6379 or auto); without it a local one with --jobs workers")
+    parser.add_argument(
+        "--backend",
+        type=_backend_arg,
+        help="joblib backend (default loky): loky, threading, multiprocessing, sequential, "
+        "dask or ray (a cluster: see --scheduler)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="the cluster of --backend dask (a scheduler, tcp://host:8786) or ray (a head, "
+        "host:6379 or auto); without it a local one with --jobs workers",
+    )
     parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
     parser.add_argument("--out", type=_folder_arg, help=f"results folder (default ./{DEFAULT_OUT}[/quick])")
-    parser.add_argument("--references", type=_folder_arg,
-                        help="reference cache (default <user cache>/references[/quick]; entries it lacks "
-                             "come from the shipped references)")
-    parser.add_argument("--n-thetas", type=_count_arg(1, len(true_preferences())),
-                        help="use this many of the 35 true preferences (1..35)")
+    parser.add_argument(
+        "--references",
+        type=_folder_arg,
+        help="reference cache (default <user cache>/references[/quick]; entries it lacks "
+        "come from the shipped references)",
+    )
+    parser.add_argument(
+        "--n-thetas",
+        type=_count_arg(1, len(true_preferences())),
+        help="use this many of the 35 true preferences (1..35)",
+    )
     parser.add_argument("--seeds", type=_count_arg(1, 10_000), help="use seeds 0..N-1 (N >= 1)")
-    parser.add_argument("--no-progress", action="store_true",
-                        help="no progress bars (VIPER, references, runs)")
+    parser.add_argument(
+        "--no-progress", action="store_true", help="no progress bars (VIPER, references, runs)"
+    )
     args = parser.parse_args(argv)
     if args.scheduler is not None and args.backend not in ("dask", "ray"):
         parser.error("--scheduler needs --backend dask or --backend ray")
@@ -772,8 +928,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with results_lock(out), cluster(args.backend, args.scheduler, args.jobs) as where:
             if args.backend in ("dask", "ray"):
                 print(f"running on {where}", flush=True)
-            rows = run_all(args.command, envs, config, out, references, args.jobs, args.backend,
-                           not args.no_progress)
+            rows = run_all(
+                args.command, envs, config, out, references, args.jobs, args.backend, not args.no_progress
+            )
             write_report(rows, out, config)  # under the lock: no second run starts while it is written
     except (ResultsLocked, OSError) as e:  # another run holds `out`; a full disk (the row was not saved)
         parser.exit(1, f"{parser.prog}: error: {e}\n")
@@ -833,8 +990,10 @@ def _register(backend: Any) -> None:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            raise ImportError("the dask backend needs dask's distributed scheduler installed "
-                              "(pip install 'pastel-lite[dask]')") from None
+            raise ImportError(
+                "the dask backend needs dask's distributed scheduler installed "
+                "(pip install 'pastel-lite[dask]')"
+            ) from None
 
 
 def _folder_arg(text: str) -> Path:

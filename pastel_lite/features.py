@@ -6,11 +6,11 @@ tree's features are deterministic given `seed` and `n_episodes`.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from pastel_lite.envs import CARTPOLE, ENV_IDS, MAX_DEPTH, POTHOLE, env_info
+from pastel_lite.envs import CARTPOLE, ENV_IDS, MAX_DEPTH, env_info
 from pastel_lite.pothole_solver import RETURN_BOTTOM, RETURN_TOP
 from pastel_lite.rollout import Rollouts, rollout_trees
 from pastel_lite.trees import Tree, features_used, n_leaves, split_features
@@ -97,9 +97,7 @@ def features_from_means(
     m = len(trees)
     mean_return = np.asarray(mean_return, dtype=float)
     if mean_return.shape != (m,):
-        raise ValueError(
-            f"mean_return must have shape ({m},) for {m} trees, got {mean_return.shape}"
-        )
+        raise ValueError(f"mean_return must have shape ({m},) for {m} trees, got {mean_return.shape}")
     structure = np.array([simplicity(t, env_id) for t in trees])
     if info.env_id == CARTPOLE:
         explain = [[cart_focus(t), coverage(t, info.obs_dim)] for t in trees]
@@ -109,8 +107,7 @@ def features_from_means(
     changes, slow = np.asarray(mean_lane_changes, float), np.asarray(slow_share, float)
     if changes.shape != (m,) or slow.shape != (m,):
         raise ValueError(
-            f"mean_lane_changes and slow_share must have shape ({m},), got {changes.shape} and "
-            f"{slow.shape}"
+            f"mean_lane_changes and slow_share must have shape ({m},), got {changes.shape} and {slow.shape}"
         )
     return np.column_stack(
         [return_score(mean_return, env_id), structure, steadiness(changes), np.clip(slow, 0, 1)]
@@ -132,9 +129,7 @@ def features_from_rollouts(trees: Sequence[Tree], rollouts: Rollouts, env_id: st
     return features_from_means(trees, env_id, mean_return, rollouts.lane_changes.mean(axis=1), slow)
 
 
-def feature_matrix(
-    trees: Sequence[Tree], env_id: str, n_episodes: int = 32, seed: int = 0
-) -> np.ndarray:
+def feature_matrix(trees: Sequence[Tree], env_id: str, n_episodes: int = 32, seed: int = 0) -> np.ndarray:
     """Return `(m, 4)` features of `trees` from one batched rollout of `n_episodes` each."""
     trees = list(trees)
     return features_from_rollouts(trees, rollout_trees(trees, env_id, n_episodes, seed), env_id)

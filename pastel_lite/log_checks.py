@@ -49,8 +49,13 @@ def _float(text: str) -> float:
 def _loads(raw: bytes) -> typing.Any:
     """One JSON value, refusing duplicate keys, NaN/Infinity, huge numbers and deep nesting."""
     try:
-        value = json.loads(raw.decode("utf-8"), object_pairs_hook=_unique_keys, parse_int=_int,
-                           parse_float=_float, parse_constant=_no_constant)
+        value = json.loads(
+            raw.decode("utf-8"),
+            object_pairs_hook=_unique_keys,
+            parse_int=_int,
+            parse_float=_float,
+            parse_constant=_no_constant,
+        )
     except RecursionError:
         raise ValueError(f"values nested more than {_MAX_NESTING} levels deep") from None
     except json.JSONDecodeError as exc:
@@ -95,16 +100,19 @@ def _header_problem(header: typing.Any) -> str | None:
     if not _is_int(version) or version < 1:
         return f"line 1, field 'version': expected a positive integer, got {_short(version)}"
     if version > SCHEMA_VERSION:
-        return (f"uses session-log schema version {version}, but this pastel_lite "
-                f"({library_version()}) reads up to {SCHEMA_VERSION}; upgrade pastel_lite to resume it")
+        return (
+            f"uses session-log schema version {version}, but this pastel_lite "
+            f"({library_version()}) reads up to {SCHEMA_VERSION}; upgrade pastel_lite to resume it"
+        )
     if header.get("env_id") not in ENV_IDS:
         return f"line 1, field 'env_id': expected one of {list(ENV_IDS)}, got {_short(header.get('env_id'))}"
     seed = header.get("seed")
     if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
         return f"line 1, field 'seed': expected an integer from 0 to 2**63 - 1, got {_short(seed)}"
     if not isinstance(header.get("config"), dict):
-        return ("line 1, field 'config': expected an object of config fields, got "
-                f"{_short(header.get('config'))}")
+        return (
+            f"line 1, field 'config': expected an object of config fields, got {_short(header.get('config'))}"
+        )
     for key in ("library_version", "created"):
         if key in header and not isinstance(header[key], str):
             return f"line 1, field {key!r}: expected a string, got {_short(header[key])}"
@@ -123,14 +131,21 @@ def _answer_problem(record: typing.Any, t: int, env_id: str) -> str | None:
         return f"field 'type': expected 'answer', got {_short(record.get('type'))}"
     missing = [k for k in ("t", "pair", "left", "right", "left_is", "choice", "o", "time") if k not in record]
     if missing:
-        return (f"field {missing[0]!r}: missing (an answer record has t, pair, left, right, left_is, "
-                "choice, o, time)")
+        return (
+            f"field {missing[0]!r}: missing (an answer record has t, pair, left, right, left_is, "
+            "choice, o, time)"
+        )
     if not _is_int(record["t"]) or record["t"] != t:
-        return (f"field 't': expected {t} (answers are numbered 1, 2, 3, ... in order), "
-                f"got {_short(record['t'])}")
+        return (
+            f"field 't': expected {t} (answers are numbered 1, 2, 3, ... in order), got {_short(record['t'])}"
+        )
     pair = record["pair"]
-    if not (isinstance(pair, list) and len(pair) == 2 and all(_is_int(i) and i >= 0 for i in pair)
-            and pair[0] != pair[1]):
+    if not (
+        isinstance(pair, list)
+        and len(pair) == 2
+        and all(_is_int(i) and i >= 0 for i in pair)
+        and pair[0] != pair[1]
+    ):
         return f"field 'pair': expected two different candidate indices >= 0, got {_short(pair)}"
     for side in ("left", "right"):
         try:
@@ -143,16 +158,23 @@ def _answer_problem(record: typing.Any, t: int, env_id: str) -> str | None:
         return f"field 'choice': expected one of {CHOICES}, got {_short(record['choice'])}"
     o = answer_o(record["choice"], record["left_is"] == "a")
     if not _is_number(record["o"]) or record["o"] != o:
-        return (f"field 'o': expected {o} (choice {record['choice']!r} with left_is "
-                f"{record['left_is']!r}), got {_short(record['o'])}")
+        return (
+            f"field 'o': expected {o} (choice {record['choice']!r} with left_is "
+            f"{record['left_is']!r}), got {_short(record['o'])}"
+        )
     if not _is_number(record["time"]):
         return f"field 'time': expected a finite number (Unix time), got {_short(record['time'])}"
     return None
 
 
 ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
-    "PastelConfig": {"estimator": "sgd", "prior_scale": 3.0, "nonnegative": False, "recommendation": "vote",
-                     "distinct": False},
+    "PastelConfig": {
+        "estimator": "sgd",
+        "prior_scale": 3.0,
+        "nonnegative": False,
+        "recommendation": "vote",
+        "distinct": False,
+    },
     "AdaptiveConfig": {"first": None},
 }
 """Config fields added after logs of schema version 1 were first written, with the value that
@@ -172,8 +194,10 @@ def config_from_dict(cls: type, data: typing.Any, where: str = "config") -> typi
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"field {where!r}: {cls.__name__} has no field(s) {sorted(unknown)}; the log "
-                         "was written by a different pastel_lite version")
+        raise ValueError(
+            f"field {where!r}: {cls.__name__} has no field(s) {sorted(unknown)}; the log "
+            "was written by a different pastel_lite version"
+        )
     kwargs = {k: v for k, v in ADDED_FIELDS.get(cls.__name__, {}).items() if k in names and k not in data}
     for name, value in data.items():
         kwargs[name] = _config_value(hints[name], value, f"{where}.{name}")
@@ -200,9 +224,12 @@ def _config_value(hint: typing.Any, value: typing.Any, where: str) -> typing.Any
         if len(value) != len(items):
             raise ValueError(f"field {where!r}: expected a list of {len(items)} values, got {_short(value)}")
         return tuple(_config_value(h, v, f"{where}[{i}]") for i, (h, v) in enumerate(zip(items, value)))
-    checks = {int: (_is_int, "an integer"), float: (_is_number, "a finite number"),
-              bool: (lambda v: isinstance(v, bool), "true or false"),
-              str: (lambda v: isinstance(v, str), "a string")}
+    checks = {
+        int: (_is_int, "an integer"),
+        float: (_is_number, "a finite number"),
+        bool: (lambda v: isinstance(v, bool), "true or false"),
+        str: (lambda v: isinstance(v, str), "a string"),
+    }
     if hint in checks and not checks[hint][0](value):
         raise ValueError(f"field {where!r}: expected {checks[hint][1]}, got {_short(value)}")
     return value

@@ -14,8 +14,8 @@ import typing
 from dataclasses import dataclass
 from importlib import metadata
 
-from pastel_lite.trees import Tree
 from pastel_lite.tree_formats import from_json, to_json
+from pastel_lite.trees import Tree
 
 SCHEMA = "pastel-lite/labeling-session"
 SCHEMA_VERSION = 1
@@ -38,16 +38,24 @@ def library_version() -> str:
 def check_seed(seed: typing.Any) -> int:
     """Return `seed` as an int, or raise `ValueError` unless it is an integer in [0, 2**63)."""
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= MAX_SEED:
-        raise ValueError(f"seed must be an integer from 0 to 2**63 - 1, got {seed!r}; "
-                         "pass a non-negative whole number such as seed=0")
+        raise ValueError(
+            f"seed must be an integer from 0 to 2**63 - 1, got {seed!r}; "
+            "pass a non-negative whole number such as seed=0"
+        )
     return int(seed)
 
 
 def new_header(env_id: str, seed: int, config: typing.Any) -> dict:
     """Return the header line of a new log for `env_id`, `seed` and a config dataclass."""
-    return {"schema": SCHEMA, "version": SCHEMA_VERSION, "env_id": env_id, "seed": check_seed(seed),
-            "config": dataclasses.asdict(config), "library_version": library_version(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    return {
+        "schema": SCHEMA,
+        "version": SCHEMA_VERSION,
+        "env_id": env_id,
+        "seed": check_seed(seed),
+        "config": dataclasses.asdict(config),
+        "library_version": library_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
 
 
 @dataclass(frozen=True)
@@ -72,18 +80,30 @@ class Answer:
 
     def to_record(self, env_id: str) -> dict:
         """Return the JSON-ready log line of this answer."""
-        return {"type": "answer", "t": self.t, "pair": list(self.pair),
-                "left": json.loads(to_json(self.left, env_id=env_id)),
-                "right": json.loads(to_json(self.right, env_id=env_id)),
-                "left_is": "a" if self.left_is_a else "b", "choice": self.choice, "o": self.o,
-                "time": self.time}
+        return {
+            "type": "answer",
+            "t": self.t,
+            "pair": list(self.pair),
+            "left": json.loads(to_json(self.left, env_id=env_id)),
+            "right": json.loads(to_json(self.right, env_id=env_id)),
+            "left_is": "a" if self.left_is_a else "b",
+            "choice": self.choice,
+            "o": self.o,
+            "time": self.time,
+        }
 
     @classmethod
-    def from_record(cls, record: dict) -> "Answer":
+    def from_record(cls, record: dict) -> Answer:
         """Parse a log line written by `to_record` (`scan_log` has checked its fields)."""
-        return cls(int(record["t"]), (int(record["pair"][0]), int(record["pair"][1])),
-                   from_json(json.dumps(record["left"])), from_json(json.dumps(record["right"])),
-                   record["left_is"] == "a", str(record["choice"]), float(record["time"]))
+        return cls(
+            int(record["t"]),
+            (int(record["pair"][0]), int(record["pair"][1])),
+            from_json(json.dumps(record["left"])),
+            from_json(json.dumps(record["right"])),
+            record["left_is"] == "a",
+            str(record["choice"]),
+            float(record["time"]),
+        )
 
 
 def answer_o(choice: str, left_is_a: bool) -> float:

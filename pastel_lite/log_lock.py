@@ -40,16 +40,21 @@ class LogLock:
                 _try_lock(fd)
             except OSError:
                 os.close(fd)
-                raise ValueError(f"{self.log_path} is in use by another labelling session "
-                                 f"({self.holder()}); only one session may write a log at a time. "
-                                 "Close that one (session.close(), or stop its kernel) and resume "
-                                 "again, or resume a copy of the log") from None
+                raise ValueError(
+                    f"{self.log_path} is in use by another labelling session "
+                    f"({self.holder()}); only one session may write a log at a time. "
+                    "Close that one (session.close(), or stop its kernel) and resume "
+                    "again, or resume a copy of the log"
+                ) from None
             if os.name == "nt" or _same_file(fd, self.path):
                 break
             os.close(fd)  # the holder removed the file as we opened it: lock the new one
         self._fd: int | None = fd
-        self.info = {"pid": os.getpid(), "host": socket.gethostname(),
-                     "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        self.info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "since": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
         os.lseek(fd, 0, os.SEEK_SET)
         os.ftruncate(fd, 0)
         _write_all(fd, (json.dumps(self.info) + "\n").encode("utf-8"))

@@ -42,8 +42,11 @@ def append_record(path: str | os.PathLike, record: dict) -> int:
             _write_all(fd, line)
             os.fsync(fd)
         except OSError as exc:
-            raise OSError(exc.errno, f"the answer was NOT saved: writing to {path} failed "
-                                     f"({exc.strerror or exc}); {_cut_back(fd, size)}") from exc
+            raise OSError(
+                exc.errno,
+                f"the answer was NOT saved: writing to {path} failed "
+                f"({exc.strerror or exc}); {_cut_back(fd, size)}",
+            ) from exc
         return size + len(line)
     finally:
         os.close(fd)
@@ -67,9 +70,11 @@ def _repair_tail(fd: int, size: int, path: Path) -> bytes:
     try:
         _loads(_read_at(fd, start, size - start))
     except ValueError:
-        raise ValueError(f"{path} ends in a cut-off line, so nothing was appended; resume the log "
-                         f"(LabelingSession.resume({str(path)!r})), which moves that line to "
-                         f"{path.name}.damaged") from None
+        raise ValueError(
+            f"{path} ends in a cut-off line, so nothing was appended; resume the log "
+            f"(LabelingSession.resume({str(path)!r})), which moves that line to "
+            f"{path.name}.damaged"
+        ) from None
     return b"\n"
 
 
@@ -79,8 +84,10 @@ def _cut_back(fd: int, size: int) -> str:
         os.ftruncate(fd, size)
         os.fsync(fd)
     except OSError as exc:
-        return (f"cutting the log back also failed ({exc.strerror or exc}), so it may end in a fragment: "
-                "free some space, then resume the log, which moves the fragment to <log>.damaged")
+        return (
+            f"cutting the log back also failed ({exc.strerror or exc}), so it may end in a fragment: "
+            "free some space, then resume the log, which moves the fragment to <log>.damaged"
+        )
     return "the log is unchanged; free some disk space and answer again"
 
 

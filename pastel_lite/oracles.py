@@ -7,14 +7,15 @@ discrete-time LQR of the cart-pole linearised about upright (gymnasium's constan
 CartPole is deterministic given the state),
 counting the steps survived and adding, if still up, a terminal value: the margin to the failure box
 in [0, 1]. Without that margin every state the controller visits has max_a Q = min_a Q (both actions
-survive: 0 of 10,000 visited states differed at horizon 100), so VIPER's first fit would have all-zero weights.
+survive: 0 of 10,000 visited states differed at horizon 100), so VIPER's first fit would have
+all-zero weights.
 PotholeWorld-v0: Q from `pothole_solver.value_iteration()` on a grid of positions.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from typing import Protocol
 
 import numpy as np
@@ -132,7 +133,7 @@ class PotholeOracle:
         return np.asarray(self.solution.q_at(obs), dtype=float)
 
 
-@lru_cache(maxsize=None)
+@cache
 def get_oracle(env_id: str) -> Oracle:
     """Return the (cached) oracle of `env_id`; raise `ValueError` for an unknown id."""
     env_info(env_id)

@@ -2,8 +2,8 @@
 
 A run is `init_state` then, T times, `propose` -> ask the user -> `step`, then `recommend_tree`.
 Every function is pure given the state: all randomness comes from streams keyed by the run's
-`seed`, a purpose and the query number `t` (`np.random.SeedSequence(seed, spawn_key=(purpose, t))`,
-the same tree of streams `SeedSequence(seed).spawn(...)` builds), so calling `propose` or
+`seed`, a purpose and the query number `t` (`seeding.stream(seed, purpose, t)`, the purposes
+named in `seeding.py`), so calling `propose` or
 `recommend_tree` twice, or replaying answers from a log, gives the same run. Only the
 `Evaluator`'s feature cache is shared between states; features are deterministic per tree.
 """
@@ -13,20 +13,36 @@ from __future__ import annotations
 import dataclasses
 import numbers
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol, Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from pastel_lite import seeding
 from pastel_lite.distinct import Behaviour, eligible_pairs, person_states
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
-from pastel_lite.estimates import ANSWERS, diff_scores, fit_estimates, init_estimates, recommend
-from pastel_lite.estimates import select_pair, update
+from pastel_lite.estimates import (
+    ANSWERS,
+    diff_scores,
+    fit_estimates,
+    init_estimates,
+    recommend,
+    select_pair,
+    update,
+)
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
 from pastel_lite.evolve import EAPopulation, EvolveConfig, generation, init_populations
 from pastel_lite.pareto import pareto_front
-from pastel_lite.posterior import Particles, draw_particles, log_likelihood, normalise, recommend_expected
-from pastel_lite.posterior import answer_information, select_pair_information
+from pastel_lite.posterior import (
+    Particles,
+    answer_information,
+    draw_particles,
+    log_likelihood,
+    normalise,
+    recommend_expected,
+    select_pair_information,
+)
 from pastel_lite.trees import Tree
 
 if TYPE_CHECKING:
@@ -36,8 +52,6 @@ PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
 GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
 """EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
-
-_ESTIMATES, _ITER_PASS, _EVOLVE, _RANDOM_PAIR, _VOTE, _PARTICLES = range(6)  # purposes of the random streams
 
 
 class User(Protocol):
@@ -107,21 +121,27 @@ class PastelConfig:
 
     def __post_init__(self) -> None:
         if self.selection not in ("information", "cosine", "random"):
-            raise ValueError(f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
-                             f'got {self.selection!r}')
+            raise ValueError(
+                f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
+                f"got {self.selection!r}"
+            )
         if self.recommendation not in ("expected", "vote"):
-            raise ValueError(f'recommendation must be "expected" or "vote" (the paper\'s), '
-                             f'got {self.recommendation!r}')
+            raise ValueError(
+                f'recommendation must be "expected" or "vote" (the paper\'s), got {self.recommendation!r}'
+            )
         if self.particles < 1:
             raise ValueError(f"particles must be at least 1, got {self.particles}")
         if self.estimator not in ("anchored", "sgd"):
-            raise ValueError(f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), '
-                             f'got {self.estimator!r}')
+            raise ValueError(
+                f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), got {self.estimator!r}'
+            )
         if not self.prior_scale > 0:
             raise ValueError(f"prior_scale must be > 0, got {self.prior_scale}")
         if self.n_estimates < 1 or (self.n_queries is not None and self.n_queries < 0):
-            raise ValueError(f"need n_estimates >= 1 and n_queries >= 0 (or None), got "
-                             f"{self.n_estimates} and {self.n_queries}")
+            raise ValueError(
+                f"need n_estimates >= 1 and n_queries >= 0 (or None), got "
+                f"{self.n_estimates} and {self.n_queries}"
+            )
         if not (self.alpha > 0 and self.eta > 0):
             raise ValueError(f"alpha and eta must be > 0, got alpha={self.alpha}, eta={self.eta}")
 
@@ -131,15 +151,22 @@ class PastelConfig:
         return self.selection == "information" or self.recommendation == "expected"
 
     @classmethod
-    def quick(cls) -> "PastelConfig":
-        """A small preset for tests, CI and the notebooks' quick mode (smaller EAs, fewer episodes and particles)."""
-        return cls(evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
-                   adaptive=AdaptiveConfig(n_min=4, rho=8), particles=4096)
+    def quick(cls) -> PastelConfig:
+        """A small preset for tests, CI and quick notebooks (smaller EAs, fewer episodes and particles)."""
+        return cls(
+            evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
+            adaptive=AdaptiveConfig(n_min=4, rho=8),
+            particles=4096,
+        )
 
     def ea(self, env_id: str) -> EvolveConfig:
         """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
         env_info(env_id)
-        return self.evolve if self.evolve is not None else EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
+        return (
+            self.evolve
+            if self.evolve is not None
+            else EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
+        )
 
     def queries(self, env_id: str) -> int:
         """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
@@ -198,8 +225,10 @@ class PastelState:
     a cache shared between states, like the evaluator's."""
 
     def __repr__(self) -> str:
-        return (f"PastelState({self.env_id!r}, t={self.t}/{self.config.queries(self.env_id)}, "
-                f"{len(self.candidates)} candidates ({self.n_initial} initial), front {len(self.front)})")
+        return (
+            f"PastelState({self.env_id!r}, t={self.t}/{self.config.queries(self.env_id)}, "
+            f"{len(self.candidates)} candidates ({self.n_initial} initial), front {len(self.front)})"
+        )
 
 
 @dataclass(frozen=True)
@@ -219,25 +248,23 @@ class PastelResult:
         return self.state.history
 
 
-def _stream(seed: int, purpose: int, t: int = 0) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(purpose, t)))
-
-
 def initial_estimates(config: PastelConfig, d: int, seed: int) -> np.ndarray:
     """Return the run's (N, d) estimates before any answer (also the anchored estimator's anchors)."""
-    estimates = init_estimates(config.n_estimates, d, _stream(seed, _ESTIMATES))
+    estimates = init_estimates(config.n_estimates, d, seeding.stream(seed, seeding.ESTIMATES, 0))
     return np.abs(estimates) if config.nonnegative else estimates
 
 
 def weights(state: PastelState) -> np.ndarray:
     """Return the (P,) posterior weights of `state.particles` given every answer so far."""
     if state.log_weights is None:
-        raise ValueError("this run keeps no particle posterior: its config uses neither "
-                         'selection="information" nor recommendation="expected"')
+        raise ValueError(
+            "this run keeps no particle posterior: its config uses neither "
+            'selection="information" nor recommendation="expected"'
+        )
     return normalise(state.log_weights)
 
 
-def _updated_estimates(state: "PastelState", a: int, b: int, o: float) -> np.ndarray:
+def _updated_estimates(state: PastelState, a: int, b: int, o: float) -> np.ndarray:
     """The estimates after answer `o` on candidates (a, b), by `state.config.estimator`."""
     config = state.config
     if config.estimator == "sgd":
@@ -250,8 +277,9 @@ def _updated_estimates(state: "PastelState", a: int, b: int, o: float) -> np.nda
     return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative)
 
 
-def _evolve(state: PastelState, thetas: np.ndarray, rng: np.random.Generator
-            ) -> tuple[list[EAPopulation], list[Tree]]:
+def _evolve(
+    state: PastelState, thetas: np.ndarray, rng: np.random.Generator
+) -> tuple[list[EAPopulation], list[Tree]]:
     populations, best, ea = list(state.populations), [], state.config.ea(state.env_id)
     for _ in range(ea.generations):
         populations, best = generation(thetas, populations, state.evaluator, state.dataset, rng, ea)
@@ -267,8 +295,13 @@ def _with_trees(state: PastelState, trees: Sequence[Tree]) -> tuple[tuple[Tree, 
     return state.candidates + tuple(new), np.vstack([state.F, state.evaluator.features(new)]), len(new)
 
 
-def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
-               population: "Population | None" = None, evaluator: Evaluator | None = None) -> PastelState:
+def init_state(
+    env_id: str,
+    config: PastelConfig | None = None,
+    seed: int = 0,
+    population: Population | None = None,
+    evaluator: Evaluator | None = None,
+) -> PastelState:
     """Return the state before the first query: Xavier estimates, Π0 as candidates, seeded EAs.
 
     `population` defaults to the shipped `load_population(env_id)`; `evaluator` (a cache that
@@ -289,19 +322,44 @@ def init_state(env_id: str, config: PastelConfig | None = None, seed: int = 0,
         raise ValueError(f"the initial population needs at least 2 distinct trees, got {len(candidates)}")
     F = evaluator.features(candidates)
     estimates = initial_estimates(config, F.shape[1], seed)
-    populations = init_populations(estimates, candidates, F, config.ea(env_id).population) if config.use_ea else []
-    particles = (draw_particles(config.particles, F.shape[1], _stream(seed, _PARTICLES))
-                 if config.uses_posterior else None)
-    behaviour = (Behaviour(person_states(population.dataset.obs), env_info(env_id).n_actions)
-                 if config.distinct else None)
-    state = PastelState(env_id, config, seed, 0, estimates, candidates, F, pareto_front(F),
-                        tuple(populations), frozenset(), (), len(candidates), evaluator, population.dataset,
-                        particles, None if particles is None else np.zeros(len(particles)), behaviour)
+    populations = (
+        init_populations(estimates, candidates, F, config.ea(env_id).population) if config.use_ea else []
+    )
+    particles = (
+        draw_particles(config.particles, F.shape[1], seeding.stream(seed, seeding.PARTICLES, 0))
+        if config.uses_posterior
+        else None
+    )
+    behaviour = (
+        Behaviour(person_states(population.dataset.obs), env_info(env_id).n_actions)
+        if config.distinct
+        else None
+    )
+    state = PastelState(
+        env_id,
+        config,
+        seed,
+        0,
+        estimates,
+        candidates,
+        F,
+        pareto_front(F),
+        tuple(populations),
+        frozenset(),
+        (),
+        len(candidates),
+        evaluator,
+        population.dataset,
+        particles,
+        None if particles is None else np.zeros(len(particles)),
+        behaviour,
+    )
     if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
-        populations, best = _evolve(state, estimates, _stream(seed, _ITER_PASS))
+        populations, best = _evolve(state, estimates, seeding.stream(seed, seeding.ITER_PASS, 0))
         candidates, F, _ = _with_trees(state, best)
-        state = dataclasses.replace(state, candidates=candidates, F=F, front=pareto_front(F),
-                                    populations=tuple(populations))
+        state = dataclasses.replace(
+            state, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
+        )
     return state
 
 
@@ -340,7 +398,7 @@ def propose(state: PastelState) -> tuple[int, int]:
         pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
         done = {tuple(sorted(p)) for p in asked}
         fresh = [j for j, (a, b) in enumerate(pairs) if (a, b) not in done] or range(len(pairs))
-        i, k = pairs[int(_stream(state.seed, _RANDOM_PAIR, state.t).choice(fresh))]
+        i, k = pairs[int(seeding.stream(state.seed, seeding.RANDOM_PAIR, state.t).choice(fresh))]
     return int(pool[i]), int(pool[k])
 
 
@@ -351,15 +409,18 @@ def _pair_scores(state: PastelState, pairs: np.ndarray) -> np.ndarray:
         return -answer_information(state.particles, weights(state), diffs)
     if state.config.selection == "cosine":
         return diff_scores(state.estimates, state.F, pairs, state.config.eta)
-    return _stream(state.seed, _RANDOM_PAIR, state.t).random(len(pairs))  # argmin: uniform among them
+    # random selection: the argmin of uniform draws is a uniform pick among the pairs
+    return seeding.stream(state.seed, seeding.RANDOM_PAIR, state.t).random(len(pairs))
 
 
 def check_answer(o: object) -> float:
     """Return the answer `o` as a float, or raise `ValueError` unless it is 0, 0.5 or 1."""
     value = float(o) if isinstance(o, numbers.Real) else float("nan")
     if value not in ANSWERS:
-        raise ValueError(f"an answer must be 1 (first tree preferred), 0 (second tree preferred) or "
-                         f"0.5 (about the same), got {o!r}")
+        raise ValueError(
+            f"an answer must be 1 (first tree preferred), 0 (second tree preferred) or "
+            f"0.5 (about the same), got {o!r}"
+        )
     return value
 
 
@@ -382,17 +443,32 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     log_weights = state.log_weights
     if state.particles is not None:
         log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
-    state = dataclasses.replace(state, estimates=estimates, t=state.t + 1, log_weights=log_weights,
-                                asked=state.asked | {frozenset((a, b))})
+    state = dataclasses.replace(
+        state,
+        estimates=estimates,
+        t=state.t + 1,
+        log_weights=log_weights,
+        asked=state.asked | {frozenset((a, b))},
+    )
     added = 0
     if state.config.use_ea and state.config.iterative:
-        populations, best = _evolve(state, estimates, _stream(state.seed, _EVOLVE, state.t))
+        populations, best = _evolve(state, estimates, seeding.stream(state.seed, seeding.EVOLVE, state.t))
         candidates, F, added = _with_trees(state, best)
-        state = dataclasses.replace(state, candidates=candidates, F=F, front=pareto_front(F),
-                                    populations=tuple(populations))
+        state = dataclasses.replace(
+            state, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
+        )
     index, _ = recommend_tree(state)
-    record = QueryRecord(state.t, (a, b), o, estimates, len(state.candidates), len(state.front),
-                         added, index, time.perf_counter() - start)
+    record = QueryRecord(
+        state.t,
+        (a, b),
+        o,
+        estimates,
+        len(state.candidates),
+        len(state.front),
+        added,
+        index,
+        time.perf_counter() - start,
+    )
     return dataclasses.replace(state, history=state.history + (record,))
 
 
@@ -411,13 +487,19 @@ def recommend_tree(state: PastelState) -> tuple[int, Tree]:
     if state.config.recommendation == "expected":
         j = recommend_expected(state.particles, weights(state), state.F[pool])
     else:
-        j = recommend(state.estimates, state.F[pool], _stream(state.seed, _VOTE, state.t))
+        j = recommend(state.estimates, state.F[pool], seeding.stream(state.seed, seeding.VOTE, state.t))
     index = int(pool[j])
     return index, state.candidates[index]
 
 
-def run_pastel(env_id: str, user: User, config: PastelConfig | None = None, seed: int = 0,
-               population: "Population | None" = None, evaluator: Evaluator | None = None) -> PastelResult:
+def run_pastel(
+    env_id: str,
+    user: User,
+    config: PastelConfig | None = None,
+    seed: int = 0,
+    population: Population | None = None,
+    evaluator: Evaluator | None = None,
+) -> PastelResult:
     """Run PASTEL for `config.queries(env_id)` queries answered by `user`; return the recommendation."""
     start = time.perf_counter()
     state = init_state(env_id, config, seed, population, evaluator)

@@ -7,10 +7,10 @@ dataset), so notebooks start in seconds; `scripts/make_populations.py` regenerat
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -41,8 +41,14 @@ class Population:
         return f"Population({self.env_id}, {len(self)} trees, {self.dataset!r})"
 
 
-def random_tree(env_id: str, max_depth: int, low: np.ndarray, high: np.ndarray, rng: np.random.Generator,
-                p_split: float = 0.7) -> Tree:
+def random_tree(
+    env_id: str,
+    max_depth: int,
+    low: np.ndarray,
+    high: np.ndarray,
+    rng: np.random.Generator,
+    p_split: float = 0.7,
+) -> Tree:
     """Return a random valid tree of depth <= `max_depth`: a root split, then splits w.p. `p_split`.
 
     Features are uniform, thresholds uniform in `[low[f], high[f]]` (`(obs_dim,)` arrays, e.g. the
@@ -82,8 +88,10 @@ def initial_population(
     if not 1 <= cap <= info.max_depth:
         raise ValueError(f"max_depth must be in 1..{info.max_depth} for {env_id}, got {cap}")
     if not 0 <= n_random <= MAX_SIZE // 2:
-        raise ValueError(f"n_random must be in 0..{MAX_SIZE // 2} (the population holds at most "
-                         f"{MAX_SIZE} trees), got {n_random}")
+        raise ValueError(
+            f"n_random must be in 0..{MAX_SIZE // 2} (the population holds at most "
+            f"{MAX_SIZE} trees), got {n_random}"
+        )
     depths = range(1, cap + 1)
     runs = viper_depths(env_id, depths, rng, iterations=iterations, episodes=episodes)
     dataset = runs[0].dataset
@@ -91,8 +99,11 @@ def initial_population(
         dataset = dataset.concat(run.dataset)
     dataset = dataset.subsample(max_states, rng)
     viper_trees = _distinct(t for run in runs for t in run.trees)
-    cart_trees = [t for t in _distinct(fit_tree(dataset, d, int(rng.integers(2**31 - 1))) for d in depths)
-                  if t not in viper_trees]
+    cart_trees = [
+        t
+        for t in _distinct(fit_tree(dataset, d, int(rng.integers(2**31 - 1))) for d in depths)
+        if t not in viper_trees
+    ]
     room = MAX_SIZE - len(cart_trees) - n_random
     if len(viper_trees) > room:
         keep = np.sort(rng.choice(len(viper_trees), size=room, replace=False))
@@ -134,7 +145,7 @@ def shipped_params(env_id: str, directory: Path = POPULATION_DIR) -> dict:
     return dict(trees_from_json(_read(population_paths(env_id, directory)[0])).extra)
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_population(env_id: str, directory: Path = POPULATION_DIR) -> Population:
     """Return the shipped population of `env_id` (cached; its arrays are read-only)."""
     json_path, npz_path = population_paths(env_id, directory)
@@ -148,6 +159,8 @@ def load_population(env_id: str, directory: Path = POPULATION_DIR) -> Population
 
 def _read(path: Path) -> str:
     if not path.exists():
-        raise ValueError(f"no population file {path}; pass the folder that holds it (`directory=`), or "
-                         "regenerate the shipped ones with `python scripts/make_populations.py` in a checkout")
+        raise ValueError(
+            f"no population file {path}; pass the folder that holds it (`directory=`), or "
+            "regenerate the shipped ones with `python scripts/make_populations.py` in a checkout"
+        )
     return path.read_text()

@@ -18,15 +18,15 @@ each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pastel_lite.estimates import lowest_fresh_pair
 from pastel_lite._numeric import as_finite, sigmoid
+from pastel_lite.estimates import lowest_fresh_pair
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512
@@ -54,8 +54,9 @@ class Particles:
         return f"Particles({len(self)} x {self.directions.shape[1]})"
 
 
-def draw_particles(n: int, d: int, rng: np.random.Generator, scales: tuple[float, float] = (1.0, 100.0)
-                   ) -> Particles:
+def draw_particles(
+    n: int, d: int, rng: np.random.Generator, scales: tuple[float, float] = (1.0, 100.0)
+) -> Particles:
     """Return `n` prior particles in `d` dimensions: directions Dirichlet(1), scales log-uniform on `scales`.
 
     With features in [0, 1], scale 1 is a user who barely prefers the better of two trees, scale
@@ -75,8 +76,10 @@ def log_likelihood(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -
     D = as_finite(diffs, "diffs", "(T, d)", ndim=2)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if D.shape != (len(O), particles.directions.shape[1]):
-        raise ValueError(f"need diffs of shape (T, {particles.directions.shape[1]}) and T answers, "
-                         f"got diffs {D.shape} and {len(O)} answers")
+        raise ValueError(
+            f"need diffs of shape (T, {particles.directions.shape[1]}) and T answers, "
+            f"got diffs {D.shape} and {len(O)} answers"
+        )
     z = particles.thetas @ D.T  # (P, T); log-likelihood of o is o z - log(1 + e^z)
     return np.sum(O * z - np.logaddexp(0.0, z), axis=1)
 
@@ -104,7 +107,9 @@ def _entropy(p: np.ndarray) -> np.ndarray:
     return -(q * np.log(q) + (1.0 - q) * np.log1p(-q))
 
 
-def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = TOP) -> np.ndarray:
+def answer_information(
+    particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = TOP
+) -> np.ndarray:
     """Return the (P_pairs,) mutual information (nats) between the answer on each `diffs` row and theta.
 
     `H(E[p]) - E[H(p)]` with `p = sigmoid(theta @ diff)`, over the `top` heaviest particles
@@ -121,8 +126,13 @@ def answer_information(particles: Particles, weights: ArrayLike, diffs: ArrayLik
     return out
 
 
-def select_pair_information(particles: Particles, weights: ArrayLike, F: ArrayLike,
-                            asked: Iterable[tuple[int, int]] = (), top: int = TOP) -> tuple[int, int]:
+def select_pair_information(
+    particles: Particles,
+    weights: ArrayLike,
+    F: ArrayLike,
+    asked: Iterable[tuple[int, int]] = (),
+    top: int = TOP,
+) -> tuple[int, int]:
     """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer is most informative.
 
     Pairs in `asked` (unordered) come only after every fresh pair, and pairs of identical rows
@@ -177,8 +187,9 @@ def _sorted_quantiles(V: np.ndarray, order: np.ndarray, weights: ArrayLike, q: A
     w = as_finite(weights, "weights", "(P,)", ndim=1)
     qs = as_finite(q, "q", "(k,)", ndim=1)
     if len(w) != len(V) or len(V) == 0:
-        raise ValueError(f"need values (P, d) with P >= 1 and P weights, got values {V.shape} "
-                         f"and {len(w)} weights")
+        raise ValueError(
+            f"need values (P, d) with P >= 1 and P weights, got values {V.shape} and {len(w)} weights"
+        )
     if (w < 0).any() or w.sum() <= 0:
         raise ValueError("weights must be non-negative with a positive sum")
     if ((qs < 0) | (qs > 1)).any():
@@ -207,8 +218,9 @@ def share_quantiles(particles: Particles, weights: ArrayLike, q: ArrayLike = (0.
     return _sorted_quantiles(particles.directions, _direction_order(particles), weights, q)
 
 
-def recommendation_confidence(particles: Particles, weights: ArrayLike, F: ArrayLike, index: int,
-                              tol: float = 0.02, top: int = TOP) -> float:
+def recommendation_confidence(
+    particles: Particles, weights: ArrayLike, F: ArrayLike, index: int, tol: float = 0.02, top: int = TOP
+) -> float:
     """Return the posterior probability that row `index` of `F` (m, d) is within `tol` of the best row.
 
     Scores are normalised per particle as in `expected_scores` (0 = worst row, 1 = best), over the

@@ -7,8 +7,9 @@ re-exported here, where notebooks and tests import them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -18,11 +19,29 @@ from gymnasium.vector.utils import batch_space
 
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pothole_road import (  # noqa: F401  (re-exported)
-    LAMBDA, LANE_H, LENGTH, MARGIN, MAX_STEPS, PENALTY, POTHOLES, ROAD_W, U_HIGH, U_LOW,
-    _pothole_arrays, hit_probability, lane_rewards, pothole_step, render_road,
+    LAMBDA,
+    LANE_H,
+    LENGTH,
+    MARGIN,
+    MAX_STEPS,
+    PENALTY,
+    POTHOLES,
+    ROAD_W,
+    U_HIGH,
+    U_LOW,
+    _pothole_arrays,
+    hit_probability,
+    lane_rewards,
+    pothole_step,
+    render_road,
 )
 from pastel_lite.pothole_solver import (  # noqa: F401  (re-exported)
-    RETURN_BOTTOM, RETURN_TOP, PotholeSolution, expected_returns, oracle_tree, value_iteration,
+    RETURN_BOTTOM,
+    RETURN_TOP,
+    PotholeSolution,
+    expected_returns,
+    oracle_tree,
+    value_iteration,
 )
 
 
@@ -174,9 +193,7 @@ class PotholeWorldVectorEnv(VectorEnv):
         u = self.np_random.uniform(U_LOW, U_HIGH, self.num_envs)
         seeded = np.flatnonzero(self._seeded)
         u[seeded] = self._moves[seeded, np.minimum(self._steps[seeded], self.max_episode_steps - 1)]
-        x, reward, terminated = pothole_step(
-            self._x, actions, u, self.lam, self.pothole_penalty, self.holes
-        )
+        x, reward, terminated = pothole_step(self._x, actions, u, self.lam, self.pothole_penalty, self.holes)
         self._steps += 1
         truncated = (self._steps >= self.max_episode_steps) & ~terminated
         restart = np.flatnonzero(self._prev_done)  # rows that ended last step start over now

@@ -6,7 +6,7 @@ the single and the vector env (`pothole`); `pothole_solver` solves the same dyna
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -7,15 +7,14 @@ recomputes them with `value_iteration`).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from pastel_lite.pothole_road import LAMBDA, LENGTH, PENALTY, U_HIGH, U_LOW, hit_probability, lane_rewards
 from pastel_lite.trees import Leaf, Split, Tree
-
 
 
 def _backward(

@@ -14,15 +14,24 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Sequence, TextIO
+from typing import Any, TextIO
 
 import graphviz
 import numpy as np
 
 from pastel_lite.behaviour_pictures import (  # noqa: F401  (re-exported: render is where they are used)
-    DPI, FIGSIZE, FONT, THETA_LIMIT, X_LIMIT, _behaviour_png, _episode, behaviour_figure, behaviour_png,
+    DPI,
+    FIGSIZE,
+    FONT,
+    THETA_LIMIT,
+    X_LIMIT,
+    _behaviour_png,
+    _episode,
+    behaviour_figure,
+    behaviour_png,
     behaviour_summary,
 )
 from pastel_lite.envs import env_info
@@ -31,7 +40,7 @@ from pastel_lite.trees import Tree, act, leaf_actions, set_picture
 
 DOT_MISSING = (
     "Trees cannot be drawn as SVG: neither Graphviz's `dot` program nor `graphviz-pure` was found. "
-    "Install either one: `pip install graphviz-pure` (or `pip install \"pastel-lite[render]\"`, "
+    'Install either one: `pip install graphviz-pure` (or `pip install "pastel-lite[render]"`, '
     "which brings it), or Graphviz itself with `sudo apt install graphviz` (Debian/Ubuntu), "
     "`brew install graphviz` (macOS) or `conda install graphviz`. "
     "Text rules (`print_tree`, `tree_html`) work without either."
@@ -73,8 +82,15 @@ def _svg_of_dot(dot: str) -> str:
         if program == "dot":
             svg = graphviz.Source(dot).pipe(format="svg", encoding="utf-8")
         else:
-            svg = subprocess.run([program, "-Tsvg"], input=dot, capture_output=True, text=True,
-                                 encoding="utf-8", check=True, timeout=60).stdout
+            svg = subprocess.run(
+                [program, "-Tsvg"],
+                input=dot,
+                capture_output=True,
+                text=True,
+                encoding="utf-8",
+                check=True,
+                timeout=60,
+            ).stdout
     except graphviz.ExecutableNotFound as e:
         raise RuntimeError(DOT_MISSING) from e
     except subprocess.CalledProcessError as e:
@@ -83,7 +99,7 @@ def _svg_of_dot(dot: str) -> str:
         raise RuntimeError(f"{program} could not be run ({e}). {DOT_MISSING}") from e
     if "<svg" not in svg:
         raise RuntimeError(f"{program} returned no SVG; its output starts {svg[:80]!r}")
-    return svg[svg.index("<svg"):]  # drop the XML prolog so the markup embeds in HTML
+    return svg[svg.index("<svg") :]  # drop the XML prolog so the markup embeds in HTML
 
 
 def tree_svg(
@@ -136,8 +152,10 @@ def text_html(tree: Tree, env_id: str | None = None, notice: str = TEXT_NOTICE) 
         head, sep, name = line.partition("--- action: ")
         if sep:
             color = ACTION_COLORS[next(actions) % len(ACTION_COLORS)]
-            line = (f'{html.escape(head + sep)}<span style="background:{color}; padding:0 0.3em">'
-                    f"{html.escape(name)}</span>")
+            line = (
+                f'{html.escape(head + sep)}<span style="background:{color}; padding:0 0.3em">'
+                f"{html.escape(name)}</span>"
+            )
         else:
             line = html.escape(line)
         lines.append(line)
@@ -231,8 +249,15 @@ def plot_action_strip(
     x = np.linspace(low, high, resolution)
     colors = ListedColormap([ACTION_COLORS[a % len(ACTION_COLORS)] for a in range(info.n_actions)])
     actions = act(tree, x[:, None])
-    ax.imshow(actions[None, :], aspect="auto", cmap=colors, vmin=-0.5, vmax=info.n_actions - 0.5,
-              extent=(low, high, 0, 1), interpolation="nearest")
+    ax.imshow(
+        actions[None, :],
+        aspect="auto",
+        cmap=colors,
+        vmin=-0.5,
+        vmax=info.n_actions - 0.5,
+        extent=(low, high, 0, 1),
+        interpolation="nearest",
+    )
     ax.set_yticks([])
     ax.set_xlabel(info.obs_names[0])
     handles = [Patch(color=colors(a), label=name) for a, name in enumerate(info.action_names)]

@@ -13,8 +13,9 @@ import json
 import os
 import tempfile
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,19 +25,41 @@ if TYPE_CHECKING:
     from pastel_lite.experiments import ExperimentConfig
 
 PAPER = {
-    ("table2", POTHOLE, "beta10"): {"PASTEL": "0.9772 ± 0.0042", "RDPS": "0.8965 ± 0.0114", "VIPER": "0.7563 ± 0.0328"},
-    ("table2", POTHOLE, "eps0.25"): {"PASTEL": "0.9496 ± 0.0089", "RDPS": "0.8431 ± 0.0160", "VIPER": "0.7563 ± 0.0328"},
-    ("table3", POTHOLE): {"PASTEL": "0.9772 ± 0.0042", "PASTEL-DTEA": "0.9349 ± 0.0043", "PASTEL-ITER": "0.7158 ± 0.0470",
-                          "PASTEL-PFF": "0.9668 ± 0.0054", "PASTEL-CSS": "0.9707 ± 0.0052"},
-    ("table3", CARTPOLE): {"PASTEL": "0.9865 ± 0.0028", "PASTEL-DTEA": "0.8872 ± 0.0204", "PASTEL-ITER": "0.9864 ± 0.0030",
-                           "PASTEL-PFF": "0.9642 ± 0.0081", "PASTEL-CSS": "0.9884 ± 0.0027"},
+    ("table2", POTHOLE, "beta10"): {
+        "PASTEL": "0.9772 ± 0.0042",
+        "RDPS": "0.8965 ± 0.0114",
+        "VIPER": "0.7563 ± 0.0328",
+    },
+    ("table2", POTHOLE, "eps0.25"): {
+        "PASTEL": "0.9496 ± 0.0089",
+        "RDPS": "0.8431 ± 0.0160",
+        "VIPER": "0.7563 ± 0.0328",
+    },
+    ("table3", POTHOLE): {
+        "PASTEL": "0.9772 ± 0.0042",
+        "PASTEL-DTEA": "0.9349 ± 0.0043",
+        "PASTEL-ITER": "0.7158 ± 0.0470",
+        "PASTEL-PFF": "0.9668 ± 0.0054",
+        "PASTEL-CSS": "0.9707 ± 0.0052",
+    },
+    ("table3", CARTPOLE): {
+        "PASTEL": "0.9865 ± 0.0028",
+        "PASTEL-DTEA": "0.8872 ± 0.0204",
+        "PASTEL-ITER": "0.9864 ± 0.0030",
+        "PASTEL-PFF": "0.9642 ± 0.0081",
+        "PASTEL-CSS": "0.9884 ± 0.0027",
+    },
 }
 """The paper's Tables 2 and 3 (its "easy" regime equals its main beta = 10 result, see notebook 11)."""
 
 ABLATIONS = ("PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ7", "PASTEL-EQ8")
 """The rows of Table 3, in order (their flags: `experiments.METHODS`)."""
 
-REGIME_LABELS = {"beta10": "β = 10 (paper: \"easy\")", "eps0.05": "ε = 0.05", "eps0.25": "ε = 0.25 (paper: \"medium\")"}
+REGIME_LABELS = {
+    "beta10": 'β = 10 (paper: "easy")',
+    "eps0.05": "ε = 0.05",
+    "eps0.25": 'ε = 0.25 (paper: "medium")',
+}
 """Regime name (`experiments.REGIMES`, same keys and order) -> its row label in Table 2."""
 
 
@@ -62,8 +85,11 @@ def unique_rows(rows: Sequence[dict]) -> list[dict]:
             seen.add(key)
             out.append(row)
     if repeats or headers:
-        warnings.warn(f"dropped {repeats} repeated run(s) and {headers} repeated header(s) from the rows; "
-                      "each run (env, method, regime, theta_index, seed) counts once", stacklevel=2)
+        warnings.warn(
+            f"dropped {repeats} repeated run(s) and {headers} repeated header(s) from the rows; "
+            "each run (env, method, regime, theta_index, seed) counts once",
+            stacklevel=2,
+        )
     return out
 
 
@@ -81,11 +107,14 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
         curves = [json.loads(r["curve"]) for r in group]
         cosines = [json.loads(r["cosine"]) for r in group if r["cosine"] != "[]"]
         same = lambda xs: len({len(x) for x in xs}) == 1  # noqa: E731
-        out[key] = dict(mean=float(scores.mean()), n=len(scores),
-                        se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
-                        clipped=sum(int(r["clipped"]) for r in group),
-                        curve=np.mean(curves, axis=0) if same(curves) else None,
-                        cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None)
+        out[key] = dict(
+            mean=float(scores.mean()),
+            n=len(scores),
+            se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
+            clipped=sum(int(r["clipped"]) for r in group),
+            curve=np.mean(curves, axis=0) if same(curves) else None,
+            cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None,
+        )
     return out
 
 
@@ -128,47 +157,85 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
     t2 = ["# Table 2: mean normalised score ± s.e. by user noise", ""]
     for env_id in envs:
-        t2 += [f"## {env_id}", "", "| user noise | PASTEL | RDPS | VIPER | runs (clipped) | paper PASTEL | paper RDPS | paper VIPER |",
-               "|---|---|---|---|---|---|---|---|"]
+        t2 += [
+            f"## {env_id}",
+            "",
+            "| user noise | PASTEL | RDPS | VIPER | runs (clipped) "
+            "| paper PASTEL | paper RDPS | paper VIPER |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for regime in REGIME_LABELS:
             cells = [stats.get((env_id, m, regime)) for m in ("PASTEL", "RDPS", "VIPER")]
             if not any(cells):
                 continue
             paper = PAPER.get(("table2", env_id, regime), {})
             runs = "/".join(f"{c['n']} ({c['clipped']})" for c in cells if c)
-            t2.append(f"| {REGIME_LABELS[regime]} | " + " | ".join(_cell(c) for c in cells) + f" | {runs} | "
-                      + " | ".join(paper.get(m, "–") for m in ("PASTEL", "RDPS", "VIPER")) + " |")
+            t2.append(
+                f"| {REGIME_LABELS[regime]} | "
+                + " | ".join(_cell(c) for c in cells)
+                + f" | {runs} | "
+                + " | ".join(paper.get(m, "–") for m in ("PASTEL", "RDPS", "VIPER"))
+                + " |"
+            )
         t2.append("")
-    t3 = ["# Table 3: ablations, mean normalised score ± s.e. (β = 10)", "",
-          "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |", "|---|" + "---|---|" * len(envs)]
+    t3 = [
+        "# Table 3: ablations, mean normalised score ± s.e. (β = 10)",
+        "",
+        "| method | " + " | ".join(f"{e} | paper {e}" for e in envs) + " |",
+        "|---|" + "---|---|" * len(envs),
+    ]
     for method in ABLATIONS:
         if not any((e, method, "beta10") in stats for e in envs):
             continue
-        t3.append(f"| {method} | " + " | ".join(f"{_cell(stats.get((e, method, 'beta10')))} | "
-                                               f"{PAPER.get(('table3', e), {}).get(method, '–')}" for e in envs) + " |")
+        t3.append(
+            f"| {method} | "
+            + " | ".join(
+                f"{_cell(stats.get((e, method, 'beta10')))} | {PAPER.get(('table3', e), {}).get(method, '–')}"
+                for e in envs
+            )
+            + " |"
+        )
     known = summarize([dict(r, score=s) for r, s in zip(rows, best_known_scores(rows))])
-    beaten = {e: len({r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
-              for e in envs}
-    t3 += ["", "## The same runs scored with best-known bounds", "",
-           "v_max (v_min) raised (lowered) to the best (worst) utility any run reached for that true",
-           "preference, so no run is clipped; true preferences whose reference v_max a run beat: "
-           + ", ".join(f"{e} {beaten[e]}" for e in envs) + ".", "",
-           "| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |", "|---|" + "---|" * len(envs)]
+    beaten = {
+        e: len({r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
+        for e in envs
+    }
+    t3 += [
+        "",
+        "## The same runs scored with best-known bounds",
+        "",
+        "v_max (v_min) raised (lowered) to the best (worst) utility any run reached for that true",
+        "preference, so no run is clipped; true preferences whose reference v_max a run beat: "
+        + ", ".join(f"{e} {beaten[e]}" for e in envs)
+        + ".",
+        "",
+        "| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |",
+        "|---|" + "---|" * len(envs),
+    ]
     for method in ("PASTEL", "RDPS", "VIPER") + ABLATIONS[1:]:
         if any((e, method, "beta10") in known for e in envs):
-            t3.append(f"| {method} | " + " | ".join(_cell(known.get((e, method, "beta10"))) for e in envs) + " |")
-    eff = ["# Query efficiency (β = 10): mean score of the current recommendation, and the first query",
-           "from which it stays >= 0.95, or >= the score RDPS ends with after all T queries", "",
-           "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
-           "|---|---|---|---|---|---|---|"]
+            t3.append(
+                f"| {method} | " + " | ".join(_cell(known.get((e, method, "beta10"))) for e in envs) + " |"
+            )
+    eff = [
+        "# Query efficiency (β = 10): mean score of the current recommendation, and the first query",
+        "from which it stays >= 0.95, or >= the score RDPS ends with after all T queries",
+        "",
+        "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for (env_id, method, regime), s in sorted(stats.items()):
         if regime == "beta10" and s["curve"] is not None and method != "VIPER":
             c, rdps_stats = s["curve"], stats.get((env_id, "RDPS", regime))
-            reach = [queries_to_reach(c, level) for level in
-                     (0.95, rdps_stats["mean"] if rdps_stats and method != "RDPS" else np.inf)]
-            eff.append(f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
-                       + " | ".join(f"{r}" if r is not None else f"not within {len(c)}" for r in reach[:1])
-                       + (" | – |" if method == "RDPS" else f" | {reach[1] or f'not within {len(c)}'} |"))
+            reach = [
+                queries_to_reach(c, level)
+                for level in (0.95, rdps_stats["mean"] if rdps_stats and method != "RDPS" else np.inf)
+            ]
+            eff.append(
+                f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
+                + " | ".join(f"{r}" if r is not None else f"not within {len(c)}" for r in reach[:1])
+                + (" | – |" if method == "RDPS" else f" | {reach[1] or f'not within {len(c)}'} |")
+            )
     return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": "\n".join(eff) + "\n"}
 
 
@@ -233,8 +300,12 @@ def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | Non
             if by_theta:
                 idx = np.array(sorted(by_theta))
                 ax.bar(idx + shift, [np.mean(by_theta[i]) for i in idx], width=0.4, label=method)
-        ax.set(title=f"{env_id}: normalised score per true preference (β = 10)", xlabel="true preference index",
-               ylabel="score", ylim=(0, 1.05))
+        ax.set(
+            title=f"{env_id}: normalised score per true preference (β = 10)",
+            xlabel="true preference index",
+            ylabel="score",
+            ylim=(0, 1.05),
+        )
         ax.legend(loc="lower right")
     fig.tight_layout()
     _save_figure(fig, out / "figure2.png")
@@ -251,7 +322,9 @@ def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | Non
                 axes[0, col].plot(np.arange(1, len(c) + 1), c, label=method)
             if s["cosine"] is not None:
                 axes[1, col].plot(np.arange(1, len(s["cosine"]) + 1), s["cosine"], label=method)
-        axes[0, col].set(title=f"{env_id}: score of the current recommendation", xlabel="query", ylabel="mean score")
+        axes[0, col].set(
+            title=f"{env_id}: score of the current recommendation", xlabel="query", ylabel="mean score"
+        )
         axes[1, col].set(title="mean cosine(estimate, true θ)", xlabel="query", ylabel="cosine")
         axes[0, col].legend(fontsize=7)
         axes[1, col].legend(fontsize=7)
@@ -274,8 +347,10 @@ README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 TARGET = 0.98
 """The project's target for PASTEL's mean normalised score on both envs."""
 _TRIO = ("PASTEL", "RDPS", "VIPER")
-_LABELS = {"PASTEL-EQ7": "PASTEL-EQ7 (the paper's Eq. 7 and vote)",
-           "PASTEL-EQ8": "PASTEL-EQ8 (the paper's elicitation as written)"}
+_LABELS = {
+    "PASTEL-EQ7": "PASTEL-EQ7 (the paper's Eq. 7 and vote)",
+    "PASTEL-EQ8": "PASTEL-EQ8 (the paper's elicitation as written)",
+}
 _SHORT = {POTHOLE: "PotholeWorld", CARTPOLE: "CartPole"}
 
 
@@ -288,13 +363,22 @@ def theta_means(rows: Sequence[dict], env_id: str, method: str, regime: str = "b
     return {theta: float(np.mean(scores)) for theta, scores in by_theta.items()}
 
 
-def paired_difference(rows: Sequence[dict], env_id: str, method: str, other: str,
-                      regime: str = "beta10") -> tuple[float, float, int]:
+def paired_difference(
+    rows: Sequence[dict], env_id: str, method: str, other: str, regime: str = "beta10"
+) -> tuple[float, float, int]:
     """Return `(mean, s.e., n)` of `method`'s score minus `other`'s over the runs (theta, seed) both have."""
-    score = {(r["method"], r["theta_index"], r["seed"]): float(r["score"]) for r in rows
-             if (r["env"], r["regime"]) == (env_id, regime) and r["method"] in (method, other)}
-    diffs = np.array([v - score[(other, t, seed)] for (m, t, seed), v in score.items()
-                      if m == method and (other, t, seed) in score])
+    score = {
+        (r["method"], r["theta_index"], r["seed"]): float(r["score"])
+        for r in rows
+        if (r["env"], r["regime"]) == (env_id, regime) and r["method"] in (method, other)
+    }
+    diffs = np.array(
+        [
+            v - score[(other, t, seed)]
+            for (m, t, seed), v in score.items()
+            if m == method and (other, t, seed) in score
+        ]
+    )
     if len(diffs) < 2:
         raise ValueError(f"{env_id}: need >= 2 runs of both {method} and {other} to pair, got {len(diffs)}")
     return float(diffs.mean()), float(diffs.std(ddof=1) / np.sqrt(len(diffs))), len(diffs)
@@ -314,8 +398,10 @@ def _readme_table(stats: dict) -> list[str]:
         for env_id in (POTHOLE, CARTPOLE):
             ours = _cell(stats.get((env_id, method, "beta10")))
             paper = PAPER.get(("table3", env_id), {}).get(method)
-            cells += [f"**{ours}**" if method == "PASTEL" else ours,
-                      paper or PAPER.get(("table2", env_id, "beta10"), {}).get(method, "–")]
+            cells += [
+                f"**{ours}**" if method == "PASTEL" else ours,
+                paper or PAPER.get(("table2", env_id, "beta10"), {}).get(method, "–"),
+            ]
         if cells[0] != "–" or cells[2] != "–":
             out.append(f"| {_LABELS.get(method, method)} | " + " | ".join(cells) + " |")
     return out
@@ -329,63 +415,95 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
     T = {e: max(int(r["queries"]) for r in main if (r["env"], r["method"]) == (e, "PASTEL")) for e in envs}
     scoring = f"one fixed {episodes}-episode evaluation" if episodes else "one fixed evaluation"
     clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}
-    intro = (f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
-             f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in "
-             f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
-             f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs were clipped to [0, 1] (a run "
-             f"found a tree better than the reference EAs' best for θ; such a run counts as 1); PASTEL's "
-             f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
-             f"`table3.md` also scores every run with best-known bounds (below the table).")
+    intro = (
+        f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
+        f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in "
+        f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
+        f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs were clipped to [0, 1] (a run "
+        f"found a tree better than the reference EAs' best for θ; such a run counts as 1); PASTEL's "
+        f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
+        f"`table3.md` also scores every run with best-known bounds (below the table)."
+    )
     facts = []
     noisy = [g for g in ("eps0.05", "eps0.25") if all(s(POTHOLE, m, g) for m in _TRIO)]
     if noisy:
         trio = {g: " / ".join(f"{s(POTHOLE, m, g)['mean']:.4f}" for m in _TRIO) for g in noisy}
-        label = {"eps0.05": "ε = 0.05", "eps0.25": "ε = 0.25 (\"medium\")"}
+        label = {"eps0.05": "ε = 0.05", "eps0.25": 'ε = 0.25 ("medium")'}
         paper = " / ".join(PAPER[("table2", POTHOLE, "eps0.25")][m].split(" ±")[0] for m in _TRIO)
-        facts.append("User noise on PotholeWorld (Table 2), PASTEL / RDPS / VIPER: "
-                     + "; ".join(f"{label[g]}: {trio[g]}" for g in noisy) + f" (paper, medium: {paper}).")
+        facts.append(
+            "User noise on PotholeWorld (Table 2), PASTEL / RDPS / VIPER: "
+            + "; ".join(f"{label[g]}: {trio[g]}" for g in noisy)
+            + f" (paper, medium: {paper})."
+        )
     known = summarize([dict(r, score=k) for r, k in zip(rows, best_known_scores(rows))])
     k = lambda e, m: known[(e, m, "beta10")]["mean"]  # noqa: E731
-    beaten = {e: len({r["theta_index"] for r in main
-                      if r["env"] == e and float(r["utility"]) > float(r["v_max"])}) for e in envs}
-    facts.append(f"With best-known bounds (v_max raised to the best utility any of the {len(rows):,} runs "
-                 f"reached for that θ, v_min lowered likewise; `table3.md`), PASTEL scores "
-                 f"{_cell(known[(CARTPOLE, 'PASTEL', 'beta10')])} on CartPole and "
-                 f"{_cell(known[(POTHOLE, 'PASTEL', 'beta10')])} on PotholeWorld, RDPS "
-                 f"{k(CARTPOLE, 'RDPS'):.4f} / {k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / "
-                 f"{k(POTHOLE, 'VIPER'):.4f}. Some run beat the reference v_max on {beaten[CARTPOLE]} of "
-                 f"CartPole's {n_theta} θ and "
-                 f"{beaten[POTHOLE]} of PotholeWorld's.")
+    beaten = {
+        e: len({r["theta_index"] for r in main if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
+        for e in envs
+    }
+    facts.append(
+        f"With best-known bounds (v_max raised to the best utility any of the {len(rows):,} runs "
+        f"reached for that θ, v_min lowered likewise; `table3.md`), PASTEL scores "
+        f"{_cell(known[(CARTPOLE, 'PASTEL', 'beta10')])} on CartPole and "
+        f"{_cell(known[(POTHOLE, 'PASTEL', 'beta10')])} on PotholeWorld, RDPS "
+        f"{k(CARTPOLE, 'RDPS'):.4f} / {k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / "
+        f"{k(POTHOLE, 'VIPER'):.4f}. Some run beat the reference v_max on {beaten[CARTPOLE]} of "
+        f"CartPole's {n_theta} θ and "
+        f"{beaten[POTHOLE]} of PotholeWorld's."
+    )
     orders = {e: " > ".join(sorted(_TRIO, key=lambda m: -s(e, m)["mean"])) for e in envs}
-    order = (f"{orders[POTHOLE]} on both envs" if orders[POTHOLE] == orders[CARTPOLE]
-             else f"{orders[POTHOLE]} on PotholeWorld and {orders[CARTPOLE]} on CartPole")
+    order = (
+        f"{orders[POTHOLE]} on both envs"
+        if orders[POTHOLE] == orders[CARTPOLE]
+        else f"{orders[POTHOLE]} on PotholeWorld and {orders[CARTPOLE]} on CartPole"
+    )
     met = [_SHORT[e] for e in envs if s(e, "PASTEL")["mean"] >= TARGET]
     verdict = {2: "meets the ≥ 0.98 target on both", 0: "misses the ≥ 0.98 target on both"}.get(
-        len(met), f"meets the ≥ 0.98 target on {''.join(met)} only")
+        len(met), f"meets the ≥ 0.98 target on {''.join(met)} only"
+    )
     cart, means = s(CARTPOLE, "PASTEL"), theta_means(rows, CARTPOLE, "PASTEL")
     worst, close = min(means, key=means.get), abs(cart["mean"] - TARGET) < cart["se"]
-    facts.append(f"{order}, and PASTEL {verdict}: PotholeWorld {s(POTHOLE, 'PASTEL')['mean']:.4f}, CartPole "
-                 f"**{_cell(cart)}** (paper {PAPER[('table3', CARTPOLE)]['PASTEL'].split(' ±')[0]}). "
-                 f"CartPole's distance to the target is {'smaller' if close else 'larger'} than its standard "
-                 f"error, and with best-known bounds CartPole is {k(CARTPOLE, 'PASTEL'):.4f}. "
-                 f"{sum(v < 0.95 for v in means.values())} of CartPole's {len(means)} θ average below 0.95 "
-                 f"over their seeds; the worst is θ = ({worst.replace(',', ', ')}) at {means[worst]:.3f}.")
+    facts.append(
+        f"{order}, and PASTEL {verdict}: PotholeWorld {s(POTHOLE, 'PASTEL')['mean']:.4f}, CartPole "
+        f"**{_cell(cart)}** (paper {PAPER[('table3', CARTPOLE)]['PASTEL'].split(' ±')[0]}). "
+        f"CartPole's distance to the target is {'smaller' if close else 'larger'} than its standard "
+        f"error, and with best-known bounds CartPole is {k(CARTPOLE, 'PASTEL'):.4f}. "
+        f"{sum(v < 0.95 for v in means.values())} of CartPole's {len(means)} θ average below 0.95 "
+        f"over their seeds; the worst is θ = ({worst.replace(',', ', ')}) at {means[worst]:.3f}."
+    )
     reach = []
     for e in envs:
-        curves = {m: s(e, m)["curve"] for m in ("PASTEL", "PASTEL-EQ7", "PASTEL-CSS", "PASTEL-EQ8", "RDPS")
-                  if s(e, m) and s(e, m)["curve"] is not None}
+        curves = {
+            m: s(e, m)["curve"]
+            for m in ("PASTEL", "PASTEL-EQ7", "PASTEL-CSS", "PASTEL-EQ8", "RDPS")
+            if s(e, m) and s(e, m)["curve"] is not None
+        }
         steps = {m: queries_to_reach(c) for m, c in curves.items()}
-        reach.append(f"{_SHORT[e]} " + ", ".join(f"{m} {q}" if q else f"{m} never within {len(curves[m])}"
-                                                  for m, q in steps.items()))
-    facts.append("Queries until the mean score stays ≥ 0.95 (from the learning curves, "
-                 "`pastel_lite/data/results/curves.md`): " + "; ".join(reach) + ".")
-    cosine = [f"{_SHORT[e]} " + ", ".join(f"{m} {s(e, m)['cosine'][-1]:.3f}" for m in ABLATIONS
-                                          if m in ("PASTEL", "PASTEL-EQ7", "PASTEL-EQ8") and s(e, m))
-              for e in (CARTPOLE, POTHOLE)]
+        reach.append(
+            f"{_SHORT[e]} "
+            + ", ".join(f"{m} {q}" if q else f"{m} never within {len(curves[m])}" for m, q in steps.items())
+        )
+    facts.append(
+        "Queries until the mean score stays ≥ 0.95 (from the learning curves, "
+        "`pastel_lite/data/results/curves.md`): " + "; ".join(reach) + "."
+    )
+    cosine = [
+        f"{_SHORT[e]} "
+        + ", ".join(
+            f"{m} {s(e, m)['cosine'][-1]:.3f}"
+            for m in ABLATIONS
+            if m in ("PASTEL", "PASTEL-EQ7", "PASTEL-EQ8") and s(e, m)
+        )
+        for e in (CARTPOLE, POTHOLE)
+    ]
     facts.append("The estimates' mean cosine to θ after the last query: " + "; ".join(cosine) + ".")
-    paired = [f"{_SHORT[e]} PASTEL − {other} {d:+.4f} ± {se:.4f} ({n} runs)"
-              for e in (CARTPOLE, POTHOLE) for other in ("PASTEL-EQ7", "PASTEL-EQ8") if s(e, other)
-              for d, se, n in [paired_difference(rows, e, "PASTEL", other)]]
+    paired = [
+        f"{_SHORT[e]} PASTEL − {other} {d:+.4f} ± {se:.4f} ({n} runs)"
+        for e in (CARTPOLE, POTHOLE)
+        for other in ("PASTEL-EQ7", "PASTEL-EQ8")
+        if s(e, other)
+        for d, se, n in [paired_difference(rows, e, "PASTEL", other)]
+    ]
     facts.append("Paired over the same θ and seeds: " + "; ".join(paired) + ".")
     return [intro, *facts]
 
@@ -419,8 +537,10 @@ def replace_results_block(readme: str, block: str) -> str:
     """Return `readme` with the text between `README_START` and `README_END` replaced by `block`."""
     start, end = readme.find(README_START), readme.find(README_END)
     if start < 0 or end < start:
-        raise ValueError(f"the README needs the markers {README_START} and {README_END} (in that order) "
-                         "around its results block")
+        raise ValueError(
+            f"the README needs the markers {README_START} and {README_END} (in that order) "
+            "around its results block"
+        )
     return readme[: start + len(README_START)] + "\n" + block + readme[end:]
 
 
@@ -429,8 +549,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     root = Path(__file__).resolve().parents[1]
-    parser = argparse.ArgumentParser(prog="python -m pastel_lite.report",
-                                     description="Regenerate the README's results block from a results CSV.")
+    parser = argparse.ArgumentParser(
+        prog="python -m pastel_lite.report",
+        description="Regenerate the README's results block from a results CSV.",
+    )
     parser.add_argument("command", choices=["readme"])
     parser.add_argument("--csv", type=Path, default=root / "pastel_lite" / "data" / "results" / "runs.csv")
     parser.add_argument("--readme", type=Path, default=root / "README.md")

@@ -20,9 +20,9 @@ names (the adaptive evaluator's speculative next round); the other rows are unaf
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable, Sequence
 
 import gymnasium
 import numpy as np
@@ -51,13 +51,17 @@ class Rollouts:
         m, n = self.returns.shape
         return f"Rollouts({m} policies x {n} episodes, mean return {self.returns.mean():.4g})"
 
-    def take(self, rows: np.ndarray, n_episodes: int | None = None) -> "Rollouts":
+    def take(self, rows: np.ndarray, n_episodes: int | None = None) -> Rollouts:
         """Return policies `rows` of every per-episode array, their first `n_episodes` (None: all)."""
         episodes = slice(n_episodes)
-        return dataclasses.replace(self, **{
-            f.name: getattr(self, f.name)[rows, episodes] for f in dataclasses.fields(self)
-            if getattr(self, f.name) is not None
-        })
+        return dataclasses.replace(
+            self,
+            **{
+                f.name: getattr(self, f.name)[rows, episodes]
+                for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None
+            },
+        )
 
 
 RowPolicy = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -115,8 +119,11 @@ def _grouped_states(seen_obs: list[np.ndarray], seen_rows: list[np.ndarray]) -> 
 
 
 def _cartpole_rows(
-    bind: Binder, seeds: np.ndarray, record_states: bool,
-    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
+    bind: Binder,
+    seeds: np.ndarray,
+    record_states: bool,
+    watch: RowWatch | None = None,
+    cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` for CartPole: one pass over the rows per step only when some episode ended.
 
@@ -129,7 +136,10 @@ def _cartpole_rows(
     alive = np.ones(n, dtype=bool) if cancel is None else ~cancel
     lengths = np.zeros(n, dtype=np.int64)
     if not alive.any():
-        return {"returns": lengths.astype(float), "lengths": lengths}, None  # only rollout_trees_watched cancels
+        return {
+            "returns": lengths.astype(float),
+            "lengths": lengths,
+        }, None  # only rollout_trees_watched cancels
     env, obs = _start(CARTPOLE, seeds)
     policy = bind(rows)
     seen_obs, seen_rows = [], []
@@ -147,7 +157,11 @@ def _cartpole_rows(
         ended = done & alive  # ended rows autoreset and may end again: only the first end counts
         lengths[rows[ended]] = t
         alive &= ~done
-        if watch is not None and ended.any() and watch(rows[ended], np.full(np.count_nonzero(ended), float(t))):
+        if (
+            watch is not None
+            and ended.any()
+            and watch(rows[ended], np.full(np.count_nonzero(ended), float(t)))
+        ):
             stopped = alive & cancel.take(rows)
             lengths[rows[stopped]] = t
             alive &= ~stopped
@@ -167,8 +181,11 @@ def _cartpole_rows(
 
 
 def _pothole_rows(
-    bind: Binder, seeds: np.ndarray, record_states: bool,
-    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
+    bind: Binder,
+    seeds: np.ndarray,
+    record_states: bool,
+    watch: RowWatch | None = None,
+    cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` for PotholeWorld: masked whole-array totals (cheaper than indexing live rows)."""
     n = len(seeds)
@@ -213,13 +230,18 @@ def rollout_rows(
     `lane_distance`) and, when `record_states`, every observation acted on in a live episode,
     grouped by row (row 0's `lengths[0]` states in time order, then row 1's, ...).
     """
-    return _rollout_bound(lambda rows: lambda obs: np.asarray(act(obs, rows), dtype=np.int64), env_id,
-                          seeds, record_states)
+    return _rollout_bound(
+        lambda rows: lambda obs: np.asarray(act(obs, rows), dtype=np.int64), env_id, seeds, record_states
+    )
 
 
 def _rollout_bound(
-    bind: Binder, env_id: str, seeds: np.ndarray, record_states: bool = False,
-    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
+    bind: Binder,
+    env_id: str,
+    seeds: np.ndarray,
+    record_states: bool = False,
+    watch: RowWatch | None = None,
+    cancel: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
     """`rollout_rows` acting through `bind(rows)(obs)`, bound again only when the slots change."""
     seeds = np.asarray(seeds, dtype=np.int64)
@@ -228,8 +250,12 @@ def _rollout_bound(
 
 
 def _rollout(
-    env_id: str, seeds: np.ndarray, bind: Binder, record_states: bool,
-    watch: RowWatch | None = None, cancel: np.ndarray | None = None,
+    env_id: str,
+    seeds: np.ndarray,
+    bind: Binder,
+    record_states: bool,
+    watch: RowWatch | None = None,
+    cancel: np.ndarray | None = None,
 ) -> tuple[dict, np.ndarray | None]:
     """Run the rows in chunks of `MAX_ROWS` (results do not depend on the chunking).
 
@@ -241,8 +267,16 @@ def _rollout(
         if watch is not None:
             local_cancel = cancel[rows[0] : rows[-1] + 1]  # a view: the watch's updates show through
             local_watch = lambda r, ret, base=rows: watch(base[r], ret)  # noqa: E731
-        chunks.append(_rollout_bound(lambda r, base=rows: bind(base[r]), env_id, seeds[rows], record_states,
-                                     local_watch, local_cancel))
+        chunks.append(
+            _rollout_bound(
+                lambda r, base=rows: bind(base[r]),
+                env_id,
+                seeds[rows],
+                record_states,
+                local_watch,
+                local_cancel,
+            )
+        )
     merged = {k: np.concatenate([c[0][k] for c in chunks]) for k in chunks[0][0]}
     states = np.concatenate([c[1] for c in chunks]) if record_states else None
     return merged, states
@@ -285,7 +319,11 @@ def rollout_trees(
 
 
 def rollout_trees_watched(
-    trees: Sequence[Tree], env_id: str, n_episodes: int, seed: int = 0, first_episode: int = 0,
+    trees: Sequence[Tree],
+    env_id: str,
+    n_episodes: int,
+    seed: int = 0,
+    first_episode: int = 0,
     watch: EpisodeWatch | None = None,
 ) -> tuple[Rollouts, np.ndarray]:
     """`rollout_trees` that may stop episodes mid-rollout; also returns the `(m, n_episodes)` stop mask.
@@ -315,6 +353,7 @@ def rollout_trees_watched(
     cancel = np.zeros(len(seeds), dtype=bool)
     row_watch = None
     if watch is not None:
+
         def row_watch(rows: np.ndarray, returns: np.ndarray) -> bool:
             stop = watch(tree_index[rows], rows % n_episodes, returns)
             if stop is None or not len(stop):
@@ -322,8 +361,10 @@ def rollout_trees_watched(
             stop = np.asarray(stop, dtype=np.int64)
             cancel[position[stop // n_episodes] * n_episodes + stop % n_episodes] = True
             return True
-    merged, _ = _rollout(env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False,
-                         row_watch, cancel)
+
+    merged, _ = _rollout(
+        env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False, row_watch, cancel
+    )
     stopped = cancel.reshape(len(trees), n_episodes)[position]
     return _to_rollouts(merged, len(trees), n_episodes).take(position), stopped  # row k is tree k again
 
@@ -341,8 +382,9 @@ def rollout_policy(
     if not callable(policy):
         raise ValueError(f"policy must be callable obs -> actions, got {type(policy).__name__}")
     seeds = seed + np.arange(n_episodes)
-    merged, states = _rollout(env_id, seeds, lambda rows: lambda obs: np.asarray(policy(obs), dtype=np.int64),
-                              record_states)
+    merged, states = _rollout(
+        env_id, seeds, lambda rows: lambda obs: np.asarray(policy(obs), dtype=np.int64), record_states
+    )
     return _to_rollouts(merged, 1, n_episodes), states
 
 

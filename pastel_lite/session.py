@@ -27,22 +27,41 @@ from pathlib import Path
 
 import numpy as np
 
+from pastel_lite import seeding
 from pastel_lite.envs import ACTION_NAMES, OBS_NAMES, env_info
-from pastel_lite.pastel import PastelConfig, PastelState, _stream, init_state, propose, recommend_tree, step
-from pastel_lite.session_log import (  # the log format, re-exported for existing imports
-    CHOICES, SCHEMA, SCHEMA_VERSION, UPTO, Answer, LogLock, LogScan, append_damaged,  # noqa: F401
-    append_record, check_seed, config_from_dict, damage_hint, library_version, new_header,
-    read_log, rewrite_log, scan_log, write_atomic,
-)
+from pastel_lite.pastel import PastelConfig, PastelState, init_state, propose, recommend_tree, step
 from pastel_lite.session_claims import _CLAIMS, _CLAIMS_GUARD, _Claim, _release
 from pastel_lite.session_files import (
-    _config_of, _log_path, _mark, _refuse_a_log, _remove_stale_temps, latest_log,
+    _config_of,
+    _log_path,
+    _mark,
+    _refuse_a_log,
+    _remove_stale_temps,
+    latest_log,
+)
+from pastel_lite.session_log import (  # the log format, re-exported for existing imports
+    CHOICES,
+    SCHEMA as SCHEMA,
+    SCHEMA_VERSION as SCHEMA_VERSION,
+    UPTO,
+    Answer,
+    LogLock,
+    LogScan,
+    append_damaged as append_damaged,
+    append_record,
+    check_seed,
+    config_from_dict as config_from_dict,
+    damage_hint,
+    library_version,
+    new_header,
+    read_log as read_log,
+    rewrite_log,
+    scan_log,
+    write_atomic,
 )
 from pastel_lite.speculation import Speculation
 from pastel_lite.tree_formats import to_json, to_python
 from pastel_lite.trees import Tree
-
-_DISPLAY = 0x5E55  # purpose key of the left/right coin's stream, apart from PASTEL's streams
 
 
 def left_is_a(seed: int, t: int) -> bool:
@@ -50,7 +69,7 @@ def left_is_a(seed: int, t: int) -> bool:
 
     Pure in `(seed, t)` like PASTEL's own streams, so a replay or an undo places trees identically.
     """
-    return bool(_stream(seed, _DISPLAY, t).random() < 0.5)
+    return bool(seeding.stream(seed, seeding.DISPLAY, t).random() < 0.5)
 
 
 # --- the session ---------------------------------------------------------------------------------
@@ -66,8 +85,14 @@ class LabelingSession:
     undos from several threads are applied one at a time.
     """
 
-    def __init__(self, env_id: str, log_path: str | os.PathLike, seed: int = 0,
-                 config: PastelConfig | None = None, speculate: bool = False) -> None:
+    def __init__(
+        self,
+        env_id: str,
+        log_path: str | os.PathLike,
+        seed: int = 0,
+        config: PastelConfig | None = None,
+        speculate: bool = False,
+    ) -> None:
         env_info(env_id)
         seed = check_seed(seed)
         config = PastelConfig() if config is None else config
@@ -150,7 +175,9 @@ class LabelingSession:
         if self._speculate and self._pair is not None:
             a, b = self._pair  # the likelier answer under the mean estimate is computed first
             likely_a = float(self.state.estimates.mean(axis=0) @ (self.state.F[a] - self.state.F[b])) >= 0
-            self._speculation = Speculation(self.state, self._pair, (1.0, 0.0, 0.5) if likely_a else (0.0, 1.0, 0.5))
+            self._speculation = Speculation(
+                self.state, self._pair, (1.0, 0.0, 0.5) if likely_a else (0.0, 1.0, 0.5)
+            )
 
     @property
     def t(self) -> int:
@@ -208,7 +235,8 @@ class LabelingSession:
                 f"{self.log_path} changed outside this session (it has {max(now[1], 0)} bytes; this "
                 f"session's {self.t} answers end at byte {size}): another program or an editor wrote "
                 f"it. Nothing was written; LabelingSession.resume({str(self.log_path)!r}) continues "
-                "from what the file holds")
+                "from what the file holds"
+            )
 
     def answer(self, choice: str, query: int | None = None) -> None:
         """Record `choice` ("left", "right" or "same") about `pair`, log it, move to the next pair.
@@ -225,11 +253,15 @@ class LabelingSession:
             if query is not None and (isinstance(query, bool) or not isinstance(query, int)):
                 raise ValueError(f"query must be the 1-based query number shown, got {query!r}")
             if query is not None and query != self.t + 1:
-                raise ValueError(f"this view shows query {query} but the session is at query {self.t + 1}; "
-                                 "that answer was not recorded. Look at the pair shown now and answer again")
+                raise ValueError(
+                    f"this view shows query {query} but the session is at query {self.t + 1}; "
+                    "that answer was not recorded. Look at the pair shown now and answer again"
+                )
             if self._pair is None:
-                raise ValueError(f"the session is done ({self.n_queries} queries answered); "
-                                 "see recommendation() or undo() the last answer")
+                raise ValueError(
+                    f"the session is done ({self.n_queries} queries answered); "
+                    "see recommendation() or undo() the last answer"
+                )
             self._check_log()
             left, right = self.pair  # type: ignore[misc]
             record = Answer(self.t + 1, self._pair, left, right, self._left_is_a, choice, time.time())
@@ -264,9 +296,11 @@ class LabelingSession:
             try:
                 write_atomic(self.log_path, kept)
             except OSError as exc:
-                raise OSError(exc.errno, f"the undo was NOT done: rewriting {self.log_path} failed "
-                                         f"({exc.strerror or exc}); the log still holds answer {self.t}"
-                              ) from exc
+                raise OSError(
+                    exc.errno,
+                    f"the undo was NOT done: rewriting {self.log_path} failed "
+                    f"({exc.strerror or exc}); the log still holds answer {self.t}",
+                ) from exc
             self._ends.pop()
             self._log_mark = _mark(self.log_path)
             self.history.pop()
@@ -296,8 +330,9 @@ class LabelingSession:
         """Release the log (its lock): answer and undo refuse from now on; resume to continue."""
         with self._mutex:
             if self._ended is None:
-                self._end(f"this session is closed; LabelingSession.resume({str(self.log_path)!r}) "
-                          "continues it")
+                self._end(
+                    f"this session is closed; LabelingSession.resume({str(self.log_path)!r}) continues it"
+                )
 
     def _end(self, why: str) -> None:
         """Refuse answers from now on, stop speculating and release the lock if still held."""
@@ -308,15 +343,20 @@ class LabelingSession:
         if self._finalizer is not None:
             self._finalizer()  # releases only if this session still holds the claim
 
-    def __enter__(self) -> "LabelingSession":
+    def __enter__(self) -> LabelingSession:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     @classmethod
-    def resume(cls, log_path: str | os.PathLike, env_id: str | None = None, speculate: bool = False,
-               upto: str | None = None) -> "LabelingSession":
+    def resume(
+        cls,
+        log_path: str | os.PathLike,
+        env_id: str | None = None,
+        speculate: bool = False,
+        upto: str | None = None,
+    ) -> LabelingSession:
         """Rebuild the session that wrote `log_path` by replaying its answers.
 
         With `env_id`, a log for another env raises `ValueError`. A cut-off last line is moved to
@@ -330,8 +370,9 @@ class LabelingSession:
         if upto not in UPTO:
             raise ValueError(f"upto must be one of {UPTO}, got {upto!r}")
         if not path.is_file():
-            raise ValueError(f"no session log at {path}; start one with "
-                             f"LabelingSession(env_id, {str(path)!r})")
+            raise ValueError(
+                f"no session log at {path}; start one with LabelingSession(env_id, {str(path)!r})"
+            )
         self = cls.__new__(cls)
         self._begin(path)
         with _CLAIMS_GUARD:
@@ -354,8 +395,10 @@ class LabelingSession:
         """Replay `scan`'s answers; with `upto`, stop at the first one the replay does not match."""
         path, header = self.log_path, scan.header
         if env_id is not None and header["env_id"] != env_id:
-            raise ValueError(f"{path} is a session for {header['env_id']!r}, not {env_id!r}; "
-                             "pass the matching env_id or a log for this env")
+            raise ValueError(
+                f"{path} is a session for {header['env_id']!r}, not {env_id!r}; "
+                "pass the matching env_id or a log for this env"
+            )
         self._start(header, _config_of(path, header))
         for n, record in enumerate(scan.records, start=1):
             answer = Answer.from_record(record)
@@ -365,33 +408,41 @@ class LabelingSession:
                 if upto is None:
                     raise ValueError(f"{path} line {line}, {problem}; {damage_hint(path, n - 1, line)}")
                 scan.cut, scan.problem = scan.starts[n], f"line {line}, {problem}"
-                del scan.records[n - 1:], scan.lines[n:], scan.starts[n:], scan.ends[n:]
+                del scan.records[n - 1 :], scan.lines[n:], scan.starts[n:], scan.ends[n:]
                 break
             self._apply(answer)
         return scan
 
-    def _take_over(self, claim: _Claim, old: "LabelingSession | None", scan: LogScan) -> None:
+    def _take_over(self, claim: _Claim, old: LabelingSession | None, scan: LogScan) -> None:
         """Repair the log if `scan` set lines apart, supersede `old`, hold `claim`."""
         path = self.log_path
-        if old is not None and (claim.token is not old._token or _mark(path) != (
-                scan.stat.st_ino, scan.stat.st_size, scan.stat.st_mtime_ns)):
-            raise ValueError(f"{path} changed while it was being resumed (the earlier session on it in "
-                             "this process answered or closed meanwhile); resume it again")
+        if old is not None and (
+            claim.token is not old._token
+            or _mark(path) != (scan.stat.st_ino, scan.stat.st_size, scan.stat.st_mtime_ns)
+        ):
+            raise ValueError(
+                f"{path} changed while it was being resumed (the earlier session on it in "
+                "this process answered or closed meanwhile); resume it again"
+            )
         _remove_stale_temps(path)
         if scan.dropped:
             damaged = append_damaged(path, scan.dropped)
-            write_atomic(path, scan.data[:scan.ends[-1]])
+            write_atomic(path, scan.data[: scan.ends[-1]])
             self.dropped = scan.dropped.decode("utf-8", errors="replace")
-            warnings.warn(f"{path}: {scan.problem}; resumed from the {len(scan.records)} answer(s) before "
-                          f"it and moved the rest ({len(scan.dropped)} bytes, verbatim) to {damaged}",
-                          stacklevel=3)
+            warnings.warn(
+                f"{path}: {scan.problem}; resumed from the {len(scan.records)} answer(s) before "
+                f"it and moved the rest ({len(scan.dropped)} bytes, verbatim) to {damaged}",
+                stacklevel=3,
+            )
         self._ends = list(scan.ends)
         self._log_mark = _mark(path)
         with _CLAIMS_GUARD:
             self._hold(claim)
         if old is not None:  # after the claim moved, so ending `old` does not release the lock
-            old._end(f"this session was superseded by a newer session on {path} (resumed at "
-                     f"{time.strftime('%H:%M:%S')}); answer in that one: re-run from the newest widget")
+            old._end(
+                f"this session was superseded by a newer session on {path} (resumed at "
+                f"{time.strftime('%H:%M:%S')}); answer in that one: re-run from the newest widget"
+            )
 
     def _replay_problem(self, record: Answer, n: int) -> str:
         """Why logged answer `n` is not what the replay asks (`""` if it is)."""
@@ -399,9 +450,11 @@ class LabelingSession:
             return f"answer {n} is one more than the session's {self.n_queries} queries"
         logged = (record.pair, record.left_is_a, (record.left, record.right))
         if logged != (self._pair, self._left_is_a, self.pair):
-            return (f"answer {n} was about candidates {record.pair}, but replaying proposes {self._pair}: "
-                    f"the line was edited, or the log does not belong to this code/config (written by "
-                    f"pastel_lite {self.header.get('library_version')}, this is {library_version()})")
+            return (
+                f"answer {n} was about candidates {record.pair}, but replaying proposes {self._pair}: "
+                f"the line was edited, or the log does not belong to this code/config (written by "
+                f"pastel_lite {self.header.get('library_version')}, this is {library_version()})"
+            )
         return ""
 
     @staticmethod
@@ -416,5 +469,7 @@ class LabelingSession:
 
     def __repr__(self) -> str:
         status = ", closed" if self.closed else ""
-        return (f"LabelingSession({self.env_id!r}, {str(self.log_path)!r}, seed={self.seed}, "
-                f"query {self.t}/{self.n_queries}{', done' if self.done else ''}{status})")
+        return (
+            f"LabelingSession({self.env_id!r}, {str(self.log_path)!r}, seed={self.seed}, "
+            f"query {self.t}/{self.n_queries}{', done' if self.done else ''}{status})"
+        )

@@ -21,7 +21,7 @@ class _Claim:
 
     lock: LogLock
     token: object = None
-    session: "weakref.ref[typing.Any] | None" = None  # the LabelingSession (no import: no cycle)
+    session: weakref.ref[typing.Any] | None = None  # the LabelingSession (no import: no cycle)
 
     def holder(self) -> typing.Any:
         """The live `LabelingSession` that holds the log, or None."""

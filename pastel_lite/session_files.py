@@ -30,8 +30,10 @@ def _log_path(log_path: str | os.PathLike) -> Path:
 def _refuse_a_log(path: Path) -> None:
     """Raise if `path` already holds a log (a new session must not overwrite one)."""
     if path.exists() and path.stat().st_size > 0:
-        raise ValueError(f"{path} already holds a session log; continue it with "
-                         f"LabelingSession.resume({str(path)!r}) or choose a new log_path")
+        raise ValueError(
+            f"{path} already holds a session log; continue it with "
+            f"LabelingSession.resume({str(path)!r}) or choose a new log_path"
+        )
 
 
 def _mark(path: Path) -> tuple[int, int, int]:
@@ -45,8 +47,9 @@ def _config_of(path: Path, header: dict) -> PastelConfig:
     try:
         return config_from_dict(PastelConfig, header["config"])
     except ValueError as exc:
-        raise ValueError(f"{path} line 1, {exc}; the header was edited or written by another "
-                         "pastel_lite version") from None
+        raise ValueError(
+            f"{path} line 1, {exc}; the header was edited or written by another pastel_lite version"
+        ) from None
 
 
 def _created(header: dict) -> float | None:

@@ -21,10 +21,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pastel_lite.log_checks import (  # noqa: F401  (re-exported: the log's public names live here)
-    ADDED_FIELDS, _answer_problem, _header_problem, _loads, _start_of, config_from_dict,
+    ADDED_FIELDS,
+    _answer_problem,
+    _header_problem,
+    _loads,
+    _start_of,
+    config_from_dict,
 )
 from pastel_lite.log_format import (  # noqa: F401
-    CHOICES, MAX_SEED, SCHEMA, SCHEMA_VERSION, UPTO, Answer, answer_o, check_seed, library_version,
+    CHOICES,
+    MAX_SEED,
+    SCHEMA,
+    SCHEMA_VERSION,
+    UPTO,
+    Answer,
+    answer_o,
+    check_seed,
+    library_version,
     new_header,
 )
 from pastel_lite.log_lock import LogLock  # noqa: F401
@@ -55,13 +68,15 @@ class LogScan:
     @property
     def dropped(self) -> bytes:
         """The bytes set apart, verbatim."""
-        return self.data[self.cut:]
+        return self.data[self.cut :]
 
 
 def damage_hint(path: Path, kept: int, line: int) -> str:
     """The sentence that tells how to resume a log damaged at `line` after `kept` good answers."""
-    return (f"the log was edited or damaged; LabelingSession.resume({str(path)!r}, upto='last_good') "
-            f"resumes the {kept} answer(s) before it and moves line {line} onward to {path.name}.damaged")
+    return (
+        f"the log was edited or damaged; LabelingSession.resume({str(path)!r}, upto='last_good') "
+        f"resumes the {kept} answer(s) before it and moves line {line} onward to {path.name}.damaged"
+    )
 
 
 def scan_log(path: str | os.PathLike, upto: str | None = None) -> LogScan:

@@ -15,7 +15,8 @@ import keyword
 import math
 import re
 import unicodedata
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -207,16 +208,20 @@ def loads(text: str | bytes) -> Any:
         try:
             text = bytes(text).decode("utf-8")
         except UnicodeDecodeError as e:
-            raise ValueError(f"malformed JSON: the bytes are not UTF-8 text ({e.reason} at byte {e.start}); "
-                             "save the file as UTF-8") from None
+            raise ValueError(
+                f"malformed JSON: the bytes are not UTF-8 text ({e.reason} at byte {e.start}); "
+                "save the file as UTF-8"
+            ) from None
     if not isinstance(text, str):
         raise ValueError(f"expected JSON text (str or bytes), got {type(text).__name__}")
     opened = text.count("[") + text.count("{")  # an upper bound of the nesting, counted fast
     nesting = _json_depth(text) if opened > _MAX_JSON_DEPTH else opened
     if nesting > _MAX_JSON_DEPTH:
-        raise ValueError(f"JSON nested {nesting} levels deep, more than the {_MAX_JSON_DEPTH} a tree "
-                         f"document can need (trees are at most {_MAX_NESTING} levels deep); "
-                         "this is not a tree file")
+        raise ValueError(
+            f"JSON nested {nesting} levels deep, more than the {_MAX_JSON_DEPTH} a tree "
+            f"document can need (trees are at most {_MAX_NESTING} levels deep); "
+            "this is not a tree file"
+        )
     found: list[bool] = []
     try:
         doc = json.loads(text, object_pairs_hook=lambda pairs: _flag_duplicates(pairs, found))
@@ -227,8 +232,10 @@ def loads(text: str | bytes) -> Any:
         raise ValueError(f"malformed JSON: {problem}; no tree document needs that") from None
     if found:
         where, key = _find_duplicate(doc)
-        raise ValueError(f"{where}: duplicate key {_show(key)}; each field may appear once in an object "
-                         "(remove one of them)")
+        raise ValueError(
+            f"{where}: duplicate key {_show(key)}; each field may appear once in an object "
+            "(remove one of them)"
+        )
     return doc
 
 
@@ -265,11 +272,14 @@ def _env_of(doc: dict[str, Any], env_id: str | None) -> str | None:
         return None
     info = env_info(env)
     if "obs_names" in doc and not reads_as_obs_names(env, doc["obs_names"]):
-        raise ValueError(f"obs_names: the document says {_show(doc['obs_names'])} but {env} has "
-                         f"{list(info.obs_names)!r}")
+        raise ValueError(
+            f"obs_names: the document says {_show(doc['obs_names'])} but {env} has {list(info.obs_names)!r}"
+        )
     if "action_names" in doc and doc["action_names"] != list(info.action_names):
-        raise ValueError(f"action_names: the document says {_show(doc['action_names'])} but {env} has "
-                         f"{list(info.action_names)!r}")
+        raise ValueError(
+            f"action_names: the document says {_show(doc['action_names'])} but {env} has "
+            f"{list(info.action_names)!r}"
+        )
     return env
 
 
@@ -293,8 +303,10 @@ def _threshold(value: Any, where: str) -> float:
     try:
         number = float(value)
     except OverflowError:
-        raise ValueError(f"{where}: threshold is {_show(value)}, too large for a float (|x| < 1.8e308); "
-                         "write a finite threshold") from None
+        raise ValueError(
+            f"{where}: threshold is {_show(value)}, too large for a float (|x| < 1.8e308); "
+            "write a finite threshold"
+        ) from None
     if not math.isfinite(number):
         raise ValueError(f"{where}: threshold must be finite, got {_show(value)}")
     return number
@@ -349,8 +361,10 @@ def _namer(names: Sequence[str] | None, kind: str, default: str) -> Any:
         for i, n in enumerate(names):
             bad = next((c for c in n if unicodedata.category(c) in _CONTROL), None)
             if bad is not None:
-                raise ValueError(f"{kind} name {i} ({_show(n)}) holds the control character {bad!r}; a name "
-                                 "must be one line of printable text (remove the character)")
+                raise ValueError(
+                    f"{kind} name {i} ({_show(n)}) holds the control character {bad!r}; a name "
+                    "must be one line of printable text (remove the character)"
+                )
 
     def name(i: int) -> str:
         if names is None:
@@ -367,8 +381,12 @@ def _identifier(text: str) -> bool:
     return text.isidentifier() and not keyword.iskeyword(unicodedata.normalize("NFKC", text))
 
 
-def to_text(tree: Tree, obs_names: Sequence[str] | None = None, action_names: Sequence[str] | None = None,
-            digits: int = 4) -> str:
+def to_text(
+    tree: Tree,
+    obs_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    digits: int = 4,
+) -> str:
     """Return the tree as indented rules like sklearn's `export_text` (thresholds to `digits` digits).
 
     >>> print(to_text(Split(0, 12.5, Leaf(0), Leaf(2)), ["x"], ["lane 0", "lane 1", "lane 2"]), end="")
@@ -396,8 +414,12 @@ def to_text(tree: Tree, obs_names: Sequence[str] | None = None, action_names: Se
     return "\n".join(lines) + "\n"
 
 
-def to_python(tree: Tree, obs_names: Sequence[str] | None = None, action_names: Sequence[str] | None = None,
-              name: str = "policy") -> str:
+def to_python(
+    tree: Tree,
+    obs_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    name: str = "policy",
+) -> str:
     """Return the source of a plain function `name(obs) -> int` acting like `tree` on one observation.
 
     Thresholds are written exactly (`repr`), so the function agrees with `act` everywhere. Names
@@ -412,10 +434,17 @@ def to_python(tree: Tree, obs_names: Sequence[str] | None = None, action_names: 
     used = sorted(features_used(tree))
     named = [obs(i) for i in used]
     python = [unicodedata.normalize("NFKC", v) for v in named]  # the names Python sees (`ﬁ` is `fi`)
-    as_vars = obs_names is not None and len(set(python)) == len(python) and all(
-        _identifier(v) for v in named) and not {"obs", unicodedata.normalize("NFKC", name)} & set(python)
+    as_vars = (
+        obs_names is not None
+        and len(set(python)) == len(python)
+        and all(_identifier(v) for v in named)
+        and not {"obs", unicodedata.normalize("NFKC", name)} & set(python)
+    )
     label = lambda text: text if _identifier(text) else repr(text)  # noqa: E731  (a comment's text)
-    lines = [f"def {name}(obs):", '    """Return the action (an int) of the tree policy for one observation."""']
+    lines = [
+        f"def {name}(obs):",
+        '    """Return the action (an int) of the tree policy for one observation."""',
+    ]
     if as_vars:
         lines += [f"    {v} = obs[{i}]" for i, v in zip(used, named)]
 
@@ -436,8 +465,12 @@ def to_python(tree: Tree, obs_names: Sequence[str] | None = None, action_names: 
     return "\n".join(lines) + "\n"
 
 
-def to_dot(tree: Tree, obs_names: Sequence[str] | None = None, action_names: Sequence[str] | None = None,
-           digits: int = 4) -> str:
+def to_dot(
+    tree: Tree,
+    obs_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    digits: int = 4,
+) -> str:
     """Return a Graphviz DOT description: boxed tests, leaves filled with `ACTION_COLORS[action]`.
 
     The edge labelled "true" leads to the subtree for `obs[feature] <= threshold`.

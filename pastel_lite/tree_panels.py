@@ -28,9 +28,11 @@ def feature_table(f: np.ndarray, names: tuple[str, ...], other: np.ndarray | Non
     for name, value, rival in zip(names, f, other if other is not None else f):
         weight = "bold" if value > rival else "normal"
         bar = f'<div style="background:{_BAR};width:{100 * value:.0f}px;height:10px"></div>'
-        rows.append(f'<tr><td style="padding-right:8px">{html.escape(name)}</td>'
-                    f'<td style="font-weight:{weight};text-align:right;padding-right:8px">{value:.3f}</td>'
-                    f'<td style="width:104px">{bar}</td></tr>')
+        rows.append(
+            f'<tr><td style="padding-right:8px">{html.escape(name)}</td>'
+            f'<td style="font-weight:{weight};text-align:right;padding-right:8px">{value:.3f}</td>'
+            f'<td style="width:104px">{bar}</td></tr>'
+        )
     return f'<table style="font-size:13px">{"".join(rows)}</table>'
 
 
@@ -57,24 +59,37 @@ def tree_block(tree: Tree, env_id: str, picture: bool = True) -> str:
         parts = [render.text_html(tree, env_id)]
     else:
         big = n_leaves(tree) > TEXT_RULES_LEAVES
-        box = (f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;border:1px solid #eee">'
-               f"{natural_svg(svg)}</div>")
-        rules = (f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;font-size:13px">'
-                 f'{render.text_html(tree, env_id, notice="")}</div>')
-        parts = [_toggle("drawing", box, False), _toggle("text rules", rules, True)] if big else [
-            box, _toggle("text rules", rules, False)]
+        box = (
+            f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;border:1px solid #eee">'
+            f"{natural_svg(svg)}</div>"
+        )
+        rules = (
+            f'<div style="overflow:auto;max-height:{TREE_BOX_HEIGHT}px;font-size:13px">'
+            f"{render.text_html(tree, env_id, notice='')}</div>"
+        )
+        parts = (
+            [_toggle("drawing", box, False), _toggle("text rules", rules, True)]
+            if big
+            else [box, _toggle("text rules", rules, False)]
+        )
     if picture:
-        parts.append('<div style="font-size:12px;color:#555;margin-top:4px">one episode:</div>'
-                     + png_img(render.behaviour_png(tree, env_id), "what the tree does in one episode"))
+        parts.append(
+            '<div style="font-size:12px;color:#555;margin-top:4px">one episode:</div>'
+            + png_img(render.behaviour_png(tree, env_id), "what the tree does in one episode")
+        )
     return "".join(parts)
 
 
 def _toggle(summary: str, body: str, open_: bool) -> str:
-    return (f'<details{" open" if open_ else ""}><summary style="cursor:pointer;font-size:13px">'
-            f"{summary}</summary>{body}</details>")
+    return (
+        f'<details{" open" if open_ else ""}><summary style="cursor:pointer;font-size:13px">'
+        f"{summary}</summary>{body}</details>"
+    )
 
 
 def _titled(tree: Tree, env_id: str, caption: str) -> str:
-    title = (f'<div style="font-weight:bold">{html.escape(caption)} <span style="font-weight:normal;'
-             f'color:#666">(depth {depth(tree)}, {n_leaves(tree)} leaves)</span></div>')
+    title = (
+        f'<div style="font-weight:bold">{html.escape(caption)} <span style="font-weight:normal;'
+        f'color:#666">(depth {depth(tree)}, {n_leaves(tree)} leaves)</span></div>'
+    )
     return title + tree_block(tree, env_id)

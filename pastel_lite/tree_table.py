@@ -8,8 +8,8 @@ module knows only the arrays, so it imports no tree values. `TreeTable.act` and 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -44,9 +44,13 @@ class TreeTable:
         feature0 = np.where(split, self.feature, 0).astype(np.int64)
         threshold = np.where(split, self.threshold, np.inf).astype(float)
         derived = dict(
-            _feature0=feature0, _threshold=threshold, _child2=2 * children,
-            _feature2=np.repeat(feature0, 2), _threshold2=np.repeat(threshold, 2),
-            _action2=self.action.take(children), _n_features=int(self.feature.max(initial=-1)) + 1,
+            _feature0=feature0,
+            _threshold=threshold,
+            _child2=2 * children,
+            _feature2=np.repeat(feature0, 2),
+            _threshold2=np.repeat(threshold, 2),
+            _action2=self.action.take(children),
+            _n_features=int(self.feature.max(initial=-1)) + 1,
         )
         if self.depths is None:
             derived["_depths"] = np.full(len(self.roots), self.max_depth, dtype=np.int64)
@@ -73,8 +77,10 @@ class TreeTable:
             _check_no_nan(obs)
         obs_dim = obs.shape[1] if obs.ndim == 2 else 1
         if len(obs) != len(tree_index):
-            raise ValueError(f"tree_index has {len(tree_index)} entries but obs has {len(obs)} rows; "
-                             "give one tree index per row")
+            raise ValueError(
+                f"tree_index has {len(tree_index)} entries but obs has {len(obs)} rows; "
+                "give one tree index per row"
+            )
         return self._bind(tree_index, obs_dim, False)(obs)
 
     def bind(self, tree_index: np.ndarray, obs_dim: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -92,12 +98,16 @@ class TreeTable:
     def _bind(self, tree_index: np.ndarray, obs_dim: int, prefix: bool) -> Callable[[np.ndarray], np.ndarray]:
         tree_index = np.asarray(tree_index, dtype=np.int64)
         if obs_dim < self.n_features:
-            raise ValueError(f"a tree splits on feature {self.n_features - 1} but obs has only {obs_dim} "
-                             f"columns; pass observations with at least {self.n_features}")
+            raise ValueError(
+                f"a tree splits on feature {self.n_features - 1} but obs has only {obs_dim} "
+                f"columns; pass observations with at least {self.n_features}"
+            )
         if tree_index.size and not 0 <= tree_index.min() <= tree_index.max() < len(self.roots):
             k = len(self.roots)
-            raise ValueError(f"tree_index must lie in 0..{k - 1} (the table holds {k} trees), "
-                             f"got values in {tree_index.min()}..{tree_index.max()}")
+            raise ValueError(
+                f"tree_index must lie in 0..{k - 1} (the table holds {k} trees), "
+                f"got values in {tree_index.min()}..{tree_index.max()}"
+            )
         root = self.roots.take(tree_index)
         if self.max_depth == 0:
             actions = self.action.take(root)
@@ -107,7 +117,9 @@ class TreeTable:
         root_threshold, root2 = self._threshold.take(root), 2 * root
         feature2, threshold2, child2, action2 = self._feature2, self._threshold2, self._child2, self._action2
         row_depth = self._depths.take(tree_index) if prefix else None
-        if prefix and np.all(row_depth[:-1] >= row_depth[1:]):  # deepest first: level L needs the first k rows
+        if prefix and np.all(
+            row_depth[:-1] >= row_depth[1:]
+        ):  # deepest first: level L needs the first k rows
             deeper = [int(np.count_nonzero(row_depth > level)) for level in range(1, self.max_depth)]
         else:
             deeper = [len(root)] * (self.max_depth - 1)
@@ -122,12 +134,26 @@ class TreeTable:
             if not by_column:
                 rows = np.arange(n, dtype=np.int64)
                 buffers = [np.empty(n, dtype) for dtype in (np.int64, np.int64, float, float, bool, np.int64)]
-                by_column.extend([rows + n * self._feature0.take(root), n * feature2, buffers[-1],
-                                  [(rows[:k], *(b[:k] for b in buffers)) for k, _ in levels]])
+                by_column.extend(
+                    [
+                        rows + n * self._feature0.take(root),
+                        n * feature2,
+                        buffers[-1],
+                        [(rows[:k], *(b[:k] for b in buffers)) for k, _ in levels],
+                    ]
+                )
             start, feature_at, edge, steps = by_column
             flat = obs.T.ravel().astype(float)  # float32 -> float64 is exact, so are the comparisons
             np.add(root2, flat.take(start) <= root_threshold, out=edge)  # 2 node + goes_left
-            for rows_k, node2, at, value, threshold, goes_left, edge_k in steps:  # methods: no np.take wrapper
+            for (
+                rows_k,
+                node2,
+                at,
+                value,
+                threshold,
+                goes_left,
+                edge_k,
+            ) in steps:  # methods: no np.take wrapper
                 child2.take(edge_k, out=node2, mode="clip")
                 feature_at.take(node2, out=at, mode="clip")
                 np.add(at, rows_k, out=at)
@@ -164,14 +190,17 @@ def _check_table(table: TreeTable) -> None:
     bad = (feature < -1) | ((feature < 0) & (action < 0))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"node {i} is neither a split (feature >= 0) nor a leaf (feature -1, action >= 0): "
-                         f"feature {feature[i]}, action {action[i]}")
+        raise ValueError(
+            f"node {i} is neither a split (feature >= 0) nor a leaf (feature -1, action >= 0): "
+            f"feature {feature[i]}, action {action[i]}"
+        )
     index = np.concatenate((table.left, table.right, table.roots))
     if index.min() < 0 or index.max() >= n:
         for name, part in (("left", table.left), ("right", table.right), ("roots", table.roots)):
             if part.size and not 0 <= part.min() <= part.max() < n:
-                raise ValueError(f"{name} must index nodes 0..{n - 1}, "
-                                 f"got values in {part.min()}..{part.max()}")
+                raise ValueError(
+                    f"{name} must index nodes 0..{n - 1}, got values in {part.min()}..{part.max()}"
+                )
 
 
 def _check_no_nan(obs: np.ndarray) -> None:
@@ -180,5 +209,7 @@ def _check_no_nan(obs: np.ndarray) -> None:
     if nan.any():
         rows = np.flatnonzero(nan.reshape(len(obs), -1).any(axis=1))
         shown = ", ".join(map(str, rows[:10].tolist())) + (", ..." if len(rows) > 10 else "")
-        raise ValueError(f"obs has NaN in {len(rows)} row(s) ({shown}); a tree cannot act on NaN "
-                         "(it would go right at every split): drop or fill those rows first")
+        raise ValueError(
+            f"obs has NaN in {len(rows)} row(s) ({shown}); a tree cannot act on NaN "
+            "(it would go right at every split): drop or fill those rows first"
+        )

@@ -9,9 +9,10 @@ scikit-learn, text, Python and DOT live in `tree_formats`; the compiled node tab
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable, Iterator, Sequence, Union
+from typing import Union
 
 import numpy as np
 
@@ -33,19 +34,18 @@ def _literal(value: object) -> str:
     return repr(value)
 
 
-_PICTURE: list[Callable[[object], "str | None"]] = []
+_PICTURE: list[Callable[[object], str | None]] = []
 """The SVG maker of trees in notebooks, registered by `render` when it is imported (the package's
 `__init__` imports it): trees do not import the renderer, which imports trees."""
 
 
-def set_picture(make_svg: Callable[[object], "str | None"]) -> None:
+def set_picture(make_svg: Callable[[object], str | None]) -> None:
     """Register `make_svg(tree) -> svg or None` as what `_repr_svg_` shows in notebooks."""
     _PICTURE[:] = [make_svg]
 
 
 def _picture(tree: object) -> str | None:
     return _PICTURE[0](tree) if _PICTURE else None
-
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,8 +75,8 @@ class Split:
 
     feature: int
     threshold: float
-    left: "Tree"
-    right: "Tree"
+    left: Tree
+    right: Tree
 
     def __hash__(self) -> int:
         try:
@@ -101,7 +101,7 @@ class Split:
         return _picture(self)
 
 
-Tree = Union[Leaf, Split]
+Tree = Union[Leaf, Split]  # noqa: UP007 (a runtime alias: `|` needs Python 3.10 classes)
 
 
 # --- structure -------------------------------------------------------------------------------
@@ -241,8 +241,9 @@ def _node_index(value: object, what: str, tree: Tree, i: int) -> int:
         return int(value)
     hint = "an index into the env's actions" if what == "action" else "a column of obs"
     shown = repr(value) if len(repr(value)) <= 60 else f"{repr(value)[:60]}..."
-    raise ValueError(f"{_where(tree, i)}: {what} must be a non-negative int below 2**31 ({hint}), "
-                     f"got {shown}")
+    raise ValueError(
+        f"{_where(tree, i)}: {what} must be a non-negative int below 2**31 ({hint}), got {shown}"
+    )
 
 
 def _node_threshold(value: object, tree: Tree, i: int) -> float:
@@ -288,8 +289,14 @@ def _flat(tree: Tree) -> tuple[np.ndarray, ...]:
         return i
 
     add(tree)
-    arrays = (np.array(feature, dtype=np.int64), np.array(threshold, dtype=float), np.array(left, dtype=np.int64),
-              np.array(right, dtype=np.int64), np.array(action, dtype=np.int64), np.array(depth(tree)))
+    arrays = (
+        np.array(feature, dtype=np.int64),
+        np.array(threshold, dtype=float),
+        np.array(left, dtype=np.int64),
+        np.array(right, dtype=np.int64),
+        np.array(action, dtype=np.int64),
+        np.array(depth(tree)),
+    )
     for a in arrays:
         a.setflags(write=False)
     return arrays

@@ -71,8 +71,7 @@ class SimulatedUser:
         f = as_finite(f, name, f"(..., {self.theta.size})")
         if f.ndim == 0 or f.shape[-1] != self.theta.size:
             raise ValueError(
-                f"{name} must have {self.theta.size} features (last axis) to match theta, "
-                f"got shape {f.shape}"
+                f"{name} must have {self.theta.size} features (last axis) to match theta, got shape {f.shape}"
             )
         return f
 

@@ -10,9 +10,9 @@ Each iteration keeps at most `STATES_PER_ITERATION` of the visited states (unifo
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -49,7 +49,11 @@ class ViperResult:
 
 
 def viper(
-    env_id: str, max_depth: int, rng: np.random.Generator, iterations: int = 10, episodes: int = 10,
+    env_id: str,
+    max_depth: int,
+    rng: np.random.Generator,
+    iterations: int = 10,
+    episodes: int = 10,
     states_per_iteration: int = STATES_PER_ITERATION,
 ) -> ViperResult:
     """Return the `iterations` trees (depth <= `max_depth`) of one VIPER run and its dataset.
@@ -62,7 +66,11 @@ def viper(
 
 
 def viper_depths(
-    env_id: str, depths: Sequence[int], rng: np.random.Generator, iterations: int = 10, episodes: int = 10,
+    env_id: str,
+    depths: Sequence[int],
+    rng: np.random.Generator,
+    iterations: int = 10,
+    episodes: int = 10,
     states_per_iteration: int = STATES_PER_ITERATION,
 ) -> list[ViperResult]:
     """Return one VIPER run per entry of `depths`, run in lockstep: one batched rollout per iteration.

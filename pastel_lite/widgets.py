@@ -27,18 +27,33 @@ import html
 import inspect
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import ipywidgets as widgets
 
 from pastel_lite.belief_view import (  # noqa: F401  (re-exported: the view's belief lives there)
-    _BELIEFS, SURE_BITS, SURE_CONFIDENCE, TOL, Belief, belief, belief_html, belief_svg, weight_shares,
+    _BELIEFS,
+    SURE_BITS,
+    SURE_CONFIDENCE,
+    TOL,
+    Belief,
+    belief,
+    belief_html,
+    belief_svg,
+    weight_shares,
 )
 from pastel_lite.features import FEATURE_NAMES
 from pastel_lite.pastel import PastelState, propose, recommend_tree
 from pastel_lite.session import LabelingSession
 from pastel_lite.tree_panels import (  # noqa: F401  (re-exported: how the view draws one tree)
-    _ERR, _OK, TEXT_RULES_LEAVES, TREE_BOX_HEIGHT, _titled, feature_table, natural_svg, png_img,
+    _ERR,
+    _OK,
+    TEXT_RULES_LEAVES,
+    TREE_BOX_HEIGHT,
+    _titled,
+    feature_table,
+    natural_svg,
+    png_img,
     tree_block,
 )
 
@@ -54,8 +69,12 @@ class ComparisonWidget(widgets.VBox):
     >= `SURE_CONFIDENCE` and the current question's information < `SURE_BITS` bits.
     """
 
-    def __init__(self, session: LabelingSession, background: bool = True,
-                 on_finish: Callable[[LabelingSession], object] | None = None) -> None:
+    def __init__(
+        self,
+        session: LabelingSession,
+        background: bool = True,
+        on_finish: Callable[[LabelingSession], object] | None = None,
+    ) -> None:
         self.session = session
         self.background = background
         self.on_finish = on_finish
@@ -77,13 +96,20 @@ class ComparisonWidget(widgets.VBox):
         self.status = widgets.HTML()
         self.left = widgets.HTML(layout=widgets.Layout(width="50%", padding="0 8px"))
         self.right = widgets.HTML(layout=widgets.Layout(width="50%", padding="0 8px"))
-        self.buttons = {c: widgets.Button(description=d, button_style="primary" if c != "same" else "",
-                                          layout=widgets.Layout(width="150px"))
-                        for c, d in BUTTONS.items()}
-        self.undo_button = widgets.Button(description="Undo", icon="undo",
-                                          layout=widgets.Layout(width="90px"))
-        self.finish_button = widgets.Button(description="Finish", icon="check",
-                                            layout=widgets.Layout(width="110px"))
+        self.buttons = {
+            c: widgets.Button(
+                description=d,
+                button_style="primary" if c != "same" else "",
+                layout=widgets.Layout(width="150px"),
+            )
+            for c, d in BUTTONS.items()
+        }
+        self.undo_button = widgets.Button(
+            description="Undo", icon="undo", layout=widgets.Layout(width="90px")
+        )
+        self.finish_button = widgets.Button(
+            description="Finish", icon="check", layout=widgets.Layout(width="110px")
+        )
         for choice, button in self.buttons.items():
             button.on_click(lambda _, c=choice: self._run(lambda: self._answer(c)))
         self.undo_button.on_click(lambda _: self._run(self._undo))
@@ -91,16 +117,23 @@ class ComparisonWidget(widgets.VBox):
         self.plot = widgets.HTML(layout=widgets.Layout(width="460px", padding="0 8px"))
         self.recommended = widgets.HTML(layout=widgets.Layout(padding="0 8px", flex="1"))
         self.finished = widgets.HTML()
-        controls = [self.buttons["left"], self.buttons["same"], self.buttons["right"],
-                    self.undo_button, self.finish_button]
-        super().__init__([
-            self.progress,
-            widgets.HBox([self.left, self.right], layout=widgets.Layout(align_items="flex-start")),
-            widgets.HBox(controls, layout=widgets.Layout(margin="6px 0")),
-            self.status,
-            widgets.HBox([self.plot, self.recommended], layout=widgets.Layout(align_items="flex-start")),
-            self.finished,
-        ])
+        controls = [
+            self.buttons["left"],
+            self.buttons["same"],
+            self.buttons["right"],
+            self.undo_button,
+            self.finish_button,
+        ]
+        super().__init__(
+            [
+                self.progress,
+                widgets.HBox([self.left, self.right], layout=widgets.Layout(align_items="flex-start")),
+                widgets.HBox(controls, layout=widgets.Layout(margin="6px 0")),
+                self.status,
+                widgets.HBox([self.plot, self.recommended], layout=widgets.Layout(align_items="flex-start")),
+                self.finished,
+            ]
+        )
         self._refresh()
         self._set_busy(False)
 
@@ -142,9 +175,11 @@ class ComparisonWidget(widgets.VBox):
     def _check_current(self, what: str) -> None:
         now = self.session.t + 1
         if self.shown_query != now:
-            raise ValueError(f"this view shows query {self.shown_query}, but the session has moved on to "
-                             f"query {now} (answered elsewhere, e.g. in another widget): nothing was "
-                             f"{what}. The view now shows the current pair.")
+            raise ValueError(
+                f"this view shows query {self.shown_query}, but the session has moved on to "
+                f"query {now} (answered elsewhere, e.g. in another widget): nothing was "
+                f"{what}. The view now shows the current pair."
+            )
 
     def _answer(self, choice: str) -> None:
         answer = self.session.answer
@@ -175,8 +210,9 @@ class ComparisonWidget(widgets.VBox):
         elif error:
             self.status.value = error
         elif s.done:
-            self.status.value = (f'<span style="color:{_OK}">all queries answered: press Finish '
-                                 "(or Undo)</span>")
+            self.status.value = (
+                f'<span style="color:{_OK}">all queries answered: press Finish (or Undo)</span>'
+            )
         else:
             self.status.value = f'<span style="color:{_OK}">ready: which tree would you rather use?</span>'
 
@@ -184,21 +220,30 @@ class ComparisonWidget(widgets.VBox):
         s = self.session
         self.shown_query = s.t + 1
         if s.done:
-            self.progress.value = (f"<h3 style='margin:4px 0'>All {s.n_queries} queries answered</h3>"
-                                   "Press <b>Finish</b> to export the recommended tree, or <b>Undo</b>.")
+            self.progress.value = (
+                f"<h3 style='margin:4px 0'>All {s.n_queries} queries answered</h3>"
+                "Press <b>Finish</b> to export the recommended tree, or <b>Undo</b>."
+            )
             self.left.value = self.right.value = ""
         else:
-            self.progress.value = (f"<h3 style='margin:4px 0'>Query {s.t + 1} of {s.n_queries}</h3>"
-                                   f"Which policy for {html.escape(s.env_id)} would you rather use? "
-                                   "Features: larger is better.")
+            self.progress.value = (
+                f"<h3 style='margin:4px 0'>Query {s.t + 1} of {s.n_queries}</h3>"
+                f"Which policy for {html.escape(s.env_id)} would you rather use? "
+                "Features: larger is better."
+            )
             (left, right), (f_left, f_right) = s.pair, s.pair_features
             self.left.value = _titled(left, s.env_id, "Left") + feature_table(f_left, self.names, f_right)
             self.right.value = _titled(right, s.env_id, "Right") + feature_table(f_right, self.names, f_left)
         self.belief = belief(s.state, s.pair_index)
         self.plot.value = belief_html(self.belief, self.names, s.done)
-        score = "" if self.belief is None else (
-            f'<div style="font-size:13px">expected normalised score {self.belief.score:.2f} '
-            "(1 = the best tree of the current front for what you value)</div>")
+        score = (
+            ""
+            if self.belief is None
+            else (
+                f'<div style="font-size:13px">expected normalised score {self.belief.score:.2f} '
+                "(1 = the best tree of the current front for what you value)</div>"
+            )
+        )
         self.recommended.value = _titled(s.recommendation(), s.env_id, "Recommended now") + score
         self._generation += 1
         if s.speculate and not s.done:
@@ -226,10 +271,12 @@ class ComparisonWidget(widgets.VBox):
 
     def _finish(self) -> None:
         json_path, py_path = self.session.export()
-        self.finished.value = (f"<b>Recommendation after {self.session.t} answers</b> exported to "
-                               f"<code>{html.escape(str(json_path))}</code> and "
-                               f"<code>{html.escape(str(py_path))}</code>"
-                               + _titled(self.session.recommendation(), self.session.env_id, ""))
+        self.finished.value = (
+            f"<b>Recommendation after {self.session.t} answers</b> exported to "
+            f"<code>{html.escape(str(json_path))}</code> and "
+            f"<code>{html.escape(str(py_path))}</code>"
+            + _titled(self.session.recommendation(), self.session.env_id, "")
+        )
         self.finish_count += 1
         if self.finish_count == 1 and self.on_finish is not None:
             self.on_finish(self.session)
@@ -241,7 +288,10 @@ def _speculated_states(session: LabelingSession) -> list[PastelState]:
     return list(dict(results).values()) if results else []
 
 
-def comparison_widget(session: LabelingSession, background: bool = True,
-                      on_finish: Callable[[LabelingSession], object] | None = None) -> ComparisonWidget:
+def comparison_widget(
+    session: LabelingSession,
+    background: bool = True,
+    on_finish: Callable[[LabelingSession], object] | None = None,
+) -> ComparisonWidget:
     """Return the ipywidgets view of `session` (an `ipywidgets.VBox`); see `ComparisonWidget`."""
     return ComparisonWidget(session, background=background, on_finish=on_finish)

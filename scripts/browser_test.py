@@ -19,8 +19,16 @@ from pathlib import Path
 
 from playwright.sync_api import Locator, Page, expect, sync_playwright
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 ANSWERS = 10
 MIN_TEXT_PX = 10.0
 DEEP_CELL = """# Added by scripts/browser_test.py: a depth-6 tree drawn as the widget draws it.
@@ -40,8 +48,16 @@ def fail(message: str) -> None:
 def add_deep_tree_cell(notebook: Path) -> None:
     """Append the depth-6 tree cell to the scratch copy of the notebook."""
     nb = json.loads(notebook.read_text())
-    nb["cells"].append({"cell_type": "code", "execution_count": None, "id": "browser-test-deep-tree",
-                        "metadata": {}, "outputs": [], "source": DEEP_CELL.splitlines(keepends=True)})
+    nb["cells"].append(
+        {
+            "cell_type": "code",
+            "execution_count": None,
+            "id": "browser-test-deep-tree",
+            "metadata": {},
+            "outputs": [],
+            "source": DEEP_CELL.splitlines(keepends=True),
+        }
+    )
     notebook.write_text(json.dumps(nb, indent=1))
 
 
@@ -110,8 +126,11 @@ def picture_sizes(scope: Locator) -> list[tuple[int, int]]:
 
 def text_heights(scope: Locator) -> list[float]:
     """Rendered heights in px of the SVG `<text>` elements of the trees drawn in `scope`."""
-    return [t.evaluate("el => el.getBoundingClientRect().height") for t in scope.locator("svg text").all()
-            if t.is_visible()]
+    return [
+        t.evaluate("el => el.getBoundingClientRect().height")
+        for t in scope.locator("svg text").all()
+        if t.is_visible()
+    ]
 
 
 def main() -> None:
@@ -126,8 +145,12 @@ def main() -> None:
     start = time.monotonic()
     with sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
-            args.profile, executable_path=args.chromium, headless=True, args=FLAGS,
-            viewport={"width": 1400, "height": 2200})
+            args.profile,
+            executable_path=args.chromium,
+            headless=True,
+            args=FLAGS,
+            viewport={"width": 1400, "height": 2200},
+        )
         page = context.pages[0] if context.pages else context.new_page()
         page.set_default_timeout(120_000)
         expect.set_options(timeout=120_000)  # a loaded machine can take a while to import and step
@@ -150,11 +173,13 @@ def main() -> None:
         widget.scroll_into_view_if_needed()
         widget_heights = text_heights(widget.locator(".widget-html-content", has_text="(depth"))
         if not deep_heights or min(deep_heights) < MIN_TEXT_PX:
-            fail(f"the depth-6 tree's labels must be >= {MIN_TEXT_PX} px high, "
-                 f"got {sorted(deep_heights)[:3]}")
+            fail(
+                f"the depth-6 tree's labels must be >= {MIN_TEXT_PX} px high, got {sorted(deep_heights)[:3]}"
+            )
         if not widget_heights or min(widget_heights) < MIN_TEXT_PX:
-            fail(f"the widget's tree labels must be >= {MIN_TEXT_PX} px high, "
-                 f"got {sorted(widget_heights)[:3]}")
+            fail(
+                f"the widget's tree labels must be >= {MIN_TEXT_PX} px high, got {sorted(widget_heights)[:3]}"
+            )
 
         buttons = [page.get_by_role("button", name=name) for name in ("Left is better", "Right is better")]
         for t in range(1, ANSWERS + 1):  # each click waits for the button to be enabled again (not busy)
@@ -194,10 +219,12 @@ def main() -> None:
         fail(f"after the restart, expected 3 behaviour pictures, got {resumed_sizes}")
     if stderr:
         print("browser test: the notebook wrote to stderr:\n" + "\n".join(stderr), file=sys.stderr)
-    print(f"browser test: ok in {time.monotonic() - start:.0f} s: {n} answers logged, resumed at "
-          f"{query!r} with the same pair; pictures {sizes[0][0]}x{sizes[0][1]} px; smallest tree label "
-          f"{min(deep_heights):.1f} px (depth 6), {min(widget_heights):.1f} px (widget); "
-          f"screenshots in {shots}")
+    print(
+        f"browser test: ok in {time.monotonic() - start:.0f} s: {n} answers logged, resumed at "
+        f"{query!r} with the same pair; pictures {sizes[0][0]}x{sizes[0][1]} px; smallest tree label "
+        f"{min(deep_heights):.1f} px (depth 6), {min(widget_heights):.1f} px (widget); "
+        f"screenshots in {shots}"
+    )
 
 
 if __name__ == "__main__":

@@ -71,9 +71,14 @@ def _signature(obj: Any) -> str:
         sig = inspect.signature(obj)
     except (TypeError, ValueError):
         return "(...)"
-    plain = lambda a: a if a is inspect.Signature.empty or not isinstance(a, str) else _Annotation(a.strip("'\""))  # noqa: E731
-    sig = sig.replace(parameters=[p.replace(annotation=plain(p.annotation)) for p in sig.parameters.values()],
-                      return_annotation=plain(sig.return_annotation))
+
+    def plain(a: object) -> object:
+        return a if a is inspect.Signature.empty or not isinstance(a, str) else _Annotation(a.strip("'\""))
+
+    sig = sig.replace(
+        parameters=[p.replace(annotation=plain(p.annotation)) for p in sig.parameters.values()],
+        return_annotation=plain(sig.return_annotation),
+    )
     return _clean(str(sig))
 
 
@@ -86,7 +91,9 @@ def _value(value: Any) -> str:
     elif isinstance(value, (tuple, frozenset, list)) and all(isinstance(v, (int, float, str)) for v in value):
         text = repr(value)
     elif isinstance(value, dict):
-        simple = bool(value) and all(isinstance(v, (int, float, str, bool)) for v in [*value, *value.values()])
+        simple = bool(value) and all(
+            isinstance(v, (int, float, str, bool)) for v in [*value, *value.values()]
+        )
         text = repr(value) if simple else "dict"  # no size: registries fill up as modules import
     else:
         text = _clean(repr(value))
@@ -97,12 +104,25 @@ def _attribute_docs(body: list[ast.stmt]) -> dict[str, str]:
     """`{name: docstring}` of assignments followed by a string literal (the attribute-docstring habit)."""
     docs = {}
     for stmt, nxt in zip(body, body[1:]):
-        targets = (stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
-                   if isinstance(stmt, ast.AnnAssign) else [])
-        names = [n.id for t in targets for n in (t.elts if isinstance(t, ast.Tuple) else [t])
-                 if isinstance(n, ast.Name)]
-        if names and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) \
-                and isinstance(nxt.value.value, str):
+        targets = (
+            stmt.targets
+            if isinstance(stmt, ast.Assign)
+            else [stmt.target]
+            if isinstance(stmt, ast.AnnAssign)
+            else []
+        )
+        names = [
+            n.id
+            for t in targets
+            for n in (t.elts if isinstance(t, ast.Tuple) else [t])
+            if isinstance(n, ast.Name)
+        ]
+        if (
+            names
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
             for name in names:
                 docs[name] = inspect.cleandoc(nxt.value.value)
     return docs
@@ -112,8 +132,13 @@ def _assigned(body: list[ast.stmt]) -> list[str]:
     """Public names assigned at the top of `body`, in source order."""
     out = []
     for stmt in body:
-        targets = (stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
-                   if isinstance(stmt, ast.AnnAssign) else [])
+        targets = (
+            stmt.targets
+            if isinstance(stmt, ast.Assign)
+            else [stmt.target]
+            if isinstance(stmt, ast.AnnAssign)
+            else []
+        )
         for target in targets:
             for node in target.elts if isinstance(target, ast.Tuple) else [target]:
                 if isinstance(node, ast.Name) and not node.id.startswith("_") and node.id not in out:
@@ -122,16 +147,32 @@ def _assigned(body: list[ast.stmt]) -> list[str]:
 
 
 def _class_block(cls: type, node: ast.ClassDef) -> list[str]:
-    decorator = "@dataclass(frozen=True)\n" if dataclasses.is_dataclass(cls) and \
-        cls.__dataclass_params__.frozen else "@dataclass\n" if dataclasses.is_dataclass(cls) else ""
+    decorator = (
+        "@dataclass(frozen=True)\n"
+        if dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen
+        else "@dataclass\n"
+        if dataclasses.is_dataclass(cls)
+        else ""
+    )
     bases = [b.__name__ for b in cls.__bases__ if b is not object]
-    head = f"class {cls.__name__}" + (f"({', '.join(bases)})" if bases and not dataclasses.is_dataclass(cls)
-                                      else "")
+    head = f"class {cls.__name__}" + (
+        f"({', '.join(bases)})" if bases and not dataclasses.is_dataclass(cls) else ""
+    )
     field_docs = _attribute_docs(node.body)
     if not dataclasses.is_dataclass(cls):
         call = [] if getattr(cls, "_is_protocol", False) else [f"{cls.__name__}{_signature(cls)}"]
-        return [f"#### class `{cls.__name__}`", "", "```python", head, *call, "```", "", _doc(cls), "",
-                *_members(cls)]
+        return [
+            f"#### class `{cls.__name__}`",
+            "",
+            "```python",
+            head,
+            *call,
+            "```",
+            "",
+            _doc(cls),
+            "",
+            *_members(cls),
+        ]
     out = [f"#### class `{cls.__name__}`", "", "```python", f"{decorator}{head}", "```", "", _doc(cls), ""]
     rows = []
     for f in dataclasses.fields(cls):
@@ -181,8 +222,16 @@ def module_section(name: str) -> list[str]:
             if isinstance(node, ast.ClassDef) and inspect.isclass(obj):
                 out += _class_block(obj, node)
             elif inspect.isfunction(obj):
-                out += [f"#### `{node.name}`", "", "```python", f"def {node.name}{_signature(obj)}", "```", "",
-                        _doc(obj), ""]
+                out += [
+                    f"#### `{node.name}`",
+                    "",
+                    "```python",
+                    f"def {node.name}{_signature(obj)}",
+                    "```",
+                    "",
+                    _doc(obj),
+                    "",
+                ]
         elif isinstance(node, (ast.Assign, ast.AnnAssign)):
             for const in [c for c in _assigned([node]) if c in constants and hasattr(module, c)]:
                 value = getattr(module, const)
@@ -190,8 +239,11 @@ def module_section(name: str) -> list[str]:
                 out += [line + (f": {docs[const]}".replace("\n", "\n  ") if const in docs else ""), ""]
     exported = getattr(module, "__all__", None)
     if exported:
-        foreign = [n for n in exported if n not in {getattr(x, "name", None) for x in tree.body} and
-                   n not in constants]
+        foreign = [
+            n
+            for n in exported
+            if n not in {getattr(x, "name", None) for x in tree.body} and n not in constants
+        ]
         if foreign:
             out += ["Also importable from here: " + ", ".join(f"`{n}`" for n in foreign) + ".", ""]
     return out
@@ -202,17 +254,30 @@ def package_section() -> list[str]:
     import pastel_lite
 
     init = ast.parse(Path(pastel_lite.__file__).read_text())
-    home = {alias.asname or alias.name: node.module.removeprefix("pastel_lite.")
-            for node in init.body if isinstance(node, ast.ImportFrom) and node.module
-            for alias in node.names}
+    home = {
+        alias.asname or alias.name: node.module.removeprefix("pastel_lite.")
+        for node in init.body
+        if isinstance(node, ast.ImportFrom) and node.module
+        for alias in node.names
+    }
     home.update(getattr(pastel_lite, "_LAZY_NAME", {}))
     by_module: dict[str, list[str]] = {}
     for name in pastel_lite.__all__:
         by_module.setdefault(home.get(name, "?"), []).append(name)
-    rows = [f"| `{m}` | " + ", ".join(f"`{n}`" for n in sorted(names)) + " |"
-            for m, names in sorted(by_module.items())]
-    return ["## `pastel_lite` (the package)", "", _doc(pastel_lite.__doc__ or ""), "",
-            "| module | names re-exported by `import pastel_lite` |", "|---|---|", *rows, ""]
+    rows = [
+        f"| `{m}` | " + ", ".join(f"`{n}`" for n in sorted(names)) + " |"
+        for m, names in sorted(by_module.items())
+    ]
+    return [
+        "## `pastel_lite` (the package)",
+        "",
+        _doc(pastel_lite.__doc__ or ""),
+        "",
+        "| module | names re-exported by `import pastel_lite` |",
+        "|---|---|",
+        *rows,
+        "",
+    ]
 
 
 def public_modules() -> list[str]:
@@ -239,7 +304,10 @@ def main(argv: list[str] | None = None) -> int:
     text = generate()
     if args.check:
         fresh = API.exists() and API.read_text() == text
-        print(f"{API.relative_to(ROOT)} is " + ("up to date" if fresh else "out of date: run scripts/make_api.py"))
+        print(
+            f"{API.relative_to(ROOT)} is "
+            + ("up to date" if fresh else "out of date: run scripts/make_api.py")
+        )
         return 0 if fresh else 1
     API.write_text(text)
     print(f"wrote {API.relative_to(ROOT)} ({len(text.splitlines())} lines)")

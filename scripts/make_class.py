@@ -1,4 +1,4 @@
-"""Make the example class in pastel_lite/data/classes/example/: 30 session logs answered by SIMULATED students.
+"""Make the example class in pastel_lite/data/classes/example/: 30 session logs of SIMULATED students.
 
 Usage: .venv/bin/python scripts/make_class.py [--out DIR]   (about 30 s on this machine)
 
@@ -94,8 +94,17 @@ def plan(seed: int = SEED) -> list[Student]:
         theta = rng.dirichlet(CONCENTRATION * np.array(GROUPS[group][0]))
         beta = float(rng.uniform(10.0, 30.0))
         damage = {CUT_OFF: "cut-off last line", EDITED: "edited by hand"}.get(number, "")
-        students.append(Student(number, group, CARTPOLE if number == OTHER_ENV else POTHOLE,
-                                tuple(float(t) for t in theta), beta, STOPPED.get(number, N_QUERIES), damage))
+        students.append(
+            Student(
+                number,
+                group,
+                CARTPOLE if number == OTHER_ENV else POTHOLE,
+                tuple(float(t) for t in theta),
+                beta,
+                STOPPED.get(number, N_QUERIES),
+                damage,
+            )
+        )
     return students
 
 
@@ -177,14 +186,25 @@ def write_class(out: Path = OUT, seed: int = SEED) -> dict:
     entries = []
     for student in students:
         path = write_log(student, out, seed)
-        entries.append({"file": path.name, **dataclasses.asdict(student),
-                        "features": list(FEATURE_NAMES[student.env_id])})
-    manifest = {"simulated": True, "made_by": "scripts/make_class.py", "seed": seed, "n_queries": N_QUERIES,
-                "students": entries}
+        entries.append(
+            {
+                "file": path.name,
+                **dataclasses.asdict(student),
+                "features": list(FEATURE_NAMES[student.env_id]),
+            }
+        )
+    manifest = {
+        "simulated": True,
+        "made_by": "scripts/make_class.py",
+        "seed": seed,
+        "n_queries": N_QUERIES,
+        "students": entries,
+    }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
     names = ", ".join(f'"{g}"' for g in GROUPS)
-    (out / "README.txt").write_text(README.format(n=len(students), groups=len(GROUPS), names=names,
-                                                  queries=N_QUERIES), encoding="utf-8")
+    (out / "README.txt").write_text(
+        README.format(n=len(students), groups=len(GROUPS), names=names, queries=N_QUERIES), encoding="utf-8"
+    )
     return manifest
 
 
@@ -195,8 +215,10 @@ def main() -> None:
     args = parser.parse_args()
     start = time.perf_counter()
     manifest = write_class(args.out)
-    print(f"{len(manifest['students'])} simulated session logs in {args.out} "
-          f"({time.perf_counter() - start:.1f} s)")
+    print(
+        f"{len(manifest['students'])} simulated session logs in {args.out} "
+        f"({time.perf_counter() - start:.1f} s)"
+    )
 
 
 if __name__ == "__main__":

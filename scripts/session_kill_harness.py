@@ -94,9 +94,17 @@ def main() -> None:
     log, logs = folder / "log-0.jsonl", 1
     LabelingSession(POTHOLE, log, seed=0, config=CONFIG).close()
     held: list[str] = []
-    counts = {"kills": 0, "acknowledged calls": 0, "lost": 0, "unresumable": 0, "answer in flight landed": 0,
-              "undo in flight landed": 0, "cut-off tails set apart": 0, "temp files a kill left": 0,
-              "temp files after resume": 0}
+    counts = {
+        "kills": 0,
+        "acknowledged calls": 0,
+        "lost": 0,
+        "unresumable": 0,
+        "answer in flight landed": 0,
+        "undo in flight landed": 0,
+        "cut-off tails set apart": 0,
+        "temp files a kill left": 0,
+        "temp files after resume": 0,
+    }
     start = time.perf_counter()
     for k in range(args.kills):
         acked, n_reports = one_kill(log, args.seed * 100_000 + k, rng)

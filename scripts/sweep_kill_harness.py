@@ -37,15 +37,24 @@ GRID = ["table3", "--quick", "--env", "PotholeWorld-v0", "--n-thetas", "3", "--s
 
 def command(folder: Path) -> list[str]:
     """The sweep's command line, writing results and references under `folder`."""
-    return [sys.executable, "-m", "pastel_lite.experiments", *GRID, "--out", str(folder / "results"),
-            "--references", str(folder / "references")]
+    return [
+        sys.executable,
+        "-m",
+        "pastel_lite.experiments",
+        *GRID,
+        "--out",
+        str(folder / "results"),
+        "--references",
+        str(folder / "references"),
+    ]
 
 
 def start(folder: Path) -> subprocess.Popen:
     """Start the sweep in its own process group (so the kill reaches any worker it started)."""
     log = (folder / "output.log").open("ab")
-    return subprocess.Popen(command(folder), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    return subprocess.Popen(
+        command(folder), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
 
 
 def lines_in(folder: Path) -> int:
@@ -126,8 +135,10 @@ def main() -> int:
         return 1
     expected = comparable(rows_of(clean)[0])
     per_row = (duration - startup) / max(len(expected) - 1, 1)
-    print(f"uninterrupted sweep: {len(expected)} rows in {duration:.1f} s (first row after {startup:.1f} s, "
-          f"then {per_row:.1f} s per row) in {work}")
+    print(
+        f"uninterrupted sweep: {len(expected)} rows in {duration:.1f} s (first row after {startup:.1f} s, "
+        f"then {per_row:.1f} s per row) in {work}"
+    )
 
     problems, torn_seen, finished_early, k, noop = [], 0, 0, 0, None
     while k < args.kills and k + finished_early < 3 * args.kills:
@@ -152,8 +163,10 @@ def main() -> int:
         if unreadable:
             problems.append(f"kill {k}: unreadable cache(s) {unreadable}")
         when = f"after {new_rows} new row(s) + {extra:4.1f} s" if was_killed else "none: it finished first"
-        print(f"kill {k:2d} ({when}, ran {ran:5.1f} s): {len(rows):2d} rows on disk, {torn} torn line(s) "
-              f"skipped, {len(caches)} cache file(s), all readable: {not unreadable}")
+        print(
+            f"kill {k:2d} ({when}, ran {ran:5.1f} s): {len(rows):2d} rows on disk, {torn} torn line(s) "
+            f"skipped, {len(caches)} cache file(s), all readable: {not unreadable}"
+        )
     final = start(killed)
     if final.wait() != 0:
         problems.append(f"the final rerun failed; see {killed / 'output.log'}")
@@ -165,10 +178,12 @@ def main() -> int:
     damaged = killed / "results" / "runs.csv.damaged"
     moved = len(damaged.read_bytes().splitlines()) if damaged.exists() else 0
     stray = len(list(killed.rglob("*.tmp")))
-    print(f"\n{k} kills ({finished_early} more reruns finished before their kill point), "
-          f"{torn_seen} torn line(s) seen, {moved} line(s) moved to runs.csv.damaged, {stray} temporary "
-          f"file(s) left; final rows {len(got)} / {len(expected)} expected, identical except seconds: "
-          f"{got == expected}")
+    print(
+        f"\n{k} kills ({finished_early} more reruns finished before their kill point), "
+        f"{torn_seen} torn line(s) seen, {moved} line(s) moved to runs.csv.damaged, {stray} temporary "
+        f"file(s) left; final rows {len(got)} / {len(expected)} expected, identical except seconds: "
+        f"{got == expected}"
+    )
     for problem in problems:
         print("PROBLEM:", problem)
     return 1 if problems else 0

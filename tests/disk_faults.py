@@ -15,6 +15,6 @@ class FailingDisk:
     def __call__(self, fd: int, data: bytes) -> int:
         if self.room <= 0:
             raise OSError(errno.ENOSPC, "No space left on device")
-        written = self.real(fd, bytes(data[:self.room]))
+        written = self.real(fd, bytes(data[: self.room]))
         self.room -= written
         return written

@@ -21,7 +21,9 @@ def test_a_local_ray_gives_lokys_results_cell_for_cell(tmp_path, capsys):
 
     loky, on_ray = tmp_path / "loky", tmp_path / "ray"
     assert ex.main([*TINY, "--out", str(loky), "--references", str(loky / "ref")]) == 0
-    assert ex.main([*TINY, "--backend", "ray", "--out", str(on_ray), "--references", str(on_ray / "ref")]) == 0
+    assert (
+        ex.main([*TINY, "--backend", "ray", "--out", str(on_ray), "--references", str(on_ray / "ref")]) == 0
+    )
     assert "running on a local ray instance" in capsys.readouterr().out and not ray.is_initialized()
     cells = _cells(loky / "runs.csv")
     assert len(cells) == 9 and _cells(on_ray / "runs.csv") == cells

@@ -6,10 +6,10 @@ import pytest
 from pastel_lite.baselines import rdps, viper_baseline, viper_trees
 from pastel_lite.envs import POTHOLE
 from pastel_lite.evaluate import Evaluator
+from pastel_lite.population import Population
 from pastel_lite.trees import Leaf, Split, depth
 from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset, best_by_return
-from pastel_lite.population import Population
 
 TREES = (Leaf(0), Leaf(1), Leaf(2), Split(0, 20.0, Leaf(0), Leaf(1)), Split(0, 30.0, Leaf(2), Leaf(0)))
 

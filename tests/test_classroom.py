@@ -22,7 +22,13 @@ import numpy as np
 import pytest
 
 from pastel_lite.classroom import (
-    STATUSES, ClassResults, Trail, load_class, posterior_of, read_student, replay_log,
+    STATUSES,
+    ClassResults,
+    Trail,
+    load_class,
+    posterior_of,
+    read_student,
+    replay_log,
 )
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.pastel import weights
@@ -87,8 +93,9 @@ def test_every_log_has_the_status_make_class_gave_it(results, manifest):
             assert student.answers == answers and student.n_queries == manifest["n_queries"]
     wanted = collections.Counter(_expected(e, manifest["n_queries"])[0] for e in entries)
     assert results.counts() == {s: wanted[s] for s in STATUSES}
-    counted = [e["file"][: -len(".jsonl")] for e in entries
-               if (_expected(e, manifest["n_queries"])[1] or 0) > 0]
+    counted = [
+        e["file"][: -len(".jsonl")] for e in entries if (_expected(e, manifest["n_queries"])[1] or 0) > 0
+    ]
     assert [s.student for s in results.counted] == counted
 
 
@@ -137,8 +144,9 @@ def test_class_tree_maximises_the_mean_expected_score_by_brute_force(results):
             v = results.F @ theta
             by_hand[i] += w[p] * (v - v.min()) / (v.max() - v.min())
     np.testing.assert_allclose(results.scores, by_hand, rtol=1e-9, atol=1e-12)
-    means = [sum(by_hand[i, j] for i in range(len(counted))) / len(counted)
-             for j in range(len(results.candidates))]
+    means = [
+        sum(by_hand[i, j] for i in range(len(counted))) / len(counted) for j in range(len(results.candidates))
+    ]
     best = max(range(len(means)), key=lambda j: (means[j], -j))
     assert results.class_index == best and results.class_tree == results.candidates[best]
 

@@ -23,8 +23,12 @@ def _cells(path):
 def test_a_dask_local_cluster_gives_lokys_results_cell_for_cell(tmp_path, capsys):
     loky, dask = tmp_path / "loky", tmp_path / "dask"
     assert ex.main([*TINY, "--jobs", "2", "--out", str(loky), "--references", str(loky / "ref")]) == 0
-    assert ex.main([*TINY, "--jobs", "2", "--backend", "dask", "--out", str(dask),
-                    "--references", str(dask / "ref")]) == 0
+    assert (
+        ex.main(
+            [*TINY, "--jobs", "2", "--backend", "dask", "--out", str(dask), "--references", str(dask / "ref")]
+        )
+        == 0
+    )
     assert "running on a dask LocalCluster of 2 workers" in capsys.readouterr().out
     cells = _cells(loky / "runs.csv")
     assert len(cells) == 9 and {r["regime"] for r in cells} == {"beta10", "eps0.05", "eps0.25"}
@@ -62,8 +66,21 @@ def test_backends_that_cannot_stream_return_results_in_chunks_of_two_per_worker(
 
 def test_a_sweep_on_multiprocessing_keeps_every_row(tmp_path):
     out = tmp_path / "mp"
-    argv = ["figure2", "--quick", "--env", POTHOLE, "--n-thetas", "1", "--no-progress", "--jobs", "2",
-            "--out", str(out), "--references", str(out / "ref")]
+    argv = [
+        "figure2",
+        "--quick",
+        "--env",
+        POTHOLE,
+        "--n-thetas",
+        "1",
+        "--no-progress",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--references",
+        str(out / "ref"),
+    ]
     assert ex.main([*argv, "--backend", "multiprocessing"]) == 0
     assert sorted(r["method"] for r in ex.read_rows(out / "runs.csv")) == ["PASTEL", "VIPER"]
 

@@ -25,28 +25,48 @@ def _globbed(path: str, pattern: str) -> bool:
 def test_shipped_data_live_inside_the_package():
     package = Path(pastel_lite.__file__).resolve().parent
     assert shipped().resolve() == package / "data"
-    for parts in [("populations", "CartPole-v1.npz"), ("references", "viper.json"), ("results", "runs.csv"),
-                  ("sessions", "example-PotholeWorld-v0.jsonl"), ("classes", "example", "manifest.json")]:
+    for parts in [
+        ("populations", "CartPole-v1.npz"),
+        ("references", "viper.json"),
+        ("results", "runs.csv"),
+        ("sessions", "example-PotholeWorld-v0.jsonl"),
+        ("classes", "example", "manifest.json"),
+    ]:
         assert shipped(*parts).is_file(), parts
     assert ex.RESULTS == shipped("results") and ex.REFERENCES == shipped("references")
 
 
 def test_package_data_globs_take_every_tracked_data_file_and_nothing_written_at_run_time():
-    block = (ROOT / "pyproject.toml").read_text().split("[tool.setuptools.package-data]\n")[1].split("\n\n")[0]
-    globs = [f"{package.strip(chr(34)).replace('.', '/').removeprefix('pastel_lite/')}/{pattern}"  # no tomllib
-             for package, patterns in re.findall(r'^(\S+) = \[(.*)\]$', block, re.M)   # on 3.10
-             for pattern in re.findall(r'"([^"]+)"', patterns)]
+    block = (
+        (ROOT / "pyproject.toml").read_text().split("[tool.setuptools.package-data]\n")[1].split("\n\n")[0]
+    )
+    globs = [
+        f"{package.strip(chr(34)).replace('.', '/').removeprefix('pastel_lite/')}/{pattern}"  # no tomllib
+        for package, patterns in re.findall(r"^(\S+) = \[(.*)\]$", block, re.M)  # on 3.10
+        for pattern in re.findall(r'"([^"]+)"', patterns)
+    ]
     assert "data/results/*.csv" in globs and "data/classes/example/*.jsonl" in globs
-    git = subprocess.run(["git", "-C", str(ROOT), "ls-files", "pastel_lite/data"], capture_output=True,
-                         text=True)
-    listed = git.stdout.split() if git.returncode == 0 and git.stdout else [  # else an unpacked sdist
-        p.relative_to(ROOT).as_posix() for p in shipped().rglob("*") if p.is_file()]
+    git = subprocess.run(
+        ["git", "-C", str(ROOT), "ls-files", "pastel_lite/data"], capture_output=True, text=True
+    )
+    listed = (
+        git.stdout.split()
+        if git.returncode == 0 and git.stdout
+        else [  # else an unpacked sdist
+            p.relative_to(ROOT).as_posix() for p in shipped().rglob("*") if p.is_file()
+        ]
+    )
     assert len(listed) > 40
     shipped_files = [p.removeprefix("pastel_lite/") for p in listed]
     assert [f for f in shipped_files if not any(_globbed(f, g) for g in globs)] == []
-    for written in ["data/results/.runs.lock", "data/results/runs.csv.damaged", "data/results/reproduce.log",
-                    "data/references/quick/viper.json", "data/sessions/PotholeWorld-v0-20261216-101500.jsonl",
-                    "data/results/.runs.csv.tmp"]:
+    for written in [
+        "data/results/.runs.lock",
+        "data/results/runs.csv.damaged",
+        "data/results/reproduce.log",
+        "data/references/quick/viper.json",
+        "data/sessions/PotholeWorld-v0-20261216-101500.jsonl",
+        "data/results/.runs.csv.tmp",
+    ]:
         assert not any(_globbed(written, g) for g in globs), written
 
 

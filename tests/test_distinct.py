@@ -7,8 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pastel_lite.distinct import (MIN_GAP, MIN_SHARE, Behaviour, eligible_pairs, indistinguishable,
-                                  person_states, representatives, simplest_first)
+from pastel_lite.distinct import (
+    MIN_GAP,
+    MIN_SHARE,
+    Behaviour,
+    eligible_pairs,
+    indistinguishable,
+    person_states,
+    representatives,
+    simplest_first,
+)
 from pastel_lite.envs import POTHOLE
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.evolve import EvolveConfig
@@ -22,8 +30,13 @@ from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset
 
 THETA = np.array([0.5, 0.25, 0.25, 0.0])
-CONFIG = PastelConfig(n_estimates=4, n_queries=6, evolve=EvolveConfig(population=6, elitism=2, generations=1),
-                      adaptive=AdaptiveConfig(n_min=4, rho=8), particles=2048)
+CONFIG = PastelConfig(
+    n_estimates=4,
+    n_queries=6,
+    evolve=EvolveConfig(population=6, elitism=2, generations=1),
+    adaptive=AdaptiveConfig(n_min=4, rho=8),
+    particles=2048,
+)
 STATES = np.linspace(0.0, 50.0, 10_001)[:, None]  # PotholeWorld's x, every 0.005
 LANE = Split(0, 44.0, Split(0, 40.85, Leaf(0), Leaf(1)), Leaf(0))
 TWIN = Split(0, 44.01, Split(0, 40.85, Leaf(0), Leaf(1)), Leaf(0))  # acts differently on x in (44, 44.01]
@@ -40,8 +53,15 @@ def pop() -> Population:
     rng = np.random.default_rng(0)
     obs = rng.uniform(0, 50, size=(400, 1))
     dataset = Dataset(obs, get_oracle(POTHOLE).act(obs), np.ones(len(obs)))
-    trees = [Leaf(0), Leaf(1), Leaf(2), Split(0, 20.0, Leaf(0), Leaf(1)), Split(0, 30.0, Leaf(2), Leaf(0)),
-             LANE, TWIN]
+    trees = [
+        Leaf(0),
+        Leaf(1),
+        Leaf(2),
+        Split(0, 20.0, Leaf(0), Leaf(1)),
+        Split(0, 30.0, Leaf(2), Leaf(0)),
+        LANE,
+        TWIN,
+    ]
     while len(trees) < 12:
         tree = random_tree(POTHOLE, 3, np.array([0.0]), np.array([50.0]), rng)
         if tree not in trees:
@@ -106,8 +126,15 @@ def test_a_near_duplicate_threshold_is_merged_but_a_real_difference_is_not():
 def test_eligible_pairs_skip_alike_trees_close_features_and_asked_candidates():
     b = behaviour()
     candidates = [Leaf(0), Leaf(1), Leaf(2), LANE, TWIN]
-    F = np.array([[0.0, 1.0, 0.0, 0.0], [0.5, 1.0, 0.0, 0.0], [0.5 + MIN_GAP / 2, 1.0, 0.0, 0.0],
-                  [0.9, 0.8, 0.1, 0.0], [0.95, 0.8, 0.1, 0.0]])
+    F = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.5, 1.0, 0.0, 0.0],
+            [0.5 + MIN_GAP / 2, 1.0, 0.0, 0.0],
+            [0.9, 0.8, 0.1, 0.0],
+            [0.95, 0.8, 0.1, 0.0],
+        ]
+    )
     pairs = eligible_pairs(b, candidates, F, range(5))
     # TWIN stands behind LANE (same leaves and depth, later candidate); Leaf(1) vs Leaf(2) is too close
     assert pairs.tolist() == [[0, 1], [0, 2], [0, 3], [1, 3], [2, 3]]

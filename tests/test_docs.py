@@ -22,7 +22,8 @@ def _block(readme: str) -> str:
 
 def test_readme_results_block_is_generated_from_the_results_csv():
     assert _block((ROOT / "README.md").read_text()) == report.readme_results(RUNS), (
-        "README.md's results block differs from pastel_lite/data/results/runs.csv: run `make readme-results`")
+        "README.md's results block differs from pastel_lite/data/results/runs.csv: run `make readme-results`"
+    )
 
 
 def test_readme_results_quote_the_tables_the_experiments_wrote():
@@ -39,11 +40,24 @@ def _rows(scores: dict) -> list[dict]:
     for (env, method), per_theta in scores.items():
         for i, seeds in enumerate(per_theta):
             for seed, score in enumerate(seeds):
-                rows.append(dict(env=env, method=method, regime="beta10", theta_index=i, seed=seed,
-                                 theta=["1,0,0,0", "0,0.5,0.5,0"][i], score=score, clipped=0,
-                                 utility=score, v_min=0.0, v_max=1.0, queries=0 if method == "VIPER" else 2,
-                                 curve=json.dumps([score - 0.1, score]), cosine="[]" if method != "PASTEL"
-                                 else json.dumps([0.5, 0.75])))
+                rows.append(
+                    dict(
+                        env=env,
+                        method=method,
+                        regime="beta10",
+                        theta_index=i,
+                        seed=seed,
+                        theta=["1,0,0,0", "0,0.5,0.5,0"][i],
+                        score=score,
+                        clipped=0,
+                        utility=score,
+                        v_min=0.0,
+                        v_max=1.0,
+                        queries=0 if method == "VIPER" else 2,
+                        curve=json.dumps([score - 0.1, score]),
+                        cosine="[]" if method != "PASTEL" else json.dumps([0.5, 0.75]),
+                    )
+                )
     return rows
 
 
@@ -55,9 +69,14 @@ def _write(path: Path, rows: list[dict]) -> Path:
     return path
 
 
-SCORES = {(CARTPOLE, "PASTEL"): [[0.99, 0.97], [0.90, 0.80]], (CARTPOLE, "RDPS"): [[0.5, 0.6], [0.7, 0.4]],
-          (CARTPOLE, "VIPER"): [[0.3, 0.3], [0.2, 0.2]], (POTHOLE, "PASTEL"): [[1.0, 0.98], [0.99, 0.97]],
-          (POTHOLE, "RDPS"): [[0.6, 0.6], [0.6, 0.5]], (POTHOLE, "VIPER"): [[0.9, 0.9], [0.5, 0.5]]}
+SCORES = {
+    (CARTPOLE, "PASTEL"): [[0.99, 0.97], [0.90, 0.80]],
+    (CARTPOLE, "RDPS"): [[0.5, 0.6], [0.7, 0.4]],
+    (CARTPOLE, "VIPER"): [[0.3, 0.3], [0.2, 0.2]],
+    (POTHOLE, "PASTEL"): [[1.0, 0.98], [0.99, 0.97]],
+    (POTHOLE, "RDPS"): [[0.6, 0.6], [0.6, 0.5]],
+    (POTHOLE, "VIPER"): [[0.9, 0.9], [0.5, 0.5]],
+}
 
 
 def test_readme_results_computes_every_number_from_the_rows(tmp_path):
@@ -112,8 +131,13 @@ def test_no_document_points_outside_the_repository():
     tracked = listed.stdout.split()
     assert tracked, "git ls-files listed nothing: run the tests inside the repository's checkout"
     suffixes = {".py", ".md", ".ipynb", ".sh", ".toml", ".txt", ".cfg", ".yml", ".yaml"}
-    found = [path for path in tracked if Path(path).suffix in suffixes and (ROOT / path).exists()
-             and OUTSIDE in (ROOT / path).read_text(errors="replace")]
+    found = [
+        path
+        for path in tracked
+        if Path(path).suffix in suffixes
+        and (ROOT / path).exists()
+        and OUTSIDE in (ROOT / path).read_text(errors="replace")
+    ]
     assert not found, f"these files mention {OUTSIDE}, a document outside the repository: {found}"
 
 
@@ -128,7 +152,8 @@ def _make_api():
 
 def test_api_md_is_generated_from_the_code():
     assert (ROOT / "docs" / "API.md").read_text() == _make_api().generate(), (
-        "docs/API.md differs from the code's signatures and docstrings: run `python scripts/make_api.py`")
+        "docs/API.md differs from the code's signatures and docstrings: run `python scripts/make_api.py`"
+    )
 
 
 def test_api_md_shows_signatures_as_written_in_the_source():
@@ -136,9 +161,12 @@ def test_api_md_shows_signatures_as_written_in_the_source():
 
     make_api = _make_api()
     assert make_api._signature(estimates.update) == (
-        "(estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float) -> np.ndarray")
+        "(estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha: float) -> np.ndarray"
+    )
     # a default path under the repository is shown relative to it, the same on every machine
-    assert "references: Path = Path('pastel_lite/data/references')" in make_api._signature(experiments.normalized_score)
+    assert "references: Path = Path('pastel_lite/data/references')" in make_api._signature(
+        experiments.normalized_score
+    )
     text = make_api.generate()
     for module in make_api.public_modules():
         assert f"## `pastel_lite.{module}`" in text

@@ -5,8 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 from sklearn.linear_model import LogisticRegression
 
@@ -37,8 +36,9 @@ def test_init_is_xavier_uniform_and_seeded():
     assert E.shape == (4000, 6)
     assert E.min() >= -r and E.max() <= r
     assert E.std() == pytest.approx(r / math.sqrt(3), rel=0.02)  # std of U(-r, r)
-    np.testing.assert_array_equal(init_estimates(3, 4, np.random.default_rng(5)),
-                                  init_estimates(3, 4, np.random.default_rng(5)))
+    np.testing.assert_array_equal(
+        init_estimates(3, 4, np.random.default_rng(5)), init_estimates(3, 4, np.random.default_rng(5))
+    )
 
 
 @pytest.mark.parametrize("o", [0.0, 0.5, 1.0])
@@ -48,10 +48,13 @@ def test_update_is_one_gradient_ascent_step_on_the_log_likelihood(o):
     f_a, f_b = rng.random(4), rng.random(4)
     alpha, h = 0.3, 1e-6
     for theta, new in zip(E, update(E, f_a, f_b, o, alpha)):
-        grad = np.array([
-            (log_likelihood(theta + h * e, f_a - f_b, o) - log_likelihood(theta - h * e, f_a - f_b, o)) / (2 * h)
-            for e in np.eye(4)
-        ])
+        grad = np.array(
+            [
+                (log_likelihood(theta + h * e, f_a - f_b, o) - log_likelihood(theta - h * e, f_a - f_b, o))
+                / (2 * h)
+                for e in np.eye(4)
+            ]
+        )
         np.testing.assert_allclose(new, theta + alpha * grad, atol=1e-8)
 
 
@@ -193,7 +196,10 @@ def test_diagnostics():
     "call, match",
     [
         (lambda: update(np.zeros((2, 4)), np.ones(3), np.zeros(3), 1, 0.1), r"f_a must have shape \(4,\)"),
-        (lambda: update(np.zeros((2, 4)), np.ones(4), np.zeros(4), 1, 0.0), "alpha must be a finite number > 0"),
+        (
+            lambda: update(np.zeros((2, 4)), np.ones(4), np.zeros(4), 1, 0.0),
+            "alpha must be a finite number > 0",
+        ),
         (lambda: update(np.zeros((2, 4)), np.ones(4), np.zeros(4), 2, 0.1), "o must be 1"),
         (lambda: update(np.zeros(4), np.ones(4), np.zeros(4), 1, 0.1), r"estimates must have shape \(n, d\)"),
         (lambda: update(np.zeros((2, 4)), np.ones(4), [0, np.nan, 0, 0], 1, 0.1), "f_b must be finite"),

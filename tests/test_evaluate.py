@@ -16,8 +16,13 @@ TREES = {
 
 
 @settings(max_examples=200, deadline=None)
-@given(mean=st.floats(0, 1), n=st.integers(1, 80), n_min=st.integers(3, 12), rho=st.integers(12, 64),
-       c=st.floats(0, 3))
+@given(
+    mean=st.floats(0, 1),
+    n=st.integers(1, 80),
+    n_min=st.integers(3, 12),
+    rho=st.integers(12, 64),
+    c=st.floats(0, 3),
+)
 def test_rule_never_stops_before_n_min_and_always_at_rho(mean, n, n_min, rho, c):
     cfg = AdaptiveConfig(c=c, n_min=n_min, rho=rho)
     stop = bool(should_stop(np.array([mean]), np.array([n]), cfg)[0])
@@ -28,8 +33,12 @@ def test_rule_never_stops_before_n_min_and_always_at_rho(mean, n, n_min, rho, c)
 
 
 @settings(max_examples=100, deadline=None)
-@given(first=st.one_of(st.none(), st.integers(1, 40)), batch=st.integers(1, 12), n_min=st.integers(3, 12),
-       rho=st.integers(12, 40))
+@given(
+    first=st.one_of(st.none(), st.integers(1, 40)),
+    batch=st.integers(1, 12),
+    n_min=st.integers(3, 12),
+    rho=st.integers(12, 40),
+)
 def test_rounds_fill_exactly_rho_and_start_with_first(first, batch, n_min, rho):
     cfg = AdaptiveConfig(first=first, batch=batch, n_min=n_min, rho=rho)
     done, sizes = 0, []
@@ -121,15 +130,25 @@ def test_bad_inputs():
 
 
 MIXED = {  # short, medium and 500-step CartPole trees; PotholeWorld trees of different returns
-    CARTPOLE: [Leaf(0), BALANCER, Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1))),
-               Split(2, 0.02, Leaf(0), Leaf(1))],
+    CARTPOLE: [
+        Leaf(0),
+        BALANCER,
+        Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1))),
+        Split(2, 0.02, Leaf(0), Leaf(1)),
+    ],
     POTHOLE: TREES[POTHOLE] + [Split(0, 40.0, Leaf(2), Leaf(1))],
 }
 
 
 @pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
-@pytest.mark.parametrize("cfg", [AdaptiveConfig(), AdaptiveConfig(first=4, batch=4, rho=16, c=1.0),
-                                 AdaptiveConfig(first=None, batch=3, rho=12, n_min=3)])
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        AdaptiveConfig(),
+        AdaptiveConfig(first=4, batch=4, rho=16, c=1.0),
+        AdaptiveConfig(first=None, batch=3, rho=12, n_min=3),
+    ],
+)
 def test_speculative_evaluation_gives_the_same_features_in_fewer_rollouts(env_id, cfg):
     plain, fast = Evaluator(env_id, cfg, speculate=False), Evaluator(env_id, cfg)
     F_plain, F_fast = plain.features(MIXED[env_id]), fast.features(MIXED[env_id])

@@ -9,7 +9,13 @@ from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 from pastel_lite.evolve import (
-    EvolveConfig, crossover, evolve, generation, init_populations, mutate_random, mutate_rebuild,
+    EvolveConfig,
+    crossover,
+    evolve,
+    generation,
+    init_populations,
+    mutate_random,
+    mutate_rebuild,
     mutate_remove,
 )
 from pastel_lite.tree_formats import from_sklearn
@@ -22,7 +28,8 @@ def oracle_data(env_id: str, n: int = 200, seed: int = 0) -> SimpleNamespace:
     rng = np.random.default_rng(seed)
     info = env_info(env_id)
     obs = rng.uniform(-1, 1, size=(n, info.obs_dim)) * (25 if env_id == POTHOLE else 1) + (
-        25 if env_id == POTHOLE else 0)
+        25 if env_id == POTHOLE else 0
+    )
     actions = (obs[:, 0] > obs[:, 0].mean()).astype(int) % info.n_actions
     return SimpleNamespace(obs=obs, actions=actions, weights=rng.uniform(0, 1, n))
 
@@ -144,16 +151,23 @@ class StructureEvaluator:
         new = [t for t in dict.fromkeys(trees) if t not in self.seen]
         self.calls.append(len(new))
         self.seen.update(new)
-        return np.array([[np.mean([a == 1 for _, a in _leaves(t)]), 1 - (n_leaves(t) - 1) / 63,
-                          depth(t) / 6, 0.0] for t in trees]).reshape(len(trees), 4)
+        return np.array(
+            [
+                [np.mean([a == 1 for _, a in _leaves(t)]), 1 - (n_leaves(t) - 1) / 63, depth(t) / 6, 0.0]
+                for t in trees
+            ]
+        ).reshape(len(trees), 4)
 
 
 def _leaves(tree):
     return [(p, n.action) for p, n in nodes(tree) if isinstance(n, Leaf)]
 
 
-SEEDS = [Split(2, 0.0, Leaf(0), Leaf(1)), Split(3, 0.1, Split(2, 0.0, Leaf(0), Leaf(1)), Leaf(1)),
-         Split(0, 0.0, Leaf(0), Split(1, 0.2, Leaf(1), Leaf(0)))]
+SEEDS = [
+    Split(2, 0.0, Leaf(0), Leaf(1)),
+    Split(3, 0.1, Split(2, 0.0, Leaf(0), Leaf(1)), Leaf(1)),
+    Split(0, 0.0, Leaf(0), Split(1, 0.2, Leaf(1), Leaf(0))),
+]
 
 
 def test_init_populations_takes_the_distinct_top_trees():
@@ -182,8 +196,17 @@ def test_generation_evaluates_all_new_trees_in_one_call_and_keeps_the_best():
 
 
 def test_evolve_is_deterministic_and_finds_a_leaf_for_simplicity():
-    run = lambda seed: evolve(np.array([0, 1, 0, 0]), SEEDS, CARTPOLE, np.random.default_rng(seed),
-                              EvolveConfig(), StructureEvaluator(), DATA[CARTPOLE])
+    def run(seed):
+        return evolve(
+            np.array([0, 1, 0, 0]),
+            SEEDS,
+            CARTPOLE,
+            np.random.default_rng(seed),
+            EvolveConfig(),
+            StructureEvaluator(),
+            DATA[CARTPOLE],
+        )
+
     assert run(5) == run(5)
     assert isinstance(run(5), Leaf)
 
@@ -205,7 +228,11 @@ def test_evolve_in_potholeworld_keeps_the_best_seed_and_simplicity_gives_a_leaf(
     pop, ev = load_population(POTHOLE), Evaluator(POTHOLE)
     best_seed = ev.features(pop.trees)[:, 0].max()
     config = EvolveConfig.quick()
-    best = evolve(np.array([1, 0, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset)
+    best = evolve(
+        np.array([1, 0, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset
+    )
     assert ev.features([best])[0, 0] >= best_seed
-    leaf = evolve(np.array([0, 1, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset)
+    leaf = evolve(
+        np.array([0, 1, 0, 0]), pop.trees, POTHOLE, np.random.default_rng(0), config, ev, pop.dataset
+    )
     assert isinstance(leaf, Leaf)

@@ -52,7 +52,9 @@ def _counts(env, method, other):
     mean = {m: {} for m in (method, other)}
     for m in mean:
         for t in {int(r["theta_index"]) for r in rows}:
-            mean[m][t] = np.mean([float(r["score"]) for r in rows if r["method"] == m and int(r["theta_index"]) == t])
+            mean[m][t] = np.mean(
+                [float(r["score"]) for r in rows if r["method"] == m and int(r["theta_index"]) == t]
+            )
     return sum(mean[method][t] > mean[other][t] for t in mean[method])
 
 
@@ -77,8 +79,11 @@ def _best_steady_leaf():
 
 
 def _pastel_cartpole_means():
-    rows = [r for r in read_rows(exercises.RESULTS)
-            if (r["env"], r["method"], r["regime"]) == ("CartPole-v1", "PASTEL", "beta10")]
+    rows = [
+        r
+        for r in read_rows(exercises.RESULTS)
+        if (r["env"], r["method"], r["regime"]) == ("CartPole-v1", "PASTEL", "beta10")
+    ]
     indices = sorted({int(r["theta_index"]) for r in rows})
     return {t: np.mean([float(r["score"]) for r in rows if int(r["theta_index"]) == t]) for t in indices}
 
@@ -105,29 +110,40 @@ ANSWERS = {
     "02.1": (lambda: math.log(9) / 10, 0.1),
     "02.2": (lambda: 0.5, 2.0),
     "02.3": (lambda: 0.5, 1.0),
-    "02.4": (lambda: (lambda v: math.log(3) / (v.max() - v.min()))(np.random.default_rng(0).random((40, 4))[:, 1]),
-             1.0),
+    "02.4": (
+        lambda: (lambda v: math.log(3) / (v.max() - v.min()))(np.random.default_rng(0).random((40, 4))[:, 1]),
+        1.0,
+    ),
     "03.1": (lambda: _grad, lambda theta, diff, o: (o - sigmoid(theta @ diff)) * theta),
     "03.2": (lambda: _disagreement, lambda E, F: _disagreement(E, F) + 0.01),
-    "03.3": (lambda: _newton_step, lambda theta, anchor, D, O, s: theta - 0.01 * (D.T @ (sigmoid(D @ theta) - O))),
+    "03.3": (
+        lambda: _newton_step,
+        lambda theta, anchor, D, O, s: theta - 0.01 * (D.T @ (sigmoid(D @ theta) - O)),
+    ),
     "04.1": (lambda: 1.0, 0.5),
-    "04.2": (lambda: (np.array([-1.0, 0.0]), np.array([[0.0, 0.0], [1.0, 0.0]])),
-             (np.array([1.0, 0.0]), np.array([[0.0, 0.0], [1.0, 0.0]]))),
+    "04.2": (
+        lambda: (np.array([-1.0, 0.0]), np.array([[0.0, 0.0], [1.0, 0.0]])),
+        (np.array([1.0, 0.0]), np.array([[0.0, 0.0], [1.0, 0.0]])),
+    ),
     "04.3": (lambda: 4.0, 2.0),
     "05.1": (lambda: lambda q: q.max(axis=1) - q.min(axis=1), lambda q: q.max(axis=1)),
-    "05.2": (lambda: lambda tree, obs, oracle: float(np.mean(exercises_act(tree, obs) == oracle.act(obs))),
-             lambda tree, obs, oracle: 1.0),
+    "05.2": (
+        lambda: lambda tree, obs, oracle: float(np.mean(exercises_act(tree, obs) == oracle.act(obs))),
+        lambda tree, obs, oracle: 1.0,
+    ),
     "06.1": (lambda: _first_stops(), (4, 4)),
     "06.2": (lambda: 0.0, 0.6),
-    "06.3": (lambda: 2 ** 6, 6),
+    "06.3": (lambda: 2**6, 6),
     "07.1": (lambda: math.log(2), 1.0),
     "07.2": (lambda: _information, lambda p, w: _entropy(p @ w)),
     "07.3": (lambda: _scores, lambda F, thetas, w: (F @ thetas.T) @ w),
     "08.1": (lambda: _counts("CartPole-v1", "PASTEL", "RDPS"), -1),
     "08.2": (lambda: _worst_ablation(), "PASTEL"),
     "08.3": (lambda: _counts("CartPole-v1", "PASTEL-PFF", "PASTEL"), -1),
-    "11.1": (lambda: min(_pastel_cartpole_means(), key=_pastel_cartpole_means().get),
-             max(_pastel_cartpole_means(), key=_pastel_cartpole_means().get)),
+    "11.1": (
+        lambda: min(_pastel_cartpole_means(), key=_pastel_cartpole_means().get),
+        max(_pastel_cartpole_means(), key=_pastel_cartpole_means().get),
+    ),
     "11.2": (lambda: _median_rankings(), _median_rankings(reverse=True)),
 }
 
@@ -144,9 +160,16 @@ def _first_stops():
     c = AdaptiveConfig(c=1.0)
     out = []
     for mean in (0.0, 1.0):
-        n = next(n for n in range(1, c.rho + 1)
-                 if (c.c * math.sqrt(math.log(n) / n) <= c.eps_base / (1 + c.eps_scale * (mean + c.c * math.sqrt(
-                     math.log(n) / n))) and n >= c.n_min) or n >= c.rho)
+        n = next(
+            n
+            for n in range(1, c.rho + 1)
+            if (
+                c.c * math.sqrt(math.log(n) / n)
+                <= c.eps_base / (1 + c.eps_scale * (mean + c.c * math.sqrt(math.log(n) / n)))
+                and n >= c.n_min
+            )
+            or n >= c.rho
+        )
         out.append(n)
     return tuple(out)
 

@@ -50,8 +50,12 @@ def test_reference_cache_key_names_the_seeds_and_the_populations():
 def test_jobs_cover_the_papers_grid():
     config = ex.ExperimentConfig()
     t2 = ex.jobs_for("table2", [POTHOLE, CARTPOLE], config)
-    assert {(j.env_id, j.regime) for j in t2} == {(POTHOLE, "beta10"), (POTHOLE, "eps0.05"),
-                                                  (POTHOLE, "eps0.25"), (CARTPOLE, "beta10")}
+    assert {(j.env_id, j.regime) for j in t2} == {
+        (POTHOLE, "beta10"),
+        (POTHOLE, "eps0.05"),
+        (POTHOLE, "eps0.25"),
+        (CARTPOLE, "beta10"),
+    }
     assert len(ex.jobs_for("table3", [CARTPOLE], config)) == 7 * 35 * 3
     everything = ex.jobs_for("all", [POTHOLE], config)
     assert len(everything) == len({j.key for j in everything}) == (9 + 3 * 2) * 105
@@ -66,12 +70,24 @@ def test_queries_to_reach():
 
 
 def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
-    argv = ["table3", "--quick", "--env", POTHOLE, "--n-thetas", "1", "--out", str(tmp_path / "res"),
-            "--references", str(tmp_path / "ref"), "--no-progress"]
+    argv = [
+        "table3",
+        "--quick",
+        "--env",
+        POTHOLE,
+        "--n-thetas",
+        "1",
+        "--out",
+        str(tmp_path / "res"),
+        "--references",
+        str(tmp_path / "ref"),
+        "--no-progress",
+    ]
     assert ex.main(argv) == 0
     rows = ex.read_rows(tmp_path / "res" / "runs.csv")
-    assert sorted(r["method"] for r in rows) == sorted(["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS",
-                                                        "PASTEL-EQ7", "PASTEL-EQ8"])
+    assert sorted(r["method"] for r in rows) == sorted(
+        ["PASTEL", "PASTEL-DTEA", "PASTEL-ITER", "PASTEL-PFF", "PASTEL-CSS", "PASTEL-EQ7", "PASTEL-EQ8"]
+    )
     for r in rows:
         assert 0 <= float(r["score"]) <= 1 and int(r["clipped"]) == (not 0 <= float(r["raw_score"]) <= 1)
         assert len(json.loads(r["curve"])) == int(r["queries"]) == 40 and json.loads(r["tree"])
@@ -82,8 +98,10 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     chosen = next(r for r in rows if r["method"] == "PASTEL")
     tree = from_json(chosen["tree"])
     quick = ex.ExperimentConfig.quick()
-    assert np.isclose(ex.normalized_score(POTHOLE, ex.true_preferences()[0], tree, quick, tmp_path / "ref"),
-                      float(chosen["score"]))
+    assert np.isclose(
+        ex.normalized_score(POTHOLE, ex.true_preferences()[0], tree, quick, tmp_path / "ref"),
+        float(chosen["score"]),
+    )
     assert (tmp_path / "res" / "curves.png").exists() and (tmp_path / "res" / "figure2.png").exists()
     ex.main(argv)  # everything is cached: no new rows
     assert len(ex.read_rows(tmp_path / "res" / "runs.csv")) == 7
@@ -92,33 +110,63 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
 _SEEDS = itertools.count()
 
 
-def _row(method: str, score: float, curve: list[float], regime: str = "beta10", clipped: int = 0,
-         utility: float | None = None, theta_index: int = 0, seed: int | None = None) -> dict:
+def _row(
+    method: str,
+    score: float,
+    curve: list[float],
+    regime: str = "beta10",
+    clipped: int = 0,
+    utility: float | None = None,
+    theta_index: int = 0,
+    seed: int | None = None,
+) -> dict:
     seed = next(_SEEDS) if seed is None else seed  # a run of its own unless told otherwise
-    return dict(env=POTHOLE, method=method, regime=regime, seed=str(seed), score=str(score),
-                clipped=str(clipped),
-                curve=json.dumps(curve), cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]),
-                theta_index=str(theta_index), v_min="0.0", v_max="1.0", utility=str(score if utility is None else utility))
+    return dict(
+        env=POTHOLE,
+        method=method,
+        regime=regime,
+        seed=str(seed),
+        score=str(score),
+        clipped=str(clipped),
+        curve=json.dumps(curve),
+        cosine="[]" if method == "RDPS" else json.dumps([0.5, 0.9]),
+        theta_index=str(theta_index),
+        v_min="0.0",
+        v_max="1.0",
+        utility=str(score if utility is None else utility),
+    )
 
 
 def test_report_summarises_rows_into_tables_beside_the_paper():
-    rows = [_row("PASTEL", 0.9, [0.5, 0.9]), _row("PASTEL", 1.0, [0.7, 1.0], clipped=1, utility=1.2),
-            _row("RDPS", 0.8, [0.6, 0.8])]
+    rows = [
+        _row("PASTEL", 0.9, [0.5, 0.9]),
+        _row("PASTEL", 1.0, [0.7, 1.0], clipped=1, utility=1.2),
+        _row("RDPS", 0.8, [0.6, 0.8]),
+    ]
     stats = report.summarize(rows)
     pastel = stats[(POTHOLE, "PASTEL", "beta10")]
     assert pastel["n"] == 2 and pastel["clipped"] == 1 and np.isclose(pastel["mean"], 0.95)
     assert np.isclose(pastel["se"], 0.05) and np.allclose(pastel["curve"], [0.6, 0.95])
-    assert np.isnan(stats[(POTHOLE, "RDPS", "beta10")]["se"]) and stats[(POTHOLE, "RDPS", "beta10")]["cosine"] is None
+    assert (
+        np.isnan(stats[(POTHOLE, "RDPS", "beta10")]["se"])
+        and stats[(POTHOLE, "RDPS", "beta10")]["cosine"] is None
+    )
     tables = report.markdown_tables(rows)
-    assert "| β = 10 (paper: \"easy\") | 0.9500 ± 0.0500 | 0.8000 ± nan | – | 2 (1)/1 (0) | 0.9772 ± 0.0042 |" \
+    assert (
+        '| β = 10 (paper: "easy") | 0.9500 ± 0.0500 | 0.8000 ± nan | – | 2 (1)/1 (0) | 0.9772 ± 0.0042 |'
         in tables["table2.md"]
+    )
     assert f"| {POTHOLE} | PASTEL | 0.600 | 0.600 | 0.950 | 2 | 2 |" in tables["curves.md"]
     assert list(report.REGIME_LABELS) == list(ex.REGIMES) and ex.markdown_tables is report.markdown_tables
 
 
 def test_best_known_bounds_widen_to_the_best_run_per_true_preference():
-    rows = [_row("PASTEL", 1.0, [1.0], clipped=1, utility=1.2), _row("RDPS", 0.6, [0.6]),
-            _row("PASTEL", 0.5, [0.5], theta_index=1), _row("RDPS", 0.0, [0.0], clipped=1, utility=-0.5, theta_index=1)]
+    rows = [
+        _row("PASTEL", 1.0, [1.0], clipped=1, utility=1.2),
+        _row("RDPS", 0.6, [0.6]),
+        _row("PASTEL", 0.5, [0.5], theta_index=1),
+        _row("RDPS", 0.0, [0.0], clipped=1, utility=-0.5, theta_index=1),
+    ]
     assert np.allclose(report.best_known_scores(rows), [1.0, 0.5, 1 / 1.5, 0.0])  # v_max 1.2; v_min -0.5
     table = report.markdown_tables(rows)["table3.md"]
     assert f"true preferences whose reference v_max a run beat: {POTHOLE} 1." in table

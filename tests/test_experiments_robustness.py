@@ -28,8 +28,17 @@ HEADER = (",".join(ex.COLUMNS) + "\r\n").encode()
 
 def _row(theta_index: int = 0, seed: int = 0, score: float = 0.5, method: str = "PASTEL") -> dict:
     row = {c: "0" for c in ex.COLUMNS}
-    row.update(env=POTHOLE, method=method, regime="beta10", theta_index=str(theta_index), seed=str(seed),
-               score=str(score), curve=json.dumps([score]), cosine="[]", tree='{"a": "b, c"}')
+    row.update(
+        env=POTHOLE,
+        method=method,
+        regime="beta10",
+        theta_index=str(theta_index),
+        seed=str(seed),
+        score=str(score),
+        curve=json.dumps([score]),
+        cosine="[]",
+        tree='{"a": "b, c"}',
+    )
     return row
 
 
@@ -172,8 +181,12 @@ def test_caches_are_replaced_atomically(tmp_path, monkeypatch):
 
 
 def test_invalid_cache_entries_are_dropped_and_recomputed(tmp_path):
-    bounds = {"0": {"v_min": 0.1, "v_max": 0.9}, "1": {"v_min": "x"}, "2": [],
-              "3": {"v_min": 0, "v_max": np.inf}}
+    bounds = {
+        "0": {"v_min": 0.1, "v_max": 0.9},
+        "1": {"v_min": "x"},
+        "2": [],
+        "3": {"v_min": 0, "v_max": np.inf},
+    }
     with pytest.warns(UserWarning, match=r"entries \['1', '2', '3'\] are not valid; they will be recomputed"):
         kept = ex._drop_invalid(bounds, lambda k, v: ex._valid_bounds(v), tmp_path / "r.json")
     assert kept == {"0": bounds["0"]}
@@ -185,8 +198,19 @@ def test_invalid_cache_entries_are_dropped_and_recomputed(tmp_path):
 def test_a_killed_sweep_with_torn_files_is_repaired_and_recomputed_on_rerun(tmp_path, capsys):
     """Run a tiny sweep, then damage everything a kill or a full disk could, and rerun it."""
     res, ref = tmp_path / "res", tmp_path / "ref"
-    argv = ["figure2", "--quick", "--env", POTHOLE, "--n-thetas", "1", "--out", str(res),
-            "--references", str(ref), "--no-progress"]
+    argv = [
+        "figure2",
+        "--quick",
+        "--env",
+        POTHOLE,
+        "--n-thetas",
+        "1",
+        "--out",
+        str(res),
+        "--references",
+        str(ref),
+        "--no-progress",
+    ]
     assert ex.main(argv) == 0
     assert "VIPER trees" not in capsys.readouterr().err  # --no-progress hides every bar
     clean = ex.read_rows(res / "runs.csv")

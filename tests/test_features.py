@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from pastel_lite.envs import ACTION_NAMES, MAX_DEPTH, OBS_NAMES
 from pastel_lite.features import (
@@ -27,9 +26,7 @@ def trees_for(env_id):
     leaf = st.builds(Leaf, st.integers(0, n_actions - 1))
     return st.recursive(
         leaf,
-        lambda sub: st.builds(
-            Split, st.integers(0, obs_dim - 1), st.floats(-2.0, 50.0), sub, sub
-        ),
+        lambda sub: st.builds(Split, st.integers(0, obs_dim - 1), st.floats(-2.0, 50.0), sub, sub),
         max_leaves=12,
     ).filter(lambda t: depth(t) <= MAX_DEPTH[env_id])
 

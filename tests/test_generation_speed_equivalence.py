@@ -16,8 +16,18 @@ from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.evolve import crossover, mutate_random, mutate_rebuild, mutate_remove
 from pastel_lite.population import load_population
 from pastel_lite.tree_formats import from_sklearn
-from pastel_lite.trees import Leaf, Split, compile_trees, depth, nodes, reaches
-from pastel_lite.trees import act_plain, replace_at, simplify, subtree_at
+from pastel_lite.trees import (
+    Leaf,
+    Split,
+    act_plain,
+    compile_trees,
+    depth,
+    nodes,
+    reaches,
+    replace_at,
+    simplify,
+    subtree_at,
+)
 from pastel_lite.viper import Dataset, fit_tree
 from tests.strategies import random_trees
 
@@ -70,7 +80,9 @@ def reference_crossover(a, b, rng, max_depth):
     na, nb = list(reference_nodes(a)), list(reference_nodes(b))
     level_a, height_a = np.array([[len(p), depth(s)] for p, s in na]).T
     level_b, height_b = np.array([[len(p), depth(s)] for p, s in nb]).T
-    ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (level_b[None, :] + height_a[:, None] <= max_depth)
+    ok = (level_a[:, None] + height_b[None, :] <= max_depth) & (
+        level_b[None, :] + height_a[:, None] <= max_depth
+    )
     i, k = np.argwhere(ok)[rng.integers(ok.sum())]
     (pa, sa), (pb, sb) = na[i], nb[k]
     return reference_simplify(replace_at(a, pa, sb)), reference_simplify(replace_at(b, pb, sa))
@@ -144,14 +156,26 @@ def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
     trees, data, cap = list(dict.fromkeys(pop.trees))[:30], pop.dataset, MAX_DEPTH[env_id]
     for i, tree in enumerate(trees):
         other = trees[(7 * i + 3) % len(trees)]
-        same_draws(lambda r: crossover(tree, other, r, max_depth=cap),
-                   lambda r: reference_crossover(tree, other, r, cap), i)
-        same_draws(lambda r: mutate_random(tree, r, dataset=data, max_depth=cap, env_id=env_id),
-                   lambda r: reference_mutate_random(tree, r, env_id, data, cap), i)
-        same_draws(lambda r: mutate_rebuild(tree, r, dataset=data, max_depth=cap),
-                   lambda r: reference_mutate_rebuild(tree, data, r, cap), i)
-        same_draws(lambda r: mutate_remove(tree, r, dataset=data),
-                   lambda r: reference_mutate_remove(tree, data, r), i)
+        same_draws(
+            lambda r: crossover(tree, other, r, max_depth=cap),
+            lambda r: reference_crossover(tree, other, r, cap),
+            i,
+        )
+        same_draws(
+            lambda r: mutate_random(tree, r, dataset=data, max_depth=cap, env_id=env_id),
+            lambda r: reference_mutate_random(tree, r, env_id, data, cap),
+            i,
+        )
+        same_draws(
+            lambda r: mutate_rebuild(tree, r, dataset=data, max_depth=cap),
+            lambda r: reference_mutate_rebuild(tree, data, r, cap),
+            i,
+        )
+        same_draws(
+            lambda r: mutate_remove(tree, r, dataset=data),
+            lambda r: reference_mutate_remove(tree, data, r),
+            i,
+        )
 
 
 @settings(max_examples=40, deadline=None)
@@ -161,10 +185,16 @@ def test_operators_on_random_trees_match_the_code_before(data, env_id, seed):
     a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
     ds = SHIPPED[env_id].dataset
     same_draws(lambda r: crossover(a, b, r, max_depth=cap), lambda r: reference_crossover(a, b, r, cap), seed)
-    same_draws(lambda r: mutate_random(a, r, dataset=ds, max_depth=cap, env_id=env_id),
-               lambda r: reference_mutate_random(a, r, env_id, ds, cap), seed)
-    same_draws(lambda r: mutate_rebuild(b, r, dataset=ds, max_depth=cap),
-               lambda r: reference_mutate_rebuild(b, ds, r, cap), seed)
+    same_draws(
+        lambda r: mutate_random(a, r, dataset=ds, max_depth=cap, env_id=env_id),
+        lambda r: reference_mutate_random(a, r, env_id, ds, cap),
+        seed,
+    )
+    same_draws(
+        lambda r: mutate_rebuild(b, r, dataset=ds, max_depth=cap),
+        lambda r: reference_mutate_rebuild(b, ds, r, cap),
+        seed,
+    )
     same_draws(lambda r: mutate_remove(b, r, dataset=ds), lambda r: reference_mutate_remove(b, ds, r), seed)
     assert list(nodes(a)) == list(reference_nodes(a)) and simplify(a) == reference_simplify(a)
 

@@ -51,9 +51,11 @@ def test_notebooks_have_no_outputs():
     paths = sorted(NOTEBOOKS.glob("*.ipynb")) + sorted(NOTEBOOKS.glob("*/*.ipynb"))
     assert paths, f"no notebooks found under {NOTEBOOKS}"
     dirty = [p.relative_to(NOTEBOOKS).as_posix() for p in paths if dirty_cells(committed_text(p))]
-    assert not dirty, (f"these notebooks would be committed with outputs: {dirty}; strip them with "
-                       f"`make clean-notebooks`, or `git add` them again once `make setup` has installed "
-                       f"the nbstripout filter")
+    assert not dirty, (
+        f"these notebooks would be committed with outputs: {dirty}; strip them with "
+        f"`make clean-notebooks`, or `git add` them again once `make setup` has installed "
+        f"the nbstripout filter"
+    )
 
 
 def test_every_notebook_reads_the_quick_switch():
@@ -78,8 +80,9 @@ def test_the_git_filter_strips_what_jupyterlab_saved(tmp_path):
     _git(repo, "config", "user.name", "Teacher")
     env = dict(os.environ, NBSTRIPOUT_PYTHON=sys.executable)
     for _ in range(2):  # idempotent
-        done = subprocess.run(["bash", str(FILTER_SCRIPT), str(repo)], env=env, capture_output=True,
-                              text=True)
+        done = subprocess.run(
+            ["bash", str(FILTER_SCRIPT), str(repo)], env=env, capture_output=True, text=True
+        )
         assert done.returncode == 0, done.stderr
     attributes = (repo / ".git" / "info" / "attributes").read_text()
     assert attributes.count("*.ipynb filter=nbstripout") == 1
@@ -106,7 +109,8 @@ def test_the_git_filter_strips_what_jupyterlab_saved(tmp_path):
 
 def test_the_filter_script_is_harmless_outside_git(tmp_path):
     env = dict(os.environ, NBSTRIPOUT_PYTHON=sys.executable, GIT_CEILING_DIRECTORIES=str(tmp_path))
-    done = subprocess.run(["bash", str(FILTER_SCRIPT), str(tmp_path)], env=env, capture_output=True,
-                          text=True)
+    done = subprocess.run(
+        ["bash", str(FILTER_SCRIPT), str(tmp_path)], env=env, capture_output=True, text=True
+    )
     assert done.returncode == 0 and "not a git checkout" in done.stdout
     assert not (tmp_path / ".git").exists()

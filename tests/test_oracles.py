@@ -31,10 +31,13 @@ def test_lqr_gains_are_the_documented_controller():
     assert np.all(cartpole_lqr_gains(action_cost=10.0)[[0, 1]] < k[[0, 1]])  # pricier force: less cart care
 
 
-@pytest.mark.parametrize("env_id, n_actions, obs", [
-    (CARTPOLE, 2, np.array([[0.0, 0.0, 0.01, 0.0], [0.1, -0.2, -0.05, 0.3], [1.0, 0.5, 0.15, 1.0]])),
-    (POTHOLE, 3, np.array([[0.0], [7.3], [49.9]])),
-])
+@pytest.mark.parametrize(
+    "env_id, n_actions, obs",
+    [
+        (CARTPOLE, 2, np.array([[0.0, 0.0, 0.01, 0.0], [0.1, -0.2, -0.05, 0.3], [1.0, 0.5, 0.15, 1.0]])),
+        (POTHOLE, 3, np.array([[0.0], [7.3], [49.9]])),
+    ],
+)
 def test_q_values_and_actions_have_batched_shapes(env_id, n_actions, obs):
     oracle = get_oracle(env_id)
     assert oracle.q_values(obs).shape == (len(obs), n_actions)

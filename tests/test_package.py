@@ -30,8 +30,10 @@ def test_import_registers_pothole_world_and_stays_light():
 
 
 def test_submodules_are_not_shadowed_by_same_named_functions():
-    code = ("from pastel_lite import evolve, viper; import types; "
-            "print(isinstance(evolve, types.ModuleType), isinstance(viper, types.ModuleType))")
+    code = (
+        "from pastel_lite import evolve, viper; import types; "
+        "print(isinstance(evolve, types.ModuleType), isinstance(viper, types.ModuleType))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "True"]
     assert set(pl.__all__).isdisjoint({"evolve", "viper"})
@@ -43,8 +45,11 @@ def test_type_checkers_see_every_lazy_name_from_its_module():
     from pathlib import Path
 
     tree = ast.parse(Path(pl.__file__).read_text(encoding="utf-8"))
-    block = next(node for node in tree.body if isinstance(node, ast.If)
-                 and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING")
+    block = next(
+        node
+        for node in tree.body
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+    )
     seen: dict[str, set[str]] = {}
     for node in block.body:
         assert isinstance(node, ast.ImportFrom) and node.module.startswith("pastel_lite.")

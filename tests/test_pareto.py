@@ -1,10 +1,8 @@
 """Pareto front: brute-force agreement with ties and duplicates, speed, bad input."""
 
-
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 from pastel_lite.pareto import dominates, pareto_front
@@ -37,7 +35,9 @@ def test_front_matches_brute_force_with_ties_and_duplicates(F):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(257, 900), st.integers(2, 5), st.sampled_from([2, 4, 10, 10**6]), st.integers(0, 2**32 - 1))
+@given(
+    st.integers(257, 900), st.integers(2, 5), st.sampled_from([2, 4, 10, 10**6]), st.integers(0, 2**32 - 1)
+)
 def test_front_matches_brute_force_across_blocks(m, d, levels, seed):
     F = np.random.default_rng(seed).integers(0, levels, size=(m, d)) / levels
     assert pareto_front(F).tolist() == brute_force_front(F)
@@ -67,7 +67,9 @@ def test_ten_thousand_candidates():
     front = pareto_front(F)
     assert 50 < len(front) < 1000  # ~ (ln m)^(d-1) / (d-1)! for uniform points
     rest = np.setdiff1d(np.arange(len(F)), front)
-    dominated = ((F[front][:, None] >= F[rest][None]).all(-1) & (F[front][:, None] > F[rest][None]).any(-1)).any(0)
+    dominated = (
+        (F[front][:, None] >= F[rest][None]).all(-1) & (F[front][:, None] > F[rest][None]).any(-1)
+    ).any(0)
     assert dominated.all(), "every row off the front is dominated by a front row"
     on = F[front]
     assert not ((on[:, None] >= on[None]).all(-1) & (on[:, None] > on[None]).any(-1)).any()

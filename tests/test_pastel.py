@@ -6,23 +6,37 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pastel_lite import seeding
 from pastel_lite.envs import POTHOLE
 from pastel_lite.estimates import fit_estimates, recommend, select_pair, update
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.evolve import EvolveConfig
 from pastel_lite.oracles import get_oracle
 from pastel_lite.pareto import pareto_front
-from pastel_lite.pastel import PastelConfig, _stream, _VOTE, check_answer, init_state, propose, recommend_tree
-from pastel_lite.pastel import run_pastel, step, weights
-from pastel_lite.posterior import posterior_weights, recommend_expected, select_pair_information
+from pastel_lite.pastel import (
+    PastelConfig,
+    check_answer,
+    init_state,
+    propose,
+    recommend_tree,
+    run_pastel,
+    step,
+    weights,
+)
 from pastel_lite.population import Population, random_tree
+from pastel_lite.posterior import posterior_weights, recommend_expected, select_pair_information
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset
 
 THETA = np.array([0.5, 0.25, 0.25, 0.0])
-CONFIG = PastelConfig(n_estimates=4, n_queries=6, evolve=EvolveConfig(population=6, elitism=2, generations=1),
-                      adaptive=AdaptiveConfig(n_min=4, rho=8), particles=2048)
+CONFIG = PastelConfig(
+    n_estimates=4,
+    n_queries=6,
+    evolve=EvolveConfig(population=6, elitism=2, generations=1),
+    adaptive=AdaptiveConfig(n_min=4, rho=8),
+    particles=2048,
+)
 
 
 @pytest.fixture(scope="module")
@@ -80,10 +94,13 @@ def test_paper_estimator_applies_eq8_to_every_estimate(pop):
     after = step(state, (a, b), 1)
     assert np.allclose(after.estimates, update(state.estimates, state.F[a], state.F[b], 1, CONFIG.alpha))
     assert after.t == 1 and frozenset((a, b)) in after.asked and state.t == 0  # the old state is untouched
-    clipped = step(init_state(POTHOLE, dataclasses.replace(config, nonnegative=True), seed=0, population=pop),
-                   (a, b), 1)
+    clipped = step(
+        init_state(POTHOLE, dataclasses.replace(config, nonnegative=True), seed=0, population=pop), (a, b), 1
+    )
     start = np.abs(state.estimates)
-    assert np.allclose(clipped.estimates, np.maximum(update(start, state.F[a], state.F[b], 1, CONFIG.alpha), 0))
+    assert np.allclose(
+        clipped.estimates, np.maximum(update(start, state.F[a], state.F[b], 1, CONFIG.alpha), 0)
+    )
 
 
 def test_anchored_estimator_refits_every_answer_so_far(pop):
@@ -97,7 +114,9 @@ def test_anchored_estimator_refits_every_answer_so_far(pop):
         state = step(state, (a, b), o)
         assert (state.estimates >= 0).all()
     # each step sees the whole answer log, not just the last answer
-    assert np.allclose(state.estimates, fit_estimates(anchors, np.array(diffs), np.array(answers), CONFIG.prior_scale, True))
+    assert np.allclose(
+        state.estimates, fit_estimates(anchors, np.array(diffs), np.array(answers), CONFIG.prior_scale, True)
+    )
     one = fit_estimates(anchors, np.array(diffs[-1:]), np.array(answers[-1:]), CONFIG.prior_scale, True)
     assert not np.allclose(state.estimates, one)
 
@@ -123,7 +142,9 @@ def test_pairs_come_from_the_front_by_eq7(pop):
 
 
 def test_pairs_come_from_the_front_by_information_under_the_posterior(pop):
-    plain = dataclasses.replace(CONFIG, distinct=False)  # pair choice without `distinct` (tests/test_distinct.py)
+    plain = dataclasses.replace(
+        CONFIG, distinct=False
+    )  # pair choice without `distinct` (tests/test_distinct.py)
     state = run_pastel(POTHOLE, user(), plain, seed=0, population=pop).state  # 6 answers in
     front = list(state.front)
     asked = [tuple(front.index(c) for c in pair) for pair in state.asked if pair <= set(front)]
@@ -147,7 +168,7 @@ def test_recommendation_by_expected_score_or_by_vote(pop):
     assert index == front[recommend_expected(state.particles, weights(state), state.F[front])]
     assert tree == state.candidates[index] and state.history[-1].recommendation == index
     voted = dataclasses.replace(state, config=dataclasses.replace(CONFIG, recommendation="vote"))
-    vote = recommend(state.estimates, state.F[front], _stream(state.seed, _VOTE, state.t))
+    vote = recommend(state.estimates, state.F[front], seeding.stream(state.seed, seeding.VOTE, state.t))
     assert recommend_tree(voted)[0] == front[vote]
 
 
@@ -167,7 +188,9 @@ def test_use_ea_false_never_adds_a_tree(pop, selection):
     assert all(r.new_trees == 0 for r in result.history)
     # the flag has something to stop: on this tiny Π0 the EAs beat it under Eq. 7's answers
     # (information's pairs lead the estimates to leaves, which Π0 already holds)
-    with_ea = run_pastel(POTHOLE, user(), dataclasses.replace(CONFIG, selection="cosine"), seed=0, population=pop)
+    with_ea = run_pastel(
+        POTHOLE, user(), dataclasses.replace(CONFIG, selection="cosine"), seed=0, population=pop
+    )
     assert len(with_ea.state.candidates) > len(pop.trees)
 
 
@@ -248,6 +271,10 @@ def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
     result = run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)), config, seed=0)
     assert calls == [2] * 6 and len(result.history) == 3
     calls.clear()
-    run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)),
-               dataclasses.replace(config, evolve=EvolveConfig(generations=1)), seed=0)
+    run_pastel(
+        "CartPole-v1",
+        SimulatedUser(THETA, 10.0, np.random.default_rng(0)),
+        dataclasses.replace(config, evolve=EvolveConfig(generations=1)),
+        seed=0,
+    )
     assert calls == [2] * 3

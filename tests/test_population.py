@@ -2,12 +2,16 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from pastel_lite.envs import CARTPOLE, ENV_IDS, MAX_DEPTH, POTHOLE
 from pastel_lite.population import (
-    MAX_SIZE, MIN_SIZE, initial_population, load_population, random_tree, shipped_params,
+    MAX_SIZE,
+    MIN_SIZE,
+    initial_population,
+    load_population,
+    random_tree,
+    shipped_params,
 )
 from pastel_lite.trees import depth, simplify, validate
 
@@ -36,8 +40,9 @@ def test_shipped_population_is_distinct_valid_and_in_range(env_id):
 
 def test_small_configuration_is_deterministic_and_filled_with_random_trees():
     def make(seed):
-        return initial_population(POTHOLE, np.random.default_rng(seed), max_depth=2, iterations=2,
-                                  episodes=2, max_states=200)
+        return initial_population(
+            POTHOLE, np.random.default_rng(seed), max_depth=2, iterations=2, episodes=2, max_states=200
+        )
 
     a, b = make(3), make(3)
     assert a.trees == b.trees and len(a.trees) == MIN_SIZE  # too few VIPER/CART trees: random fill

@@ -2,13 +2,21 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from pastel_lite.posterior import (
-    Particles, answer_information, draw_particles, expected_scores, log_likelihood, normalise,
-    posterior_weights, recommend_expected, recommendation_confidence, select_pair_information,
-    share_quantiles, weighted_quantiles,
+    Particles,
+    answer_information,
+    draw_particles,
+    expected_scores,
+    log_likelihood,
+    normalise,
+    posterior_weights,
+    recommend_expected,
+    recommendation_confidence,
+    select_pair_information,
+    share_quantiles,
+    weighted_quantiles,
 )
 from pastel_lite.users import SimulatedUser
 
@@ -35,7 +43,7 @@ def test_weights_are_the_normalised_bradley_terry_likelihood():
     diffs, answers = rng.uniform(-1, 1, size=(5, 4)), np.array([1.0, 0.0, 0.5, 1.0, 0.0])
     w = posterior_weights(p, diffs, answers)
     prob = 1 / (1 + np.exp(-(p.thetas @ diffs.T)))  # (P, T)
-    brute = np.prod(prob ** answers * (1 - prob) ** (1 - answers), axis=1)
+    brute = np.prod(prob**answers * (1 - prob) ** (1 - answers), axis=1)
     assert np.allclose(w, brute / brute.sum()) and np.isclose(w.sum(), 1.0)
     assert np.allclose(posterior_weights(p, np.zeros((0, 4)), []), 1 / 300)  # no answer: the prior
     assert np.allclose(normalise(log_likelihood(p, diffs, answers)), w)
@@ -81,7 +89,9 @@ def test_answer_information_uses_the_heaviest_particles():
     w[[3, 7]] = 0.5
     diffs = np.random.default_rng(0).uniform(-1, 1, size=(4, 4))
     two = Particles(p.directions[[3, 7]], p.scales[[3, 7]])
-    assert np.allclose(answer_information(p, w, diffs, top=2), answer_information(two, [0.5, 0.5], diffs, top=2))
+    assert np.allclose(
+        answer_information(p, w, diffs, top=2), answer_information(two, [0.5, 0.5], diffs, top=2)
+    )
 
 
 def test_select_pair_takes_the_most_informative_fresh_pair():
@@ -115,15 +125,18 @@ def test_expected_scores_are_normalised_utilities_under_the_posterior():
     assert np.allclose(expected_scores(p, point, np.ones((3, 4))), 0.0)  # all equal: no NaN
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda p: posterior_weights(p, np.zeros((2, 3)), [1, 0]), r"diffs of shape \(T, 4\)"),
-    (lambda p: posterior_weights(p, np.zeros((2, 4)), [1]), "2 answers|1 answers"),
-    (lambda p: posterior_weights(p, np.full((1, 4), np.nan), [1]), "diffs must be finite"),
-    (lambda p: select_pair_information(p, np.ones(len(p)) / len(p), np.zeros((1, 4))), "m >= 2 rows"),
-    (lambda p: expected_scores(p, np.ones(len(p)) / len(p), np.zeros((0, 4))), "at least one row"),
-    (lambda p: draw_particles(0, 4, np.random.default_rng(0)), "n >= 1 particles"),
-    (lambda p: draw_particles(5, 4, np.random.default_rng(0), scales=(3.0, 1.0)), "0 < low <= high"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda p: posterior_weights(p, np.zeros((2, 3)), [1, 0]), r"diffs of shape \(T, 4\)"),
+        (lambda p: posterior_weights(p, np.zeros((2, 4)), [1]), "2 answers|1 answers"),
+        (lambda p: posterior_weights(p, np.full((1, 4), np.nan), [1]), "diffs must be finite"),
+        (lambda p: select_pair_information(p, np.ones(len(p)) / len(p), np.zeros((1, 4))), "m >= 2 rows"),
+        (lambda p: expected_scores(p, np.ones(len(p)) / len(p), np.zeros((0, 4))), "at least one row"),
+        (lambda p: draw_particles(0, 4, np.random.default_rng(0)), "n >= 1 particles"),
+        (lambda p: draw_particles(5, 4, np.random.default_rng(0), scales=(3.0, 1.0)), "0 < low <= high"),
+    ],
+)
 def test_bad_input_is_explained(call, match):
     with pytest.raises(ValueError, match=match):
         call(particles(10))
@@ -153,8 +166,9 @@ def test_weighted_quantiles_match_a_brute_force_inverse_cdf(n, seed):
 def test_weighted_quantiles_with_equal_weights_are_numpys_inverted_cdf():
     values = np.random.default_rng(0).normal(size=(101, 2))
     q = [0.1, 0.5, 0.9]
-    assert np.array_equal(weighted_quantiles(values, np.ones(101), q),
-                          np.quantile(values, q, axis=0, method="inverted_cdf"))
+    assert np.array_equal(
+        weighted_quantiles(values, np.ones(101), q), np.quantile(values, q, axis=0, method="inverted_cdf")
+    )
 
 
 def test_weighted_quantiles_reject_bad_input():

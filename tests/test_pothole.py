@@ -6,8 +6,7 @@ import gymnasium
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 import pastel_lite.pothole as pothole
 from pastel_lite.pothole import (
@@ -191,8 +190,10 @@ def test_importing_the_env_runs_no_value_iteration():
     import subprocess
     import sys
 
-    code = ("import pastel_lite.pothole_solver as s; calls = []; real = s._backward\n"
-            "s._backward = lambda *a, **k: calls.append(1) or real(*a, **k)\n"
-            "import importlib, pastel_lite.pothole as p, pastel_lite.features; importlib.reload(p)\n"
-            "assert not calls, calls; s.value_iteration(); assert calls")
+    code = (
+        "import pastel_lite.pothole_solver as s; calls = []; real = s._backward\n"
+        "s._backward = lambda *a, **k: calls.append(1) or real(*a, **k)\n"
+        "import importlib, pastel_lite.pothole as p, pastel_lite.features; importlib.reload(p)\n"
+        "assert not calls, calls; s.value_iteration(); assert calls"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -6,12 +6,11 @@ import xml.etree.ElementTree as ET
 
 import gymnasium
 import matplotlib.image
-import matplotlib.text
 import matplotlib.pyplot as plt
+import matplotlib.text
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from pastel_lite import pothole, render
 from pastel_lite.envs import CARTPOLE, POTHOLE
@@ -19,7 +18,6 @@ from pastel_lite.rollout import rollout_trees
 from pastel_lite.tree_formats import ACTION_COLORS, to_text
 from pastel_lite.trees import Leaf, Split, act, depth
 from tests.strategies import random_trees
-
 
 TINY = Split(2, 0.05, Split(3, -0.5, Leaf(0), Leaf(1)), Leaf(1))
 SVG = "{http://www.w3.org/2000/svg}"
@@ -36,8 +34,17 @@ def _texts_and_fills(svg):
 def test_svg_shows_env_names_branch_labels_and_action_colours():
     texts, fills = _texts_and_fills(render.tree_svg(TINY, CARTPOLE))
     assert sorted(texts) == sorted(
-        ["pole_angle <= 0.05", "pole_angular_velocity <= -0.5", "left", "right", "right",
-         "true", "false", "true", "false"]
+        [
+            "pole_angle <= 0.05",
+            "pole_angular_velocity <= -0.5",
+            "left",
+            "right",
+            "right",
+            "true",
+            "false",
+            "true",
+            "false",
+        ]
     )
     assert {ACTION_COLORS[0].lower(), ACTION_COLORS[1].lower()} <= fills
 
@@ -95,8 +102,12 @@ def _full_tree(env_id, d, lo, hi, features, k=0):
         return Leaf(k % (3 if env_id == POTHOLE else 2))
     mid = (lo + hi) / 2
     f = features[d % len(features)]
-    return Split(f, mid, _full_tree(env_id, d - 1, lo, mid, features, 2 * k),
-                 _full_tree(env_id, d - 1, mid, hi, features, 2 * k + 1))
+    return Split(
+        f,
+        mid,
+        _full_tree(env_id, d - 1, lo, mid, features, 2 * k),
+        _full_tree(env_id, d - 1, mid, hi, features, 2 * k + 1),
+    )
 
 
 DEEP = {POTHOLE: _full_tree(POTHOLE, 6, 0.0, 50.0, [0]), CARTPOLE: _full_tree(CARTPOLE, 6, -0.3, 0.3, [2, 3])}
@@ -151,8 +162,15 @@ def _independent_pothole_episode(tree, seed):
     return steps, hits, len(met), changes
 
 
-@pytest.mark.parametrize("tree", [Leaf(0), DEEP[POTHOLE], pothole.oracle_tree(),
-                                  Split(0, 20.0, Leaf(2), Split(0, 35.0, Leaf(0), Leaf(1)))])
+@pytest.mark.parametrize(
+    "tree",
+    [
+        Leaf(0),
+        DEEP[POTHOLE],
+        pothole.oracle_tree(),
+        Split(0, 20.0, Leaf(2), Split(0, 35.0, Leaf(0), Leaf(1))),
+    ],
+)
 @pytest.mark.parametrize("seed", [0, 7])
 def test_pothole_summary_matches_the_evaluator_and_the_env_docstring(tree, seed):
     summary = render.behaviour_summary(tree, POTHOLE, seed)
@@ -181,7 +199,7 @@ def test_pothole_picture_marks_each_hit_and_states_the_counts():
 def _independent_cartpole_episode(tree, seed):
     env = gymnasium.make(CARTPOLE)
     obs, _ = env.reset(seed=seed)
-    for step in range(1, 501):
+    for step in range(1, 501):  # noqa: B007 (the episode length, read after the loop)
         obs, _, terminated, truncated, _ = env.step(int(act(tree, obs[None])[0]))
         if terminated or truncated:
             break
@@ -213,7 +231,10 @@ def test_summaries_of_random_trees_match_an_independent_rollout(data, env_id, se
 def test_cartpole_picture_says_how_long_the_pole_stayed_up():
     ended = {tree: render.behaviour_summary(tree, CARTPOLE, 2) for tree in (Leaf(0), DRIFTER, BALANCER)}
     assert [ended[tree]["ended"] for tree in (Leaf(0), DRIFTER, BALANCER)] == [
-        "pole angle", "cart position", "balanced"]
+        "pole angle",
+        "cart position",
+        "balanced",
+    ]
     fell = render.behaviour_figure(Leaf(0), CARTPOLE, 2).axes[0].get_title()
     assert fell == f"fell after {ended[Leaf(0)]['steps']} steps: pole angle (seed 2)"
     balanced = render.behaviour_figure(BALANCER, CARTPOLE, 2).axes[0].get_title()

@@ -45,8 +45,12 @@ def test_tree_svg_without_any_graphviz_says_how_to_install_one(no_dot):
     with pytest.raises(RuntimeError) as error:
         render.tree_svg(TREE, POTHOLE)
     message = str(error.value)
-    for advice in ("apt install graphviz", "brew install graphviz", "pip install graphviz-pure",
-                   'pip install "pastel-lite[render]"'):
+    for advice in (
+        "apt install graphviz",
+        "brew install graphviz",
+        "pip install graphviz-pure",
+        'pip install "pastel-lite[render]"',
+    ):
         assert advice in message
     assert "make lab" not in message
     assert render.svg_or_none(TREE, POTHOLE) is None
@@ -56,7 +60,7 @@ def test_tree_svg_without_any_graphviz_says_how_to_install_one(no_dot):
 def test_tree_html_falls_back_to_coloured_rules(no_dot):
     page = render.tree_html(TREE, POTHOLE)
     assert "<svg" not in page and "pip install graphviz-pure" in page
-    rules = page[page.index("<pre"):]
+    rules = page[page.index("<pre") :]
     assert html.escape("|--- x <= 20") in rules and html.escape("|   |   |--- action: ") in rules
     colours = [rules.index(f"background:{ACTION_COLORS[a]}") for a in (2, 0, 1)]
     assert colours == sorted(colours)  # the leaves' colours in to_text's order: lane 2, 0, 1

@@ -29,9 +29,7 @@ def gym_loop(tree, env_id, seeds):
     return np.array(returns)
 
 
-@pytest.mark.parametrize(
-    "env_id, trees", [(CART, [WOBBLY, Leaf(1)]), (POT, [Leaf(0), oracle_tree()])]
-)
+@pytest.mark.parametrize("env_id, trees", [(CART, [WOBBLY, Leaf(1)]), (POT, [Leaf(0), oracle_tree()])])
 def test_rollouts_are_deterministic_and_shaped(env_id, trees):
     a, b = rollout_trees(trees, env_id, 6, seed=3), rollout_trees(trees, env_id, 6, seed=3)
     np.testing.assert_array_equal(a.returns, b.returns)
@@ -186,8 +184,9 @@ def test_rollouts_on_two_threads_equal_sequential_ones():
         np.testing.assert_array_equal(e, g)
 
 
-@pytest.mark.parametrize("env_id, trees", [(CART, [WOBBLY, Leaf(1), BALANCER]),
-                                           (POT, [Leaf(0), oracle_tree(), Leaf(2)])])
+@pytest.mark.parametrize(
+    "env_id, trees", [(CART, [WOBBLY, Leaf(1), BALANCER]), (POT, [Leaf(0), oracle_tree(), Leaf(2)])]
+)
 def test_watched_rollout_stops_named_episodes_and_leaves_the_others_alone(env_id, trees):
     n_ep = 6
     plain = rollout_trees(trees, env_id, n_ep, seed=2, first_episode=3)

@@ -42,9 +42,17 @@ def session(tmp_path: Path) -> LabelingSession:
     return LabelingSession(POTHOLE, tmp_path / "s.jsonl", seed=3, config=CONFIG)
 
 
-@pytest.mark.parametrize("choice, is_a, o", [("left", True, 1.0), ("left", False, 0.0),
-                                              ("right", True, 0.0), ("right", False, 1.0),
-                                              ("same", True, 0.5), ("same", False, 0.5)])
+@pytest.mark.parametrize(
+    "choice, is_a, o",
+    [
+        ("left", True, 1.0),
+        ("left", False, 0.0),
+        ("right", True, 0.0),
+        ("right", False, 1.0),
+        ("same", True, 0.5),
+        ("same", False, 0.5),
+    ],
+)
 def test_choice_is_relative_to_display_order(choice: str, is_a: bool, o: float) -> None:
     assert Answer(1, (0, 1), Leaf(0), Leaf(1), is_a, choice, 0.0).o == o
 
@@ -236,14 +244,21 @@ def test_a_log_written_before_the_anchored_estimator_still_resumes(tmp_path: Pat
     assert "estimator" not in read_log(log)[0]["config"]
     resumed = LabelingSession.resume(log)
     assert resumed.t == 5
-    assert (resumed.config.estimator, resumed.config.nonnegative, resumed.config.adaptive.first) == ("sgd", False, None)
+    assert (resumed.config.estimator, resumed.config.nonnegative, resumed.config.adaptive.first) == (
+        "sgd",
+        False,
+        None,
+    )
 
 
 def test_session_log_writes_reads_and_drops_a_cut_off_line(tmp_path: Path) -> None:
     from pastel_lite import session, session_log
 
     assert (session.Answer, session.read_log, session.SCHEMA_VERSION) == (
-        session_log.Answer, session_log.read_log, session_log.SCHEMA_VERSION)
+        session_log.Answer,
+        session_log.read_log,
+        session_log.SCHEMA_VERSION,
+    )
     log = tmp_path / "log.jsonl"
     header = json.loads(json.dumps(session_log.new_header(POTHOLE, 4, CONFIG)))  # tuples as lists
     answer = Answer(1, (2, 0), Leaf(0), Split(0, 0.5, Leaf(1), Leaf(0)), True, "same", 99.0)

@@ -10,8 +10,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, event, given, settings, strategies as st
 
 from pastel_lite import session_log
 from pastel_lite.envs import POTHOLE
@@ -173,16 +172,19 @@ def test_a_hand_edited_answer_is_refused_naming_line_and_field(tmp_path: Path, e
     assert log.read_bytes() == lines[0] + lines[1] + edited + lines[3]  # reading changes nothing
 
 
-@pytest.mark.parametrize("line, message", [
-    (b'{"type": "answer", "t": 2, "t": 2}', "duplicate key 't'"),
-    (b"[" * 5000 + b"]" * 5000, "nested more than 100 levels"),
-    (b'{"a": ' + b"[" * 150 + b"]" * 150 + b"}", "nested more than 100 levels"),
-    (b'{"time": ' + b"9" * 401 + b"}", "an integer with 401 digits"),
-    (b'{"time": 1e999}', "out of range"),
-    (b'{"time": NaN}', "NaN is not a number JSON allows"),
-    (b'{"time": \xff}', "not UTF-8"),
-    (b"{'t': 2}", "not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "line, message",
+    [
+        (b'{"type": "answer", "t": 2, "t": 2}', "duplicate key 't'"),
+        (b"[" * 5000 + b"]" * 5000, "nested more than 100 levels"),
+        (b'{"a": ' + b"[" * 150 + b"]" * 150 + b"}", "nested more than 100 levels"),
+        (b'{"time": ' + b"9" * 401 + b"}", "an integer with 401 digits"),
+        (b'{"time": 1e999}', "out of range"),
+        (b'{"time": NaN}', "NaN is not a number JSON allows"),
+        (b'{"time": \xff}', "not UTF-8"),
+        (b"{'t': 2}", "not valid JSON"),
+    ],
+)
 def test_json_traps_give_a_located_value_error(tmp_path: Path, line: bytes, message: str) -> None:
     log = tmp_path / "log.jsonl"
     lines = write_log(log, 1)
@@ -220,12 +222,31 @@ def test_check_seed() -> None:
 
 _VALID = b"".join((json.dumps(r) + "\n").encode() for r in [header()] + [answer_record(t) for t in (1, 2, 3)])
 _SCALARS = st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8)
-_JSON = st.recursive(_SCALARS,
-                     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
-                                                                                 max_size=3),
-                     max_leaves=8)
-_FIELDS = ["schema", "version", "env_id", "seed", "config", "type", "t", "pair", "left", "right", "left_is",
-           "choice", "o", "time", "tree", "action", "feature", "threshold"]
+_JSON = st.recursive(
+    _SCALARS,
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=8,
+)
+_FIELDS = [
+    "schema",
+    "version",
+    "env_id",
+    "seed",
+    "config",
+    "type",
+    "t",
+    "pair",
+    "left",
+    "right",
+    "left_is",
+    "choice",
+    "o",
+    "time",
+    "tree",
+    "action",
+    "feature",
+    "threshold",
+]
 
 
 def _set_field(data: bytes, line: int, path: list[str], value: object) -> bytes:
@@ -244,11 +265,19 @@ def _set_field(data: bytes, line: int, path: list[str], value: object) -> bytes:
 _MUTATIONS = st.one_of(
     st.binary(max_size=300),  # anything at all
     st.builds(lambda cut: _VALID[:cut], st.integers(0, len(_VALID))),  # cut off anywhere
-    st.builds(lambda at, junk: _VALID[:at] + junk + _VALID[at:], st.integers(0, len(_VALID)),
-              st.binary(min_size=1, max_size=8)),  # bytes inserted
-    st.builds(lambda at, n: _VALID[:at] + _VALID[at + n:], st.integers(0, len(_VALID)), st.integers(1, 40)),
-    st.builds(_set_field, st.just(_VALID), st.integers(0, 3),
-              st.lists(st.sampled_from(_FIELDS), min_size=1, max_size=3), _JSON),  # a field's value replaced
+    st.builds(
+        lambda at, junk: _VALID[:at] + junk + _VALID[at:],
+        st.integers(0, len(_VALID)),
+        st.binary(min_size=1, max_size=8),
+    ),  # bytes inserted
+    st.builds(lambda at, n: _VALID[:at] + _VALID[at + n :], st.integers(0, len(_VALID)), st.integers(1, 40)),
+    st.builds(
+        _set_field,
+        st.just(_VALID),
+        st.integers(0, 3),
+        st.lists(st.sampled_from(_FIELDS), min_size=1, max_size=3),
+        _JSON,
+    ),  # a field's value replaced
 )
 
 
@@ -270,4 +299,4 @@ def test_fuzz_read_log_raises_only_value_errors(data: bytes, upto: str | None) -
         for record in records:
             Answer.from_record(record)
         scan = scan_log(log, upto=upto)
-        assert scan.data[:scan.cut] + scan.dropped == data  # nothing read is lost
+        assert scan.data[: scan.cut] + scan.dropped == data  # nothing read is lost

@@ -83,8 +83,9 @@ def _mount_tmpfs(folder: Path, size: str) -> bool:
     if not sys.platform.startswith("linux") or shutil.which("mount") is None:
         return False
     folder.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
-                          capture_output=True)
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)], capture_output=True
+    )
     return done.returncode == 0
 
 
@@ -183,13 +184,15 @@ TRY = textwrap.dedent("""
 
 def test_another_process_is_told_who_holds_the_log(tmp_path: Path) -> None:
     session = new(tmp_path / "s.jsonl", ("left",))
-    done = subprocess.run([sys.executable, "-c", TRY, str(session.log_path)], capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", TRY, str(session.log_path)], capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 3, done.stderr
     assert f"in use by another labelling session (pid {os.getpid()} on host" in done.stdout
     session.close()
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(session.log_path)], stdout=subprocess.PIPE,
-                              text=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(session.log_path)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert holder.stdout.readline().strip() == "holding"
         with pytest.raises(ValueError, match=f"in use by another labelling session \\(pid {holder.pid} "):
@@ -321,14 +324,20 @@ def test_a_cut_off_line_goes_to_the_damaged_file(tmp_path: Path) -> None:
     assert resumed.t == 1 and session.log_path.read_bytes().endswith(b"\n")
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda h: h.pop("seed"), "line 1, field 'seed'"),
-    (lambda h: h.pop("config"), "line 1, field 'config'"),
-    (lambda h: h["config"].update(n_estimates="8"), "line 1, field 'config.n_estimates': expected an int"),
-    (lambda h: h["config"]["evolve"].update(population=None), "line 1, field 'config.evolve.population'"),
-    (lambda h: h["config"].update(bogus=1), "line 1, field 'config': PastelConfig has no field"),
-    (lambda h: h.update(version=2), "schema version 2.*upgrade"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda h: h.pop("seed"), "line 1, field 'seed'"),
+        (lambda h: h.pop("config"), "line 1, field 'config'"),
+        (
+            lambda h: h["config"].update(n_estimates="8"),
+            "line 1, field 'config.n_estimates': expected an int",
+        ),
+        (lambda h: h["config"]["evolve"].update(population=None), "line 1, field 'config.evolve.population'"),
+        (lambda h: h["config"].update(bogus=1), "line 1, field 'config': PastelConfig has no field"),
+        (lambda h: h.update(version=2), "schema version 2.*upgrade"),
+    ],
+)
 def test_a_hand_edited_header_is_refused_naming_the_field(tmp_path: Path, edit, message: str) -> None:
     session = new(tmp_path / "s.jsonl", ("left",))
     session.close()

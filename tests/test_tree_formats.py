@@ -5,16 +5,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import (
-    ACTION_NAMES, CARTPOLE, LEGACY_OBS_NAMES, OBS_NAMES, POTHOLE, reads_as_obs_names,
+    ACTION_NAMES,
+    CARTPOLE,
+    LEGACY_OBS_NAMES,
+    OBS_NAMES,
+    POTHOLE,
+    reads_as_obs_names,
 )
 from pastel_lite.tree_formats import (
-    ACTION_COLORS, from_dict, from_json, from_sklearn, to_dict, to_dot, to_json, to_python,
-    to_text, trees_from_json, trees_to_json,
+    ACTION_COLORS,
+    from_dict,
+    from_json,
+    from_sklearn,
+    to_dict,
+    to_dot,
+    to_json,
+    to_python,
+    to_text,
+    trees_from_json,
+    trees_to_json,
 )
 from pastel_lite.trees import Leaf, Split, act
 from tests.strategies import random_trees, trees_with_observations
@@ -173,38 +186,74 @@ LEAF = {"action": 0}
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('{"schema": "pastel_lite/tree", "version": 1,\n "tree": {"action": 0,}}',
-         r"malformed JSON at line 2, column \d+: "),  # the json module's own words vary by Python version
+        (
+            '{"schema": "pastel_lite/tree", "version": 1,\n "tree": {"action": 0,}}',
+            r"malformed JSON at line 2, column \d+: ",
+        ),  # the json module's own words vary by Python version
         ("[1, 2]", 'not a pastel_lite tree document: expected an object with "schema": "pastel_lite/tree"'),
-        (json.dumps({"schema": "pastel_lite/trees", "version": 1, "trees": []}), "read it with trees_from_json"),
-        (_doc(LEAF).replace('"version": 1', '"version": 2'),
-         "schema version 2, this pastel_lite reads up to 1; upgrade pastel_lite"),
-        (_doc(LEAF).replace('"version": 1', '"version": "1"'), "version: expected a positive integer, got '1'"),
+        (
+            json.dumps({"schema": "pastel_lite/trees", "version": 1, "trees": []}),
+            "read it with trees_from_json",
+        ),
+        (
+            _doc(LEAF).replace('"version": 1', '"version": 2'),
+            "schema version 2, this pastel_lite reads up to 1; upgrade pastel_lite",
+        ),
+        (
+            _doc(LEAF).replace('"version": 1', '"version": "1"'),
+            "version: expected a positive integer, got '1'",
+        ),
         (_doc(LEAF, comment="hi"), r"unknown top-level field\(s\) \['comment'\]"),
         (json.dumps({"schema": "pastel_lite/tree", "version": 1}), 'missing top-level field "tree"'),
-        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": {"action": 1, "colour": "red"}}),
-         r"tree\.right: unknown field\(s\) \['colour'\]; a leaf has exactly the fields \['action'\]"),
-        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF}),
-         r"tree: missing field\(s\) \['right'\]; a split has exactly the fields"),
-        (_doc({"feature": 0, "threshold": 1.0, "left": [0], "right": LEAF}), r"tree\.left: expected an object"),
-        (_doc({"feature": -1, "threshold": 1.0, "left": LEAF, "right": LEAF}),
-         r"tree\.feature: expected a non-negative integer below 2\*\*31, got -1"),
-        (_doc({"feature": 1.0, "threshold": 1.0, "left": LEAF, "right": LEAF}),
-         r"tree\.feature: expected a non-negative integer below 2\*\*31, got 1\.0"),
-        (_doc({"feature": 0, "threshold": "1", "left": LEAF, "right": LEAF}), r"tree\.threshold: expected a number"),
-        (_doc({"feature": 0, "threshold": True, "left": LEAF, "right": LEAF}), r"tree\.threshold: expected a number"),
-        ('{"schema": "pastel_lite/tree", "version": 1, "tree": '
-         '{"feature": 0, "threshold": 1, "left": {"action": 0}, "right": '
-         '{"feature": 0, "threshold": NaN, "left": {"action": 0}, "right": {"action": 1}}}}',
-         r"tree\.right\.threshold: threshold must be finite, got nan"),
+        (
+            _doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": {"action": 1, "colour": "red"}}),
+            r"tree\.right: unknown field\(s\) \['colour'\]; a leaf has exactly the fields \['action'\]",
+        ),
+        (
+            _doc({"feature": 0, "threshold": 1.0, "left": LEAF}),
+            r"tree: missing field\(s\) \['right'\]; a split has exactly the fields",
+        ),
+        (
+            _doc({"feature": 0, "threshold": 1.0, "left": [0], "right": LEAF}),
+            r"tree\.left: expected an object",
+        ),
+        (
+            _doc({"feature": -1, "threshold": 1.0, "left": LEAF, "right": LEAF}),
+            r"tree\.feature: expected a non-negative integer below 2\*\*31, got -1",
+        ),
+        (
+            _doc({"feature": 1.0, "threshold": 1.0, "left": LEAF, "right": LEAF}),
+            r"tree\.feature: expected a non-negative integer below 2\*\*31, got 1\.0",
+        ),
+        (
+            _doc({"feature": 0, "threshold": "1", "left": LEAF, "right": LEAF}),
+            r"tree\.threshold: expected a number",
+        ),
+        (
+            _doc({"feature": 0, "threshold": True, "left": LEAF, "right": LEAF}),
+            r"tree\.threshold: expected a number",
+        ),
+        (
+            '{"schema": "pastel_lite/tree", "version": 1, "tree": '
+            '{"feature": 0, "threshold": 1, "left": {"action": 0}, "right": '
+            '{"feature": 0, "threshold": NaN, "left": {"action": 0}, "right": {"action": 1}}}}',
+            r"tree\.right\.threshold: threshold must be finite, got nan",
+        ),
         (_doc({"action": True}), r"tree\.action: expected a non-negative integer below 2\*\*31, got True"),
-        (_doc({"feature": 4, "threshold": 1.0, "left": LEAF, "right": LEAF}, env_id=CARTPOLE),
-         r"tree\.feature: feature 4 is out of range; CartPole-v1 observations have 4 "
-         r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)"),
-        (_doc({"action": 3}, env_id=POTHOLE), r"tree\.action: action 3 is out of range; PotholeWorld-v0 has 3"),
+        (
+            _doc({"feature": 4, "threshold": 1.0, "left": LEAF, "right": LEAF}, env_id=CARTPOLE),
+            r"tree\.feature: feature 4 is out of range; CartPole-v1 observations have 4 "
+            r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)",
+        ),
+        (
+            _doc({"action": 3}, env_id=POTHOLE),
+            r"tree\.action: action 3 is out of range; PotholeWorld-v0 has 3",
+        ),
         (_doc(LEAF, env_id="Nope-v0"), "unknown env id 'Nope-v0'"),
-        (_doc(LEAF, env_id=POTHOLE, obs_names=["position"]),
-         r"obs_names: the document says \['position'\] but PotholeWorld-v0 has \['x'\]"),
+        (
+            _doc(LEAF, env_id=POTHOLE, obs_names=["position"]),
+            r"obs_names: the document says \['position'\] but PotholeWorld-v0 has \['x'\]",
+        ),
         (b"\xff", "malformed JSON: the bytes are not UTF-8 text"),
         (None, "expected JSON text"),
     ],
@@ -219,7 +268,10 @@ def test_json_env_checks():
         from_json(to_json(Leaf(0), POTHOLE), CARTPOLE)
     with pytest.raises(ValueError, match=r"tree\.action: action 2 is out of range; CartPole-v1"):
         from_json(to_json(Leaf(2)), CARTPOLE)
-    with pytest.raises(ValueError, match=r"tree\.feature: feature 2 is out of range; PotholeWorld-v0 observations have 1 \(x\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"tree\.feature: feature 2 is out of range; PotholeWorld-v0 observations have 1 \(x\)",
+    ):
         to_json(TINY, POTHOLE)
     with pytest.raises(ValueError, match=r"tree\.left\.threshold: threshold must be finite"):
         to_json(Split(0, 1.0, Split(0, float("inf"), Leaf(0), Leaf(1)), Leaf(0)))
@@ -269,8 +321,10 @@ def test_5000_deep_nesting_raises_value_error_before_parsing():
 @pytest.mark.parametrize(
     "tree_dict, message",
     [
-        ({"feature": 0, "threshold": 10**400, "left": LEAF, "right": LEAF},
-         r"tree\.threshold: threshold is an integer with 401 digits, too large for a float"),
+        (
+            {"feature": 0, "threshold": 10**400, "left": LEAF, "right": LEAF},
+            r"tree\.threshold: threshold is an integer with 401 digits, too large for a float",
+        ),
         ({"feature": 0, "threshold": -(10**400), "left": LEAF, "right": LEAF}, "401 digits, too large"),
         ({"action": 10**400}, r"tree\.action: expected a non-negative integer below 2\*\*31, got an integer"),
         ({"feature": 2**31, "threshold": 0.0, "left": LEAF, "right": LEAF}, r"tree\.feature: .*got 2147483"),
@@ -297,12 +351,23 @@ def test_numbers_json_cannot_hold_raise_value_error():
     "text, message",
     [
         (_doc(LEAF).replace('"version": 1', '"version": 1, "version": 2'), "top level: duplicate key 'vers"),
-        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
-            '"left": {"action": 0}', '"left": {"action": 0, "action": 1}'), r"tree\.left: duplicate key"),
-        (_doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
-            '"threshold": 1.0', '"threshold": 1.0, "threshold": 2.0'), "tree: duplicate key 'threshold'"),
-        (trees_to_json([Leaf(0), Leaf(1)], None, {"a": [{"b": 1}]}).replace('"b": 1', '"b": 1, "b": 1'),
-         r"extra\.a\[0\]: duplicate key 'b'; each field may appear once in an object \(remove one of them\)"),
+        (
+            _doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
+                '"left": {"action": 0}', '"left": {"action": 0, "action": 1}'
+            ),
+            r"tree\.left: duplicate key",
+        ),
+        (
+            _doc({"feature": 0, "threshold": 1.0, "left": LEAF, "right": LEAF}).replace(
+                '"threshold": 1.0', '"threshold": 1.0, "threshold": 2.0'
+            ),
+            "tree: duplicate key 'threshold'",
+        ),
+        (
+            trees_to_json([Leaf(0), Leaf(1)], None, {"a": [{"b": 1}]}).replace('"b": 1', '"b": 1, "b": 1'),
+            r"extra\.a\[0\]: duplicate key 'b'; each field may appear once in an object "
+            r"\(remove one of them\)",
+        ),
     ],
 )
 def test_duplicate_keys_are_rejected_with_their_location(text, message):
@@ -321,8 +386,14 @@ def test_bytes_that_are_not_utf8_json_raise_value_error(data):
 # --- names in generated source, text and DOT ---------------------------------------------------
 
 
-INJECTIONS = ["right\nimport os; os.system('echo pwned')", "x\rprint(1)", "a\x00b", "tab\there",
-              "bidi\u202eevil", "line\u2028separator"]
+INJECTIONS = [
+    "right\nimport os; os.system('echo pwned')",
+    "x\rprint(1)",
+    "a\x00b",
+    "tab\there",
+    "bidi\u202eevil",
+    "line\u2028separator",
+]
 
 
 @pytest.mark.parametrize("bad", INJECTIONS)

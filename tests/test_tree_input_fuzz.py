@@ -11,8 +11,7 @@ import json
 import os
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.tree_formats import from_dict, from_json, to_dict, to_json, trees_from_json, trees_to_json
@@ -24,13 +23,26 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list
 
 # JSON values, including the awkward ones: huge integers, non-finite floats, deep lists.
 scalars = st.one_of(
-    st.none(), st.booleans(), st.integers(), st.integers(-(10**420), 10**420), st.floats(),
-    st.text(max_size=8), st.sampled_from(["action", "feature", "threshold", "left", "tree", "schema"]),
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.integers(-(10**420), 10**420),
+    st.floats(),
+    st.text(max_size=8),
+    st.sampled_from(["action", "feature", "threshold", "left", "tree", "schema"]),
 )
-json_values = st.recursive(scalars, lambda inner: st.one_of(
-    st.lists(inner, max_size=4), st.dictionaries(st.sampled_from(
-        ["action", "feature", "threshold", "left", "right", "x"]) | st.text(max_size=4), inner, max_size=5)),
-    max_leaves=6)
+json_values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4),
+        st.dictionaries(
+            st.sampled_from(["action", "feature", "threshold", "left", "right", "x"]) | st.text(max_size=4),
+            inner,
+            max_size=5,
+        ),
+    ),
+    max_leaves=6,
+)
 node_keys = st.sampled_from(["action", "feature", "threshold", "left", "right", "colour"])
 
 
@@ -40,9 +52,12 @@ def tree_like(draw: st.DrawFn, level: int = 0) -> object:
     if level > 5 or draw(st.booleans()):
         node = {"action": draw(st.one_of(st.integers(-2, 4), json_values))}
     else:
-        node = {"feature": draw(st.one_of(st.integers(-1, 5), json_values)),
-                "threshold": draw(st.one_of(st.floats(), st.integers(-(10**400), 10**400), json_values)),
-                "left": draw(tree_like(level + 1)), "right": draw(tree_like(level + 1))}
+        node = {
+            "feature": draw(st.one_of(st.integers(-1, 5), json_values)),
+            "threshold": draw(st.one_of(st.floats(), st.integers(-(10**400), 10**400), json_values)),
+            "left": draw(tree_like(level + 1)),
+            "right": draw(tree_like(level + 1)),
+        }
     for _ in range(draw(st.integers(0, 1))):  # sometimes a field too many or too few
         key = draw(node_keys)
         if draw(st.booleans()):
@@ -63,8 +78,26 @@ def _valid_text(data: st.DataObject) -> str:
 
 def _mutate(data: st.DataObject, text: str) -> str:
     """Apply a few random edits: cut, insert (brackets, quotes, digits, bytes), duplicate a slice."""
-    pieces = ["{", "}", "[", "]", '"', ",", ":", "\\", "9" * 400, "1e999", "NaN", "-", '"action": 0, ',
-              "\x00", '{"a":' * 300, "\ud800", "é", '"feature": 1, "feature": 2, ']
+    pieces = [
+        "{",
+        "}",
+        "[",
+        "]",
+        '"',
+        ",",
+        ":",
+        "\\",
+        "9" * 400,
+        "1e999",
+        "NaN",
+        "-",
+        '"action": 0, ',
+        "\x00",
+        '{"a":' * 300,
+        "\ud800",
+        "é",
+        '"feature": 1, "feature": 2, ',
+    ]
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(text)))
         j = data.draw(st.integers(i, min(len(text), i + 40)))
@@ -112,8 +145,10 @@ def test_from_json_on_mutated_documents_returns_a_tree_or_raises_value_error(dat
 @FUZZ
 @given(st.data())
 def test_from_json_on_generated_structures_returns_a_tree_or_raises_value_error(data):
-    doc = {"schema": data.draw(st.sampled_from(["pastel_lite/tree", "pastel_lite/trees", "x"])),
-           "version": data.draw(st.one_of(st.just(1), json_values))}
+    doc = {
+        "schema": data.draw(st.sampled_from(["pastel_lite/tree", "pastel_lite/trees", "x"])),
+        "version": data.draw(st.one_of(st.just(1), json_values)),
+    }
     if data.draw(st.booleans()):
         doc["env_id"] = data.draw(st.sampled_from([CARTPOLE, POTHOLE]) | json_values)
     if data.draw(st.booleans()):

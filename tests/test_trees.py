@@ -5,14 +5,28 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from pastel_lite import trees
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.trees import (
-    Leaf, Split, act, compile_trees, depth, features_used, leaf_actions, n_leaves, n_splits,
-    nodes, path_conditions, reaches, replace_at, simplify, split_features, subtree_at, validate,
+    Leaf,
+    Split,
+    act,
+    compile_trees,
+    depth,
+    features_used,
+    leaf_actions,
+    n_leaves,
+    n_splits,
+    nodes,
+    path_conditions,
+    reaches,
+    replace_at,
+    simplify,
+    split_features,
+    subtree_at,
+    validate,
 )
 from tests.strategies import observations, random_trees, trees_with_observations
 
@@ -120,7 +134,9 @@ def test_act_matches_per_sample_reference(data):
 def test_tree_table_acts_with_a_different_tree_per_row(data):
     forest = data.draw(st.lists(random_trees(CARTPOLE, max_depth=5), min_size=1, max_size=8))
     obs = data.draw(observations(CARTPOLE, max_rows=48))
-    which = np.array(data.draw(st.lists(st.integers(0, len(forest) - 1), min_size=len(obs), max_size=len(obs))))
+    which = np.array(
+        data.draw(st.lists(st.integers(0, len(forest) - 1), min_size=len(obs), max_size=len(obs)))
+    )
     table = compile_trees(forest)
     expected = [reference_act(forest[k], row) for k, row in zip(which, obs)]
     np.testing.assert_array_equal(table.act(which, obs), expected)
@@ -284,11 +300,18 @@ def test_random_valid_trees_validate(tree):
 @pytest.mark.parametrize(
     "tree, env_id, message",
     [
-        (Split(7, 0.0, Leaf(0), Leaf(1)), CARTPOLE,
-         r"the root: tree uses feature 7 but CartPole-v1 observations have 4 "
-         r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)"),
-        (Split(0, 1.0, Leaf(0), Leaf(3)), POTHOLE,
-         r"path \(1,\): action 3 is out of range; PotholeWorld-v0 has 3 actions \(lane 0, lane 1, lane 2\)"),
+        (
+            Split(7, 0.0, Leaf(0), Leaf(1)),
+            CARTPOLE,
+            r"the root: tree uses feature 7 but CartPole-v1 observations have 4 "
+            r"\(cart_position, cart_velocity, pole_angle, pole_angular_velocity\)",
+        ),
+        (
+            Split(0, 1.0, Leaf(0), Leaf(3)),
+            POTHOLE,
+            r"path \(1,\): action 3 is out of range; "
+            r"PotholeWorld-v0 has 3 actions \(lane 0, lane 1, lane 2\)",
+        ),
         (Split(0, math.nan, Leaf(0), Leaf(1)), POTHOLE, "threshold must be finite, got nan"),
         (Split(0, math.inf, Leaf(0), Leaf(1)), POTHOLE, "threshold must be finite, got inf"),
         (Split(0, "1", Leaf(0), Leaf(1)), POTHOLE, "threshold must be a number, got '1'"),

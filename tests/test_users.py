@@ -5,8 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
+from hypothesis import given, strategies as st
 
 from pastel_lite.users import SimulatedUser, noise_beta, prefer_probability, sigmoid
 

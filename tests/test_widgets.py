@@ -13,8 +13,7 @@ import ipywidgets as widgets
 import numpy as np
 import pytest
 
-from pastel_lite import belief_view, render
-from pastel_lite import widgets as W
+from pastel_lite import belief_view, render, widgets as W
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig, recommend_tree, weights
 from pastel_lite.posterior import answer_information, recommendation_confidence, share_quantiles
@@ -70,8 +69,11 @@ def test_layout_shows_the_pair_progress_and_buttons(session: LabelingSession) ->
 def test_behaviour_pictures_under_the_pair_and_the_recommendation(session: LabelingSession) -> None:
     view = comparison_widget(session, background=False)
     left, right = session.pair
-    for markup, tree in ((view.left.value, left), (view.right.value, right),
-                         (view.recommended.value, session.recommendation())):
+    for markup, tree in (
+        (view.left.value, left),
+        (view.right.value, right),
+        (view.recommended.value, session.recommendation()),
+    ):
         [png] = pictures(markup)
         assert png[:8] == PNG and png == render.behaviour_png(tree, POTHOLE)
     assert pictures(view.left.value) != pictures(view.right.value)  # two different trees
@@ -82,8 +84,8 @@ def test_behaviour_pictures_under_the_pair_and_the_recommendation(session: Label
 def test_trees_are_drawn_at_natural_size_in_a_scrolling_box_with_rules_on_demand() -> None:
     small = W.tree_block(chain(6), POTHOLE)
     assert depth(chain(6)) == 6 and n_leaves(chain(6)) == 7
-    svg = small[small.index("<svg"):]
-    assert svg.startswith('<svg style="max-width:none;height:auto" width="') and "pt\"" in svg[:80]
+    svg = small[small.index("<svg") :]
+    assert svg.startswith('<svg style="max-width:none;height:auto" width="') and 'pt"' in svg[:80]
     assert "overflow:auto" in small and "max-width:100%;height:auto" not in small
     assert small.index("<svg") < small.index("<details>")  # drawing first, rules folded
     assert "x &lt;= 45" in small or "x <= 45" in small
@@ -91,7 +93,8 @@ def test_trees_are_drawn_at_natural_size_in_a_scrolling_box_with_rules_on_demand
     assert n_leaves(full(5)) > W.TEXT_RULES_LEAVES
     assert "<details open><summary" in big and big.index("text rules") > big.index("drawing")
     assert W.natural_svg('<svg width="144pt" height="127pt"><g/></svg>') == (
-        '<svg style="max-width:none;height:auto" width="144pt" height="127pt"><g/></svg>')
+        '<svg style="max-width:none;height:auto" width="144pt" height="127pt"><g/></svg>'
+    )
 
 
 def test_feature_table_bolds_the_better_value() -> None:
