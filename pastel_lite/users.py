@@ -14,7 +14,18 @@ from numpy.typing import ArrayLike
 
 from pastel_lite._numeric import as_finite, sigmoid
 
-__all__ = ["SimulatedUser", "as_finite", "noise_beta", "prefer_probability", "sigmoid"]
+__all__ = [
+    "DriftingUser",
+    "LapseUser",
+    "LexicographicUser",
+    "SimulatedUser",
+    "SkipUser",
+    "TieUser",
+    "as_finite",
+    "noise_beta",
+    "prefer_probability",
+    "sigmoid",
+]
 
 
 def _check_beta(beta: float) -> float:
@@ -97,3 +108,134 @@ def noise_beta(theta: ArrayLike, F: ArrayLike, eps: float) -> float:
     if gap <= 0:
         raise ValueError("every row of F has the same utility under theta; beta is undefined")
     return math.log((1.0 - eps) / eps) / gap
+
+
+# Users who are not Bradley–Terry on the model's features (after B-Pref's simulated teachers:
+# mistakes, "about the same", skips, and users who decide by thresholds or whose taste moves).
+# Each answers 1 (a preferred), 0 (b preferred), 0.5 (about the same) or, for a skip, None.
+
+
+class LapseUser:
+    """Answers like `base`, but with probability `eps`, whatever the utility gap, the other way.
+
+    Draws one uniform number per answer from its own `rng` (the base draws from its own).
+    """
+
+    def __init__(self, base: SimulatedUser, eps: float, rng: np.random.Generator) -> None:
+        if not 0.0 <= eps <= 1.0:
+            raise ValueError(f"eps (the mistake rate) must lie in [0, 1], got {eps}")
+        self.base, self.eps, self.rng = base, float(eps), rng
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float:
+        """Return the base user's answer, flipped with probability `eps`."""
+        o = self.base.answer(f_a, f_b)
+        return float(1 - o) if self.rng.random() < self.eps else float(o)
+
+    def __repr__(self) -> str:
+        return f"LapseUser({self.base!r}, eps={self.eps:g})"
+
+
+class TieUser:
+    """Says "about the same" (0.5) when the utility gap is below `delta`, else answers like `base`."""
+
+    def __init__(self, base: SimulatedUser, delta: float) -> None:
+        if not delta >= 0.0:
+            raise ValueError(f"delta (the smallest gap the user notices) must be >= 0, got {delta}")
+        self.base, self.delta = base, float(delta)
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float:
+        """Return 0.5 if `|v_a - v_b| < delta`, else the base user's answer."""
+        gap = float(self.base.utility(f_a) - self.base.utility(f_b))
+        return 0.5 if abs(gap) < self.delta else float(self.base.answer(f_a, f_b))
+
+    def __repr__(self) -> str:
+        return f"TieUser({self.base!r}, delta={self.delta:g})"
+
+
+class SkipUser:
+    """Skips a question (answers None) with probability `p_skip`, else answers like `base`."""
+
+    def __init__(self, base: SimulatedUser, p_skip: float, rng: np.random.Generator) -> None:
+        if not 0.0 <= p_skip < 1.0:
+            raise ValueError(f"p_skip must lie in [0, 1) (1 would never answer), got {p_skip}")
+        self.base, self.p_skip, self.rng = base, float(p_skip), rng
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float | None:
+        """Return None (skipped) with probability `p_skip`, else the base user's answer."""
+        if self.rng.random() < self.p_skip:
+            return None
+        return float(self.base.answer(f_a, f_b))
+
+    def __repr__(self) -> str:
+        return f"SkipUser({self.base!r}, p_skip={self.p_skip:g})"
+
+
+class LexicographicUser:
+    """Decides by thresholds, feature by feature: "return must be high; then the simplest".
+
+    For each `(feature, threshold)` in `rules`, in order: if exactly one tree reaches the
+    threshold on that feature (`f[feature] >= threshold`), it is preferred. If both or neither
+    do, the next rule decides. After the last rule the higher value of `last` wins (0.5 if equal).
+    Deterministic: no random numbers.
+    """
+
+    def __init__(self, rules: list[tuple[int, float]], last: int) -> None:
+        if not rules:
+            raise ValueError("rules must hold at least one (feature index, threshold) pair")
+        for feature, threshold in rules:
+            if not (isinstance(feature, (int, np.integer)) and feature >= 0 and math.isfinite(threshold)):
+                raise ValueError(
+                    f"each rule must be (feature index >= 0, finite threshold), got {(feature, threshold)}"
+                )
+        self.rules = [(int(i), float(t)) for i, t in rules]
+        self.last = int(last)
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float:
+        """Return 1 or 0 by the first rule only one tree passes, else by `last`, else 0.5."""
+        a, b = as_finite(f_a, "f_a", "(d,)", ndim=1), as_finite(f_b, "f_b", "(d,)", ndim=1)
+        top = max(i for i, _ in self.rules + [(self.last, 0.0)])
+        if a.size != b.size or a.size <= top:
+            raise ValueError(f"f_a and f_b must have the same length > {top}, got {a.size} and {b.size}")
+        for feature, threshold in self.rules:
+            pass_a, pass_b = a[feature] >= threshold, b[feature] >= threshold
+            if pass_a != pass_b:
+                return 1.0 if pass_a else 0.0
+        return 0.5 + 0.5 * float(np.sign(a[self.last] - b[self.last]))
+
+    def __repr__(self) -> str:
+        return f"LexicographicUser(rules={self.rules}, last={self.last})"
+
+
+class DriftingUser:
+    """A Bradley–Terry user whose weights move from `theta_start` to `theta_end` over `n` answers.
+
+    Answer `k` (0-based) uses `theta_start + min(k / (n - 1), 1) * (theta_end - theta_start)`;
+    `.theta` is the weights of the next answer.
+    """
+
+    def __init__(
+        self, theta_start: ArrayLike, theta_end: ArrayLike, n: int, beta: float, rng: np.random.Generator
+    ) -> None:
+        self.start = as_finite(theta_start, "theta_start", "(d,)", ndim=1)
+        self.end = as_finite(theta_end, "theta_end", f"({self.start.size},)", ndim=1)
+        if self.end.shape != self.start.shape:
+            raise ValueError(f"theta_end must have shape {self.start.shape}, got {self.end.shape}")
+        if n < 2:
+            raise ValueError(f"n (the answers over which the weights drift) must be >= 2, got {n}")
+        self.n, self.answered = int(n), 0
+        self.user = SimulatedUser(self.start, beta, rng)
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The weights the next answer uses."""
+        share = min(self.answered / (self.n - 1), 1.0)
+        return self.start + share * (self.end - self.start)
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float:
+        """Answer with the current weights, then move them one step on."""
+        self.user.theta = self.theta
+        self.answered += 1
+        return float(self.user.answer(f_a, f_b))
+
+    def __repr__(self) -> str:
+        return f"DriftingUser(answered={self.answered} of {self.n}, beta={self.user.beta:g})"

@@ -7,7 +7,17 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from pastel_lite.users import SimulatedUser, noise_beta, prefer_probability, sigmoid
+from pastel_lite.users import (
+    DriftingUser,
+    LapseUser,
+    LexicographicUser,
+    SimulatedUser,
+    SkipUser,
+    TieUser,
+    noise_beta,
+    prefer_probability,
+    sigmoid,
+)
 
 
 def test_prefer_probability_matches_closed_form():
@@ -128,3 +138,77 @@ def test_numeric_helpers_are_reexported_from_users():
     assert users.sigmoid is numeric.sigmoid and users.as_finite is numeric.as_finite
     with pytest.raises(ValueError, match="finite"):
         numeric.as_finite([1.0, np.nan], "x", "(n,)")
+
+
+# Users who are not Bradley–Terry.
+
+
+def _rational(theta=(1.0, 0.0), seed=0):
+    return SimulatedUser(np.array(theta), math.inf, np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("gap", [1e-3, 10.0])
+def test_a_lapse_user_errs_at_its_rate_whatever_the_gap(gap):
+    user = LapseUser(_rational(), eps=0.2, rng=np.random.default_rng(1))
+    answers = np.array([user.answer([gap, 0.0], [0.0, 0.0]) for _ in range(20_000)])
+    wrong = float(np.mean(answers == 0.0))  # the rational base always answers 1
+    assert abs(wrong - 0.2) < 4 * math.sqrt(0.2 * 0.8 / 20_000)
+    assert set(answers) == {0.0, 1.0}
+
+
+def test_a_tie_user_says_about_the_same_below_delta_only():
+    user = TieUser(_rational((1.0, 1.0)), delta=0.1)
+    assert user.answer([0.5, 0.0], [0.0, 0.45]) == 0.5  # gap 0.05
+    assert user.answer([0.5, 0.0], [0.0, 0.35]) == 1.0  # gap 0.15: the base decides
+    assert user.answer([0.0, 0.3], [0.5, 0.0]) == 0.0
+
+
+def test_a_skip_user_skips_at_its_rate_and_otherwise_answers_like_its_base():
+    base = SimulatedUser(np.array([1.0, 0.0]), 2.0, np.random.default_rng(3))
+    twin = SimulatedUser(np.array([1.0, 0.0]), 2.0, np.random.default_rng(3))
+    user = SkipUser(base, p_skip=0.3, rng=np.random.default_rng(4))
+    answers = [user.answer([0.6, 0.0], [0.2, 0.0]) for _ in range(10_000)]
+    skipped = sum(a is None for a in answers)
+    assert abs(skipped / 10_000 - 0.3) < 4 * math.sqrt(0.3 * 0.7 / 10_000)
+    # the base is asked only when the question is not skipped: same draws as an un-skipped twin
+    assert [a for a in answers if a is not None] == [
+        float(twin.answer([0.6, 0.0], [0.2, 0.0])) for _ in range(10_000 - skipped)
+    ]
+
+
+def test_a_lexicographic_user_follows_its_rules_in_order():
+    # "return (feature 0) must reach 0.9; then fewer leaves (feature 1 is simplicity) >= 0.5; then simplest"
+    user = LexicographicUser([(0, 0.9), (1, 0.5)], last=1)
+    assert user.answer([0.95, 0.1], [0.85, 0.9]) == 1.0  # only a reaches the return threshold
+    assert user.answer([0.95, 0.1], [0.92, 0.6]) == 0.0  # both do; only b is simple enough
+    assert user.answer([0.95, 0.7], [0.92, 0.6]) == 1.0  # both pass both: the simpler wins
+    assert user.answer([0.5, 0.6], [0.4, 0.6]) == 0.5  # neither reaches 0.9, both simple, equal
+    with pytest.raises(ValueError, match="same length > 1"):
+        user.answer([0.5], [0.4])
+
+
+def test_a_drifting_user_answers_with_weights_that_move_to_the_end():
+    user = DriftingUser([1.0, 0.0], [0.0, 1.0], n=5, beta=math.inf, rng=np.random.default_rng(0))
+    a, b = [1.0, 0.0], [0.0, 1.0]  # the start prefers a, the end prefers b
+    answers = [user.answer(a, b) for _ in range(7)]
+    assert answers[:2] == [1.0, 1.0] and answers[3:] == [0.0] * 4
+    assert answers[2] in (0.0, 1.0)  # halfway (k = 2) a and b tie: a rational user flips a coin
+    assert user.theta.tolist() == [0.0, 1.0]
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: LapseUser(_rational(), eps=1.5, rng=np.random.default_rng(0)), "mistake rate"),
+        (lambda: TieUser(_rational(), delta=-1.0), "smallest gap"),
+        (lambda: TieUser(_rational(), delta=float("nan")), "smallest gap"),
+        (lambda: SkipUser(_rational(), p_skip=1.0, rng=np.random.default_rng(0)), "never answer"),
+        (lambda: LexicographicUser([], last=0), "at least one"),
+        (lambda: LexicographicUser([(0, float("nan"))], last=0), "finite threshold"),
+        (lambda: DriftingUser([1.0, 0.0], [1.0], n=5, beta=1.0, rng=np.random.default_rng(0)), "theta_end"),
+        (lambda: DriftingUser([1.0, 0.0], [0.0, 1.0], n=1, beta=1.0, rng=np.random.default_rng(0)), "n "),
+    ],
+)
+def test_bad_user_settings_are_refused_with_what_to_change(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
