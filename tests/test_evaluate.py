@@ -1,11 +1,16 @@
-"""Adaptive evaluation: the stopping rule's bounds, caching, common random numbers, batching."""
+"""Adaptive evaluation: the stopping rule's bounds, caching, common random numbers, batching, and the
+speculative rounds against the plain ones."""
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from pastel_lite import speculative_evaluation
+from pastel_lite.adaptive import adaptive_rollouts
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator, should_stop
+from pastel_lite.population import load_population
+from pastel_lite.speculative_evaluation import speculative_rollouts
 from pastel_lite.trees import Leaf, Split
 
 BALANCER = Split(3, 0.0, Leaf(0), Leaf(1))  # push towards the pole's angular velocity
@@ -165,14 +170,14 @@ def test_speculation_replays_a_round_the_watch_stopped_wrongly(monkeypatch):
     """If the watch stops episodes the rule then needs, the round is played again: same features."""
     cfg = AdaptiveConfig(first=4, batch=4, rho=16, c=1.0)
     plain, fast = Evaluator(CARTPOLE, cfg, speculate=False), Evaluator(CARTPOLE, cfg)
-    watch = fast._watch
+    watch = speculative_evaluation._round_watch
 
-    def stop_everything(store, rows, done, k, ahead, cfg):
-        inner = watch(store, rows, done, k, ahead, cfg)
+    def stop_everything(store, rows, done, k, ahead, stops):
+        inner = watch(store, rows, done, k, ahead, stops)
         every_ahead = (np.arange(len(rows))[:, None] * (k + ahead) + np.arange(k, k + ahead)).ravel()
         return lambda tree, episode, returns: (inner(tree, episode, returns), every_ahead)[1]
 
-    monkeypatch.setattr(fast, "_watch", stop_everything)
+    monkeypatch.setattr(speculative_evaluation, "_round_watch", stop_everything)
     assert np.array_equal(plain.features(MIXED[CARTPOLE]), fast.features(MIXED[CARTPOLE]))
     assert np.array_equal(plain.episodes_of(MIXED[CARTPOLE]), fast.episodes_of(MIXED[CARTPOLE]))
     assert fast.env_steps - fast.discarded_steps == plain.env_steps
@@ -193,7 +198,7 @@ def test_speculation_across_rollout_chunks_gives_the_same_features(monkeypatch, 
 
 
 def test_a_watch_stopping_a_current_round_episode_raises_even_under_python_O(monkeypatch):
-    monkeypatch.setattr(Evaluator, "_watch", lambda self, *args: lambda tree, episode, returns: [0])
+    monkeypatch.setattr(speculative_evaluation, "_round_watch", lambda *args: lambda tree, ep, ret: [0])
     evaluator = Evaluator("CartPole-v1", speculate=True)
     with pytest.raises(RuntimeError, match="current round"):
         evaluator.features([Leaf(0), Split(3, 0.0, Leaf(0), Leaf(1))])
@@ -210,3 +215,51 @@ def test_feature_count_comes_from_the_env():
         assert d == len(FEATURE_NAMES[env_id]) == F.shape[1]
         with pytest.raises(ValueError, match=f"theta must have length {d}"):
             evolve(np.ones(d + 1), [Leaf(0)], env_id, np.random.default_rng(0))
+
+
+def _spread(env_id: str, count: int) -> list:
+    """`count` shipped population trees spread over the population (short, long, deep, shallow)."""
+    trees = load_population(env_id).trees
+    return [trees[i] for i in np.linspace(0, len(trees) - 1, count).astype(int)]
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_speculative_evaluator_equals_the_plain_rule_on_shipped_trees(env_id):
+    """The fast path (`speculate=True`, the default) must equal the plain Eq. 9-10 rounds."""
+    trees = _spread(env_id, 36)
+    plain, fast = Evaluator(env_id, speculate=False), Evaluator(env_id)
+    F_plain, F_fast = plain.features(trees), fast.features(trees)
+    assert np.array_equal(F_plain, F_fast)
+    assert np.array_equal(plain.episodes_of(trees), fast.episodes_of(trees))
+    assert len(set(plain.episodes_of(trees).tolist())) > 1  # the rule stopped trees at different rounds
+    speculation_only = {"env_steps", "discarded_steps", "rollout_calls"}
+    same = {k: v for k, v in plain.stats().items() if k not in speculation_only}
+    assert same == {k: v for k, v in fast.stats().items() if k not in speculation_only}
+    assert fast.env_steps - fast.discarded_steps == plain.env_steps and plain.discarded_steps == 0
+    assert fast.rollout_calls < plain.rollout_calls
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_speculative_rollouts_return_the_plain_rounds_arrays(env_id):
+    """Called directly, both round functions fill the same `(trees, rho)` arrays where episodes count."""
+    from pastel_lite.features import return_score
+    from pastel_lite.rollout import rollout_trees_watched
+
+    cfg = AdaptiveConfig()
+    trees = list(_spread(env_id, 12))
+
+    def rollout(ts, n_episodes, first_episode, watch):
+        return rollout_trees_watched(ts, env_id, n_episodes, seed=5, first_episode=first_episode, watch=watch)
+
+    def stops(returns, n):
+        return should_stop(return_score(returns.mean(axis=1), env_id), n, cfg)
+
+    n_plain, plain = adaptive_rollouts(trees, cfg, rollout, stops)
+    n_fast, fast, discarded = speculative_rollouts(trees, cfg, rollout, stops)
+    assert np.array_equal(n_plain, n_fast) and discarded >= 0
+    for i, n in enumerate(n_plain):
+        for name in ("returns", "lengths", "lane_changes", "lane_distance"):
+            a, b = getattr(plain, name), getattr(fast, name)
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert np.array_equal(a[i, :n], b[i, :n])
