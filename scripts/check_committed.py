@@ -72,11 +72,11 @@ def rerun_rows(keys: list[tuple[str, ...]]) -> list[str]:
         differ = [c for c in old if c not in ("seconds", "tree") and old[c] != new[c]]
         if from_json(old["tree"]) != from_json(new["tree"]):
             differ.append("tree")
-        elif old["tree"] != new["tree"]:  # the same tree, written with other metadata
-            print(f"  same tree; committed text has {_names(old['tree'])}, now {_names(new['tree'])}")
-        print(
-            f"{'/'.join(key)}: {'identical but seconds' if not differ else 'DIFFERS in ' + ', '.join(differ)}"
-        )
+        note = ""
+        if "tree" not in differ and old["tree"] != new["tree"]:  # the same tree, other metadata
+            note = f" (same tree; committed text has {_names(old['tree'])}, now {_names(new['tree'])})"
+        verdict = "DIFFERS in " + ", ".join(differ) if differ else "identical but seconds"
+        print(f"{'/'.join(key)}: {verdict}{note}")
         for c in differ:
             print(f"  {c}: committed {old[c][:300]}\n  {c}: now       {new[c][:300]}")
         if differ:
