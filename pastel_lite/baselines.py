@@ -79,16 +79,18 @@ def rdps(
 def viper_trees(
     env_id: str, seed: int = 0, max_depth: int | None = None, iterations: int = 10, episodes: int = 10
 ) -> list[Tree]:
-    """Return the distinct trees of VIPER runs at depths 1..max_depth (default the env's cap)."""
-    from pastel_lite.viper import viper
+    """Return the distinct trees of VIPER runs at depths 1..max_depth (default the env's cap).
+
+    Depth `k` runs `viper(env_id, k, rng_k)` on its own stream (`seeding.viper_streams`); the runs
+    go in lockstep (`viper_depths` with `rngs`), which gives the same trees.
+    """
+    from pastel_lite.viper import viper_depths
 
     max_depth = max_depth or MAX_DEPTH[env_id]
-    streams = np.random.SeedSequence(seed).spawn(max_depth)
-    trees: list[Tree] = []
-    for depth, stream in zip(range(1, max_depth + 1), streams):
-        result = viper(env_id, depth, np.random.default_rng(stream), iterations=iterations, episodes=episodes)
-        trees.extend(result.trees)
-    return list(dict.fromkeys(trees))
+    depths = range(1, max_depth + 1)
+    rngs = seeding.viper_streams(seed, max_depth)
+    runs = viper_depths(env_id, depths, iterations=iterations, episodes=episodes, rngs=rngs)
+    return list(dict.fromkeys(t for run in runs for t in run.trees))
 
 
 def viper_baseline(

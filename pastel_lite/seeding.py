@@ -19,8 +19,9 @@ Apart from a run's streams:
 
     DISPLAY      a labelling session's left/right coin for query t (`session.py`)
     RDPS         the RDPS baseline's duels (`baselines.py`), key `(0,)`; VIPER's per-depth streams
-                 are `SeedSequence(seed).spawn(max_depth)`, keys `(0,)`..: depth 1 and RDPS of the
-                 same seed share a stream (kept, since the committed VIPER trees come from it)
+                 (`viper_streams`) are `SeedSequence(seed).spawn(max_depth)`, keys `(0,)`..: depth 1
+                 and RDPS of the same seed share a stream (kept, since the committed VIPER trees
+                 come from it)
     USER         a simulated user's answers in the experiments, key `(7, theta_index)`
 
 Episode seeds are plain integers, not streams: `SCORE_SEED` for the metric's features,
@@ -49,6 +50,7 @@ __all__ = [
     "reference_stream",
     "stream",
     "user_stream",
+    "viper_streams",
 ]
 
 # The purposes of a PASTEL run's streams: the first element of their spawn key.
@@ -65,6 +67,11 @@ VIPER_SEED = 10_000  # VIPER's best-by-return episodes, + 1000 * seed
 def stream(seed: int, purpose: int, *keys: int) -> np.random.Generator:
     """Return the generator of `purpose` (and `keys`, e.g. the query number) under `seed`."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(purpose, *keys)))
+
+
+def viper_streams(seed: int, n: int) -> list[np.random.Generator]:
+    """Return the VIPER baseline's `n` per-depth streams, depth 1 first: `SeedSequence(seed).spawn(n)`."""
+    return [np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(n)]
 
 
 def user_stream(seed: int, theta_index: int) -> np.random.Generator:

@@ -1,15 +1,20 @@
 """RDPS duels by the rules; the VIPER baseline is the best-return VIPER tree, independent of theta."""
 
+import json
+
 import numpy as np
 import pytest
 
+from pastel_lite import seeding
 from pastel_lite.baselines import rdps, viper_baseline, viper_trees
+from pastel_lite.data_files import shipped
 from pastel_lite.envs import POTHOLE
 from pastel_lite.evaluate import Evaluator
 from pastel_lite.population import Population
+from pastel_lite.tree_formats import from_json
 from pastel_lite.trees import Leaf, Split, depth
 from pastel_lite.users import SimulatedUser
-from pastel_lite.viper import Dataset, best_by_return
+from pastel_lite.viper import Dataset, best_by_return, viper
 
 TREES = (Leaf(0), Leaf(1), Leaf(2), Split(0, 20.0, Leaf(0), Leaf(1)), Split(0, 30.0, Leaf(2), Leaf(0)))
 
@@ -67,3 +72,18 @@ def test_viper_baseline_is_the_best_return_viper_tree():
     tree = viper_baseline(POTHOLE, seed=0, n_episodes=10, **kw)
     assert tree in trees and all(depth(t) <= 2 for t in trees)
     assert tree == best_by_return(trees, POTHOLE, n_episodes=10, seed=10_000)
+
+
+def test_viper_trees_are_one_viper_run_per_depth_on_its_own_stream():
+    kw = dict(iterations=2, episodes=2)
+    expected = []
+    for depth_, rng in zip([1, 2, 3], seeding.viper_streams(5, 3)):
+        expected += viper(POTHOLE, depth_, rng, **kw).trees
+    assert viper_trees(POTHOLE, seed=5, max_depth=3, **kw) == list(dict.fromkeys(expected))
+
+
+def test_viper_baseline_reproduces_the_committed_tree():
+    """The shipped references' VIPER tree for (PotholeWorld, seed 0) comes out of the code again."""
+    cache = json.loads((shipped("references") / "viper.json").read_text())
+    tree = viper_baseline(POTHOLE, seed=0, **cache["settings"])
+    assert tree == from_json(cache["entries"][f"{POTHOLE}/0"])

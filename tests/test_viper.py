@@ -106,3 +106,47 @@ def test_states_per_iteration_caps_the_new_states():
 def test_label_of_no_states_is_empty():
     data = label(np.zeros((0, 1)), get_oracle(POTHOLE))
     assert len(data) == 0 and data.weights.shape == (0,)
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_lockstep_with_one_generator_per_depth_equals_one_viper_per_depth(env_id):
+    """The fast path (`viper_depths` with `rngs`) must return exactly the plain runs of `viper`."""
+    depths, seeds = [1, 3, 4], [11, 12, 13]
+    kw = dict(iterations=3, episodes=3, states_per_iteration=200)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    lockstep = viper_depths(env_id, depths, rngs=rngs, **kw)
+    for run, d, s in zip(lockstep, depths, seeds):
+        alone = viper(env_id, d, np.random.default_rng(s), **kw)
+        assert run.trees == alone.trees
+        for name in ("obs", "actions", "weights"):
+            np.testing.assert_array_equal(getattr(run.dataset, name), getattr(alone.dataset, name))
+    # each generator advanced exactly as its own run's did
+    assert [r.integers(2**31) for r in rngs] == [
+        _after_viper(env_id, d, s, kw).integers(2**31) for d, s in zip(depths, seeds)
+    ]
+
+
+def _after_viper(env_id, depth, seed, kw):
+    rng = np.random.default_rng(seed)
+    viper(env_id, depth, rng, **kw)
+    return rng
+
+
+def test_shared_generator_form_draws_one_rollout_seed_per_iteration():
+    """With one `rng`, run j's episodes continue after run j - 1's (the shipped populations' form)."""
+    first_seed = int(np.random.default_rng(4).integers(2**31 - 1))
+    runs = viper_depths(POTHOLE, [1, 2], np.random.default_rng(4), iterations=1, episodes=3)
+    oracle = get_oracle(POTHOLE).act
+    for j, run in enumerate(runs):
+        _, states = rollout_policy(oracle, POTHOLE, 3, seed=first_seed + 3 * j, record_states=True)
+        np.testing.assert_array_equal(run.dataset.obs, states)
+
+
+def test_viper_depths_needs_exactly_one_way_to_draw():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="either rng .* or rngs"):
+        viper_depths(POTHOLE, [1, 2])
+    with pytest.raises(ValueError, match="either rng .* or rngs"):
+        viper_depths(POTHOLE, [1, 2], rng, rngs=[rng, rng])
+    with pytest.raises(ValueError, match="one generator per depth: got 1 for 2 depths"):
+        viper_depths(POTHOLE, [1, 2], rngs=[rng])
