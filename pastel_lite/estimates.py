@@ -1,27 +1,32 @@
-"""The ensemble of preference estimates: init, update (paper Eq. 8), refit, query selection (Eq. 7), vote.
+"""The ensemble of preference estimates: init, update (paper Eq. 8), refit, vote.
 
 `estimates` is an (N, d) array, one estimate `theta_j` per row. Every estimate sees the same
 answers; they differ by their Xavier initialisation, which is what makes the ensemble diverse.
 `update` is the paper's one stochastic-gradient step per answer; `fit_estimates` refits each
 estimate on all answers so far, anchored to its own initial draw (an anchored ensemble, whose
-members behave like samples of the Bradley–Terry posterior).
-Cosine similarity with a zero vector is defined as 0 (as in scikit-learn's `cosine_similarity`).
+members behave like samples of the Bradley–Terry posterior). The paper's query selection on the
+estimates (Eq. 7: `pair_scores`, `diff_scores`, `select_pair`, `lowest_fresh_pair`) lives in
+`pastel_lite.selection` with the other pair rules and is re-exported here. Cosine similarity with a
+zero vector is defined as 0 (as in scikit-learn's `cosine_similarity`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from pastel_lite._numeric import as_finite, sigmoid
+from pastel_lite.selection import (  # Eq. 7, re-exported for existing imports
+    diff_scores as diff_scores,
+    lowest_fresh_pair as lowest_fresh_pair,
+    pair_scores as pair_scores,
+    select_pair as select_pair,
+)
 
 ANSWERS = (0.0, 0.5, 1.0)
 """Allowed answers `o`: 1 = `a` preferred, 0 = `b` preferred, 0.5 = "about the same"."""
-
-_CHUNK = 1 << 20  # pair x estimate x feature entries scored at once in `select_pair` (bounds memory)
 
 
 def _estimates(estimates: ArrayLike) -> np.ndarray:
@@ -123,95 +128,6 @@ def _map_fit(
             break
         theta, value = candidate, new_value
     return theta
-
-
-def _pair_cosines(E: np.ndarray, diff: np.ndarray, eta: float) -> np.ndarray:
-    """Mean over estimates (n, d) of cos(theta^(a), theta^(b)) per difference row: (P, d) -> (P,)."""
-    s = sigmoid(diff @ E.T)[:, :, None]  # (P, n, 1): each estimate's P(a wins)
-    step = diff[:, None, :]  # (P, 1, d)
-    theta_a = E + eta * (1.0 - s) * step  # Eq. 8 with o = 1
-    theta_b = E + eta * (0.0 - s) * step  # Eq. 8 with o = 0
-    dot = np.sum(theta_a * theta_b, axis=2)
-    norms = np.linalg.norm(theta_a, axis=2) * np.linalg.norm(theta_b, axis=2)
-    cos = np.divide(dot, norms, out=np.zeros_like(dot), where=norms > 0)
-    return np.clip(cos, -1.0, 1.0).mean(axis=1)
-
-
-def pair_scores(estimates: ArrayLike, F: ArrayLike, eta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return the pairs `(P, 2)` (i < k, lexicographic) of rows of `F` (m, d) and their Eq. 7 score.
-
-    The score (P,) is the mean cosine similarity between the two hypothetical updates; lower
-    means the answer would move the estimates further apart. Cost O(m^2 n d) time; memory is
-    bounded by scoring ~1e6 pair x estimate x feature entries at a time.
-    """
-    E = _estimates(estimates)
-    F = _features(F, "F", E.shape[1])
-    pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
-    return pairs, _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
-
-
-def diff_scores(estimates: ArrayLike, F: ArrayLike, pairs: ArrayLike, eta: float) -> np.ndarray:
-    """Return the (P,) Eq. 7 score of the rows `pairs` (P, 2) of `F` (m, d), as `pair_scores` does."""
-    E = _estimates(estimates)
-    F = _features(F, "F", E.shape[1])
-    pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
-    if len(pairs) and not (0 <= pairs.min() and pairs.max() < len(F)):
-        raise ValueError(
-            f"pairs must hold row indices of F in 0..{len(F) - 1}, got {pairs.min()}..{pairs.max()}"
-        )
-    return _chunked_cosines(E, F, pairs, _positive(eta, "eta"))
-
-
-def _chunked_cosines(E: np.ndarray, F: np.ndarray, pairs: np.ndarray, eta: float) -> np.ndarray:
-    """`_pair_cosines` of the `pairs` of rows of `F`, ~1e6 pair x estimate x feature entries at a time."""
-    step = max(1, _CHUNK // E.size)
-    scores = np.empty(len(pairs))
-    for lo in range(0, len(pairs), step):
-        chunk = pairs[lo : lo + step]
-        scores[lo : lo + step] = _pair_cosines(E, F[chunk[:, 0]] - F[chunk[:, 1]], eta)
-    return scores
-
-
-def select_pair(
-    estimates: ArrayLike, F: ArrayLike, eta: float, asked: Iterable[tuple[int, int]] = ()
-) -> tuple[int, int]:
-    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) to ask about next (paper Eq. 7).
-
-    The pair with the lowest mean cosine similarity between `theta^(a)` (a wins) and
-    `theta^(b)` (b wins), each one Eq. 8 step of size `eta`. Pairs in `asked` (unordered) come
-    only after every fresh pair, and pairs of identical rows (no information) come last.
-    Ties go to the lexicographically smallest pair.
-    """
-    F = np.asarray(F, dtype=float)
-    if F.ndim != 2 or F.shape[0] < 2:
-        raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
-    pairs, scores = pair_scores(estimates, F, eta)
-    return lowest_fresh_pair(pairs, scores, F, asked)
-
-
-def lowest_fresh_pair(
-    pairs: np.ndarray, scores: np.ndarray, F: np.ndarray, asked: Iterable[tuple[int, int]] = ()
-) -> tuple[int, int]:
-    """Return the pair `(i, k)` of `pairs` (P, 2) with the lowest `scores` (P,) among the best tier.
-
-    Tiers: pairs not in `asked` (unordered), then asked ones, then pairs of identical rows of `F`
-    (no information). Ties go to the first pair.
-    """
-    m = F.shape[0]
-    tier = np.zeros(len(pairs), dtype=int)  # 0 fresh, 1 asked before, 2 identical rows
-    asked_keys = []
-    for pair in asked:
-        i, k = sorted(int(x) for x in pair)
-        if i == k or not 0 <= i < m or not 0 <= k < m:
-            raise ValueError(
-                f"asked pair {tuple(pair)} must hold two different row indices of F (0..{m - 1})"
-            )
-        asked_keys.append(i * m + k)
-    tier[np.isin(pairs[:, 0] * m + pairs[:, 1], asked_keys)] = 1
-    tier[np.all(F[pairs[:, 0]] == F[pairs[:, 1]], axis=1)] = 2
-    best = np.where(tier == tier.min(), scores, np.inf)
-    i, k = pairs[int(np.argmin(best))]
-    return int(i), int(k)
 
 
 def recommend(estimates: ArrayLike, F: ArrayLike, rng: np.random.Generator) -> int:

@@ -1,14 +1,16 @@
 """A particle approximation of the Bradley–Terry posterior over the user's preference.
 
-The ensemble of `estimates.py` steers the EAs; this module decides which pair to ask and which tree
-to recommend. Each particle is a preference `theta = scale * direction`: the direction is uniform
-on the simplex (true preferences are non-negative, and only their direction ranks trees), the
-scale is log-uniform (it is the user's consistency: `beta * |theta|_1` of `users.SimulatedUser`,
-unknown to the learner). An answer `o` on a pair with feature difference `f_a - f_b` multiplies
-each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
+The ensemble of `estimates.py` steers the EAs; this module's posterior tells `selection.py` which
+pair is most informative to ask, and decides which tree to recommend. Each particle is a
+preference `theta = scale * direction`: the direction is uniform on the simplex (true preferences
+are non-negative, and only their direction ranks trees), the scale is log-uniform (it is the
+user's consistency: `beta * |theta|_1` of `users.SimulatedUser`, unknown to the learner). An
+answer `o` on a pair with feature difference `f_a - f_b` multiplies each particle's weight by its
+Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
 
-- `select_pair_information` asks the pair whose answer tells most about `theta`: the mutual
-  information between the answer and the particle (BALD, Houlsby et al. 2011).
+- `answer_information` is how much an answer on a pair tells about `theta`: the mutual
+  information between the answer and the particle (BALD, Houlsby et al. 2011); the rule that asks
+  the most informative pair is in `pastel_lite.selection`.
 - `expected_scores` is each tree's posterior mean of its normalised utility among the candidates,
   `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
   candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
@@ -18,7 +20,6 @@ each particle's weight by its Bradley–Terry likelihood `sigmoid(theta @ diff)^
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -26,13 +27,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pastel_lite._numeric import as_finite, sigmoid
-from pastel_lite.estimates import lowest_fresh_pair
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512
-"""Heaviest particles that pair choice and recommendation average over. Recommending over the top
-4,096 never scored higher in six paired comparisons (docs/DECISIONS.md, "EA generations per
-query"); the information over all 32,768 made a CartPole run ~4x slower."""
+"""Heaviest particles that pair choice and recommendation average over (docs/DECISIONS.md, "EA
+generations per query")."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,26 +123,6 @@ def answer_information(
         p = sigmoid(D[lo : lo + step] @ thetas.T)  # (chunk, P')
         out[lo : lo + step] = _entropy(p @ w) - _entropy(p) @ w
     return out
-
-
-def select_pair_information(
-    particles: Particles,
-    weights: ArrayLike,
-    F: ArrayLike,
-    asked: Iterable[tuple[int, int]] = (),
-    top: int = TOP,
-) -> tuple[int, int]:
-    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer is most informative.
-
-    Pairs in `asked` (unordered) come only after every fresh pair, and pairs of identical rows
-    last; ties go to the lexicographically smallest pair (as `estimates.select_pair`).
-    """
-    F = as_finite(F, "F", "(m, d)", ndim=2)
-    if F.shape[0] < 2:
-        raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
-    pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
-    info = answer_information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
-    return lowest_fresh_pair(pairs, -info, F, asked)
 
 
 def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> np.ndarray:

@@ -24,7 +24,8 @@ from pastel_lite.pastel import (
     weights,
 )
 from pastel_lite.population import Population, random_tree
-from pastel_lite.posterior import posterior_weights, recommend_expected, select_pair_information
+from pastel_lite.posterior import posterior_weights, recommend_expected
+from pastel_lite.selection import select_pair_information
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset

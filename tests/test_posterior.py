@@ -14,10 +14,10 @@ from pastel_lite.posterior import (
     posterior_weights,
     recommend_expected,
     recommendation_confidence,
-    select_pair_information,
     share_quantiles,
     weighted_quantiles,
 )
+from pastel_lite.selection import select_pair_information
 from pastel_lite.users import SimulatedUser
 
 

@@ -1,0 +1,133 @@
+"""A PASTEL run's settings: `PastelConfig` (a frozen dataclass, ablations by `dataclasses.replace`).
+
+The paper's budgets (`PAPER_QUERIES`) and the default EA's generations per query
+(`GENERATIONS_PER_QUERY`) sit beside it; `PastelConfig.queries` and `PastelConfig.ea` read them.
+Why each default is what it is, with the measurements: docs/DECISIONS.md, under the headings named
+in the field docstrings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
+from pastel_lite.evaluate import AdaptiveConfig
+from pastel_lite.evolve import EvolveConfig
+from pastel_lite.selection import RULES
+
+PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
+"""The paper's query budget T per env."""
+GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
+"""EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
+
+
+@dataclass(frozen=True)
+class PastelConfig:
+    """Hyperparameters of a PASTEL run; ablations are `dataclasses.replace(config, flag=...)`."""
+
+    n_estimates: int = 8
+    """N, preference estimates in the ensemble (one EA each)."""
+    n_queries: int | None = None
+    """T, queries per run; None takes the paper's budget (40 PotholeWorld, 20 CartPole)."""
+    alpha: float = 1.0
+    """Learning rate of the Eq. 8 update (`estimator="sgd"`); docs/DECISIONS.md, "The PASTEL loop"."""
+    eta: float = 1.0
+    """Step of the hypothetical Eq. 8 updates that score a pair in Eq. 7 (docs/DECISIONS.md, "The
+    PASTEL loop")."""
+    evolve: EvolveConfig | None = None
+    """EA settings; `evolve.generations` run after each query. None is docs/DESIGN.md's EA
+    (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations (`ea(env_id)`);
+    see docs/DECISIONS.md, "EA generations per query"."""
+    adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
+    """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
+    use_ea: bool = True
+    """False is PASTEL-DTEA: no EA, the candidates stay the initial population."""
+    iterative: bool = True
+    """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
+    pareto: bool = True
+    """False is PASTEL-PFF: no Pareto filtering; pairs and the recommendation range over all candidates."""
+    selection: str = "information"
+    """How the next pair is chosen (`pastel_lite.selection`). "information": the pair whose answer
+    is most informative about theta under the particle posterior; "cosine": the paper's Eq. 7 on
+    the estimates; "random" (PASTEL-CSS): a fresh pair uniformly. See docs/DECISIONS.md, "Asking and
+    recommending with a posterior"."""
+    recommendation: str = "expected"
+    """How the tree to recommend is chosen from the front. "expected": the highest posterior mean
+    of the normalised utility (`posterior.expected_scores`); "vote": the paper's vote, the tree most
+    estimates rank first."""
+    particles: int = 32768
+    """Particles of the posterior that "information" and "expected" use (unused otherwise); see
+    docs/DECISIONS.md, "Asking and recommending with a posterior"."""
+    estimator: str = "anchored"
+    """How an answer changes the estimates. "sgd" is the paper's Eq. 8, one gradient step per
+    answer; "anchored" refits every estimate on all answers so far, with a Gaussian prior of
+    scale `prior_scale` centred on its own initial draw (`estimates.fit_estimates`). See
+    docs/DECISIONS.md, "Preference estimates in the loop"."""
+    prior_scale: float = 3.0
+    """Standard deviation of the anchored estimator's prior (unused by "sgd")."""
+    nonnegative: bool = True
+    """Keep the estimates in theta >= 0: the features are oriented larger-is-better, so every true
+    preference is non-negative (the Pareto filter already assumes it). Initial draws become
+    `|U(-r, r)|`; "sgd" clips after each step, "anchored" fits under the bound. False is the
+    paper's unconstrained estimates."""
+    distinct: bool = True
+    """Ask only pairs a person can tell apart (`pastel_lite.distinct`): trees that act alike on the
+    oracle data's states are one candidate, the simplest standing for them in pairs; no two
+    candidates are compared twice, nor two whose features all lie within 0.01. The
+    recommendation is unchanged. False is the pair choice of logs written before the field
+    (they replay with False)."""
+
+    def __post_init__(self) -> None:
+        if self.selection not in RULES:
+            raise ValueError(
+                f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
+                f"got {self.selection!r}"
+            )
+        if self.recommendation not in ("expected", "vote"):
+            raise ValueError(
+                f'recommendation must be "expected" or "vote" (the paper\'s), got {self.recommendation!r}'
+            )
+        if self.particles < 1:
+            raise ValueError(f"particles must be at least 1, got {self.particles}")
+        if self.estimator not in ("anchored", "sgd"):
+            raise ValueError(
+                f'estimator must be "anchored" or "sgd" (the paper\'s Eq. 8), got {self.estimator!r}'
+            )
+        if not self.prior_scale > 0:
+            raise ValueError(f"prior_scale must be > 0, got {self.prior_scale}")
+        if self.n_estimates < 1 or (self.n_queries is not None and self.n_queries < 0):
+            raise ValueError(
+                f"need n_estimates >= 1 and n_queries >= 0 (or None), got "
+                f"{self.n_estimates} and {self.n_queries}"
+            )
+        if not (self.alpha > 0 and self.eta > 0):
+            raise ValueError(f"alpha and eta must be > 0, got alpha={self.alpha}, eta={self.eta}")
+
+    @property
+    def uses_posterior(self) -> bool:
+        """Whether pair choice or recommendation needs the particle posterior."""
+        return self.selection == "information" or self.recommendation == "expected"
+
+    @classmethod
+    def quick(cls) -> PastelConfig:
+        """A small preset for tests, CI and quick notebooks (smaller EAs, fewer episodes and particles)."""
+        return cls(
+            evolve=dataclasses.replace(EvolveConfig.quick(), generations=1),
+            adaptive=AdaptiveConfig(n_min=4, rho=8),
+            particles=4096,
+        )
+
+    def ea(self, env_id: str) -> EvolveConfig:
+        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
+        env_info(env_id)
+        return (
+            self.evolve
+            if self.evolve is not None
+            else EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
+        )
+
+    def queries(self, env_id: str) -> int:
+        """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""
+        env_info(env_id)
+        return PAPER_QUERIES[env_id] if self.n_queries is None else self.n_queries
