@@ -21,6 +21,7 @@ import numpy as np
 
 import pastel_lite.evaluate as evaluate
 import pastel_lite.pastel as pastel
+import pastel_lite.selection as selection
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiments import RESULTS
 from pastel_lite.users import SimulatedUser
@@ -52,7 +53,7 @@ def timed(function, key):
 
 
 evaluate.rollout_trees_watched = timed(evaluate.rollout_trees_watched, "rollouts")
-pastel.select_pair_information = timed(pastel.select_pair_information, "posterior")
+selection.answer_information = timed(selection.answer_information, "posterior")  # every pair rule
 pastel.recommend_expected = timed(pastel.recommend_expected, "posterior")
 pastel.generation = timed(pastel.generation, "generation")
 
