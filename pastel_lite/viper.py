@@ -21,8 +21,9 @@ import numpy as np
 from pastel_lite.dataset import Dataset, fit_tree
 from pastel_lite.envs import env_info
 from pastel_lite.oracles import Oracle, get_oracle
-from pastel_lite.rollout import rollout_rows, rollout_trees
+from pastel_lite.rollout import rollout_trees
 from pastel_lite.trees import Tree, TreeTable, compile_trees
+from pastel_lite.vector_rows import rollout_rows
 
 __all__ = ["Dataset", "ViperResult", "best_by_return", "fit_tree", "label", "viper", "viper_depths"]
 

@@ -186,12 +186,12 @@ def test_speculation_replays_a_round_the_watch_stopped_wrongly(monkeypatch):
 
 @pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
 def test_speculation_across_rollout_chunks_gives_the_same_features(monkeypatch, env_id):
-    import pastel_lite.rollout as rollout
+    import pastel_lite.vector_rows as vector_rows
 
     cfg = AdaptiveConfig(first=4, batch=4, rho=16, c=1.0)
     plain = Evaluator(env_id, cfg, speculate=False)
     F = plain.features(MIXED[env_id])
-    monkeypatch.setattr(rollout, "MAX_ROWS", 7)  # a tree's episodes straddle chunks
+    monkeypatch.setattr(vector_rows, "MAX_ROWS", 7)  # a tree's episodes straddle chunks
     fast = Evaluator(env_id, cfg)
     assert np.array_equal(fast.features(MIXED[env_id]), F)
     assert fast.env_steps - fast.discarded_steps == plain.env_steps

@@ -6,6 +6,7 @@ import pytest
 
 import pastel_lite._cartpole_engine as engine
 import pastel_lite.rollout as rollout
+import pastel_lite.vector_rows as vector_rows
 from pastel_lite.pothole import LENGTH, RETURN_TOP, oracle_tree, value_iteration
 from pastel_lite.rollout import episode_returns, rollout_policy, rollout_trees
 from pastel_lite.trees import Leaf, Split, act
@@ -82,7 +83,7 @@ def test_first_episode_continues_the_episode_sequence():
 )
 def test_chunking_does_not_change_results(env_id, trees, monkeypatch):
     whole = rollout_trees(trees, env_id, 7)
-    monkeypatch.setattr(rollout, "MAX_ROWS", 4)
+    monkeypatch.setattr(vector_rows, "MAX_ROWS", 4)
     chunked = rollout_trees(trees, env_id, 7)
     np.testing.assert_array_equal(whole.returns, chunked.returns)
     np.testing.assert_array_equal(whole.lengths, chunked.lengths)
@@ -146,7 +147,7 @@ def test_compacting_ended_rows_does_not_change_results(monkeypatch):
     compacted, states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 150, seed=4, record_states=True)
     by_tree = rollout_trees(trees, CART, 40, seed=4)
     assert sizes and all(s % 8 == 0 for s in sizes), "compacted into padded envs"
-    monkeypatch.setattr(rollout, "COMPACT_BELOW", 0.0)  # never compact
+    monkeypatch.setattr(vector_rows, "COMPACT_BELOW", 0.0)  # never compact
     plain, plain_states = rollout_policy(lambda obs: act(WOBBLY, obs), CART, 150, seed=4, record_states=True)
     np.testing.assert_array_equal(compacted.lengths, plain.lengths)
     np.testing.assert_array_equal(states, plain_states)
@@ -157,9 +158,9 @@ def test_compacting_ended_rows_does_not_change_results(monkeypatch):
 
 def test_size_classes_cover_the_live_rows_with_little_padding():
     for k in range(1, 5000):
-        size = rollout._size_class(k)
+        size = vector_rows._size_class(k)
         assert size >= max(k, 32) and (k <= 32 or size - k < k / 4)
-    assert len({rollout._size_class(k) for k in range(33, 4097)}) <= 8 * 7  # sizes recur
+    assert len({vector_rows._size_class(k) for k in range(33, 4097)}) <= 8 * 7  # sizes recur
 
 
 def test_pooled_envs_do_not_change_results(monkeypatch):
