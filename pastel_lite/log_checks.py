@@ -14,64 +14,23 @@ import typing
 
 from pastel_lite.envs import ENV_IDS
 from pastel_lite.log_format import CHOICES, MAX_SEED, SCHEMA, SCHEMA_VERSION, answer_o, library_version
-from pastel_lite.tree_formats import from_json
+from pastel_lite.strict_json import JSONRefused, loads as strict_loads
+from pastel_lite.tree_json import from_json
 
 _MAX_NESTING = 100  # a tree of the deepest allowed depth nests about 2 * depth + 3 levels
 _MAX_DIGITS = 40  # longer integers are no seed, index or threshold a session writes
 
 
-def _unique_keys(pairs: list[tuple[str, typing.Any]]) -> dict:
-    record = {}
-    for key, value in pairs:
-        if key in record:
-            raise ValueError(f"duplicate key {key!r}")
-        record[key] = value
-    return record
-
-
-def _no_constant(name: str) -> typing.NoReturn:
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
-def _int(text: str) -> int:
-    if len(text.lstrip("-")) > _MAX_DIGITS:
-        raise ValueError(f"an integer with {len(text.lstrip('-'))} digits")
-    return int(text)
-
-
-def _float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"the number {text[:30]} is out of range")
-    return value
-
-
 def _loads(raw: bytes) -> typing.Any:
-    """One JSON value, refusing duplicate keys, NaN/Infinity, huge numbers and deep nesting."""
+    """One JSON value (`strict_json.loads`): no duplicate keys, NaN/Infinity, huge numbers, deep nesting."""
     try:
-        value = json.loads(
-            raw.decode("utf-8"),
-            object_pairs_hook=_unique_keys,
-            parse_int=_int,
-            parse_float=_float,
-            parse_constant=_no_constant,
-        )
-    except RecursionError:
-        raise ValueError(f"values nested more than {_MAX_NESTING} levels deep") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{exc.msg} (column {exc.colno})") from None
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"the bytes are not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    stack = [(value, 1)]
-    while stack:
-        item, level = stack.pop()
-        if level > _MAX_NESTING:
-            raise ValueError(f"values nested more than {_MAX_NESTING} levels deep")
-        if isinstance(item, dict):
-            stack.extend((v, level + 1) for v in item.values())
-        elif isinstance(item, list):
-            stack.extend((v, level + 1) for v in item)
-    return value
+        return strict_loads(raw, max_nesting=_MAX_NESTING, max_digits=_MAX_DIGITS, finite=True)
+    except JSONRefused as exc:
+        if exc.kind == "nesting":
+            raise ValueError(f"values nested more than {_MAX_NESTING} levels deep") from None
+        if exc.kind == "syntax":
+            raise ValueError(f"{exc.problem} (column {exc.column})") from None
+        raise ValueError(exc.problem) from None
 
 
 def _short(value: typing.Any) -> str:

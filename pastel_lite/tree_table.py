@@ -1,8 +1,8 @@
 """`TreeTable`: many trees flattened into one node table, acting on a batch of rows at once.
 
-The fast path of every rollout. `trees.compile_trees` builds a table from tree values; this
+The fast path of every rollout. `tree_acting.compile_trees` builds a table from tree values; this
 module knows only the arrays, so it imports no tree values. `TreeTable.act` and the policies
-`TreeTable.bind` returns must equal the plain recursive descent, `trees.act_plain`, row for row
+`TreeTable.bind` returns must equal the plain recursive descent, `tree_acting.act_plain`, row for row
 (tests/test_trees.py and tests/test_generation_speed_equivalence.py check it).
 """
 

@@ -77,6 +77,48 @@ MOVED = [  # (old module, new module, names the old module re-exports)
     ),
     ("exercises", "exercise_checks", ["EXERCISES", "Exercise"]),
     ("exercises", "exercise_checks", ["RESULTS"]),
+    (
+        "trees",
+        "tree_values",
+        [
+            "Leaf",
+            "Split",
+            "Tree",
+            "Path",
+            "depth",
+            "n_leaves",
+            "n_splits",
+            "features_used",
+            "split_features",
+            "leaf_actions",
+            "nodes",
+            "set_picture",
+        ],
+    ),
+    ("trees", "tree_paths", ["subtree_at", "replace_at", "path_conditions", "reaches"]),
+    ("trees", "tree_simplify", ["simplify"]),
+    ("trees", "tree_acting", ["act", "act_plain", "compile_trees"]),
+    ("trees", "tree_table", ["TreeTable"]),
+    ("trees", "tree_validation", ["validate"]),
+    (
+        "tree_formats",
+        "tree_json",
+        [
+            "SCHEMA",
+            "TREES_SCHEMA",
+            "VERSION",
+            "TreeBundle",
+            "to_dict",
+            "from_dict",
+            "to_json",
+            "from_json",
+            "trees_to_json",
+            "trees_from_json",
+            "loads",
+        ],
+    ),
+    ("tree_formats", "tree_exports", ["ACTION_COLORS", "to_text", "to_python", "to_dot"]),
+    ("tree_formats", "tree_sklearn", ["from_sklearn"]),
 ]
 
 
@@ -94,3 +136,13 @@ def test_importing_exercises_registers_every_notebook_s_checkers() -> None:
     notebooks = {key.split(".")[0] for key in EXERCISES}
     assert {"00", "02", "03", "04"} <= notebooks  # exercises_00_04
     assert {"05", "06", "07", "08"} <= notebooks  # exercises_05_08
+
+
+@pytest.mark.parametrize("facade", ["trees", "tree_formats"])
+def test_a_facade_exports_exactly_what_it_imports(facade: str) -> None:
+    module = importlib.import_module(f"pastel_lite.{facade}")
+    public = {n for n, v in vars(module).items() if not n.startswith("_") and n != "annotations"}
+    public -= {n for n, v in vars(module).items() if type(v) is type(importlib)}  # submodules
+    assert set(module.__all__) == public
+    moved = {n for old, _, names in MOVED if old == facade for n in names}
+    assert moved == public, f"{facade} re-exports names test_split_modules_names does not list"
