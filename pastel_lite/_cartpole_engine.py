@@ -58,7 +58,7 @@ def start_states(seeds: np.ndarray) -> np.ndarray:
 _POOL: OrderedDict[int, list[gymnasium.vector.VectorEnv]] = OrderedDict()
 _POOL_LOCK = threading.Lock()
 POOL_SIZE = 64
-"""Idle CartPole vector envs kept for reuse (creating one costs ~250 us, about 6 of its steps)."""
+"""Idle CartPole vector envs kept for reuse (creating one costs several of its steps)."""
 
 
 def _vector_env(n: int) -> gymnasium.vector.VectorEnv:

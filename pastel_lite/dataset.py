@@ -61,14 +61,19 @@ class Dataset:
 
 
 def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
-    """Return the weighted CART tree of depth <= `max_depth` fit to the oracle's actions."""
+    """Return the weighted CART tree of depth <= `max_depth` fit to the oracle's actions.
+
+    The plain version it must equal (tests/test_generation_speed_equivalence.py) is sklearn's checked
+    fit, `DecisionTreeClassifier(max_depth=max_depth, random_state=random_state).fit(dataset.obs,
+    dataset.actions, sample_weight=weights)`, which unusual input still takes.
+    """
     weights = np.asarray(dataset.weights, float)
     if weights.sum() <= 0:  # no state where the choice matters: every state counts the same
         weights = np.ones_like(weights)
     # sklearn's input check converts X to float32 and scans it for NaN / inf, its parameter check
     # inspects the estimator's signature, and `random_state=int` seeds a new RandomState from OS
-    # entropy first: ~40% of a 1,000-state fit. Converting X here, skipping both checks and
-    # re-seeding this thread's RandomState with `random_state` fits the same tree (the builder
+    # entropy first (docs/DECISIONS.md, "Rollout speed"). Converting X here, skipping both checks
+    # and re-seeding this thread's RandomState with `random_state` fits the same tree (the builder
     # sees the same float32 data and the same RandomState state). Data whose float32 sum is not
     # finite (NaN, inf, overflow) and unusual arguments take sklearn's checked path.
     X = np.asarray(dataset.obs, dtype=np.float32)

@@ -7,8 +7,8 @@ ended row adds nothing (the vector envs autoreset it). Each loop must give, row 
 of the plain loop (one `gymnasium.make(env_id)` episode at a time, tests/test_rollout.py's
 `gym_loop`), whatever the batch, chunking, compaction or pooling.
 
-CartPole speed (docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step costs ~33 us whatever
-the batch, so the loop adds as little as it can per step: the policy is bound to the env slots once
+CartPole speed (docs/DECISIONS.md, "Rollout speed"): gymnasium's vector step has a fixed cost
+whatever the batch, so the loop adds as little as it can per step: the policy is bound to the env slots once
 per set of slots (`Binder`), lengths are written only on steps where some row ended (a row's return
 is its length), and batches drop ended rows once a tenth of their rows have ended
 (`COMPACT_BELOW`), so a few long episodes do not keep every short one stepping. The env handling

@@ -29,8 +29,7 @@ __all__ = ["Dataset", "ViperResult", "best_by_return", "fit_tree", "label", "vip
 
 _SEED_BOUND = 2**31 - 1
 STATES_PER_ITERATION = 1000
-"""Visited states kept per run and iteration (drawn uniformly). CartPole's 500-step episodes are
-strongly autocorrelated; keeping 1000 of up to 5000 cuts CART's fitting time about fivefold."""
+"""Visited states kept per run and iteration (drawn uniformly; docs/DECISIONS.md, "Oracles and VIPER")."""
 
 
 def label(obs: np.ndarray, oracle: Oracle) -> Dataset:

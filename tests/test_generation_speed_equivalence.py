@@ -13,9 +13,9 @@ from hypothesis import given, settings, strategies as st
 from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
-from pastel_lite.evolve import crossover, mutate_random, mutate_rebuild, mutate_remove
 from pastel_lite.population import load_population
 from pastel_lite.tree_formats import from_sklearn
+from pastel_lite.tree_operators import crossover, mutate_random, mutate_rebuild, mutate_remove
 from pastel_lite.trees import (
     Leaf,
     Split,
@@ -151,7 +151,7 @@ def same_draws(new, old, seed):
 
 
 @pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
-def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
+def test_operators_give_the_trees_and_draws_of_the_reference_operators(env_id):
     pop = SHIPPED[env_id]
     trees, data, cap = list(dict.fromkeys(pop.trees))[:30], pop.dataset, MAX_DEPTH[env_id]
     for i, tree in enumerate(trees):
@@ -180,7 +180,7 @@ def test_operators_give_the_trees_and_draws_of_the_code_before(env_id):
 
 @settings(max_examples=40, deadline=None)
 @given(data=st.data(), env_id=st.sampled_from([CARTPOLE, POTHOLE]), seed=st.integers(0, 2**16))
-def test_operators_on_random_trees_match_the_code_before(data, env_id, seed):
+def test_operators_on_random_trees_match_the_reference_operators(data, env_id, seed):
     cap = MAX_DEPTH[env_id]
     a, b = data.draw(random_trees(env_id, cap)), data.draw(random_trees(env_id, cap))
     ds = SHIPPED[env_id].dataset
