@@ -4,8 +4,8 @@ Common random numbers: episode `i` (counting from `first_episode`) starts from s
 for every tree, the start `gymnasium.make(env_id).reset(seed=seed + i)` gives. The step loops
 and their speed are `vector_rows`'; this module is the public API over them (trees in, per-tree
 `Rollouts` out). `rollout_trees_watched` also reports each episode as it ends and stops the
-episodes its watch names (the speculative evaluation's next round); it must give every other
-episode exactly as `rollout_trees`, its plain version, does.
+episodes its watch names (the speculative evaluation's next round); every episode it does not
+stop must come out exactly as without a watch (`rollout_trees`, its plain version; tested).
 """
 
 from __future__ import annotations
