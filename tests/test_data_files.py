@@ -116,7 +116,7 @@ def test_the_committed_results_are_complete_so_a_rerun_computes_nothing(tmp_path
     for env_id in ("CartPole-v1", POTHOLE):
         entries = ex._load_cache(ex.REFERENCES / f"{env_id}.json", config.settings())
         assert sorted(map(int, entries)) == config.thetas()
-    viper = ex._load_cache(ex.REFERENCES / "viper.json", json.loads(json.dumps(config.viper)))
+    viper = ex._load_cache(ex.REFERENCES / "viper.json", config.viper.settings())
     assert sorted(viper) == sorted(f"{e}/{s}" for e in ("CartPole-v1", POTHOLE) for s in config.seeds)
 
 

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from pastel_lite import experiments as ex, report
+from pastel_lite import experiments as ex, metric, report
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.tree_formats import from_json
 
@@ -21,7 +21,7 @@ def test_true_preferences_are_the_35_grid_vectors():
 
 
 def test_score_clips_and_reports_raw_values():
-    scores, raw = ex._score(np.array([0.0, 0.5, 1.0, 1.2, -0.1]), dict(v_min=0.0, v_max=1.0))
+    scores, raw = metric.normalize(np.array([0.0, 0.5, 1.0, 1.2, -0.1]), dict(v_min=0.0, v_max=1.0))
     assert scores.tolist() == [0.0, 0.5, 1.0, 1.0, 0.0] and np.allclose(raw, [0, 0.5, 1, 1.2, -0.1])
 
 
@@ -139,9 +139,9 @@ def _row(
 
 def test_report_summarises_rows_into_tables_beside_the_paper():
     rows = [
-        _row("PASTEL", 0.9, [0.5, 0.9]),
-        _row("PASTEL", 1.0, [0.7, 1.0], clipped=1, utility=1.2),
-        _row("RDPS", 0.8, [0.6, 0.8]),
+        _row("PASTEL", 0.9, [0.5, 0.9], seed=0),
+        _row("PASTEL", 1.0, [0.7, 1.0], clipped=1, utility=1.2, seed=1),
+        _row("RDPS", 0.8, [0.6, 0.8], seed=0),  # the pair of PASTEL's seed 0 only
     ]
     stats = report.summarize(rows)
     pastel = stats[(POTHOLE, "PASTEL", "beta10")]
@@ -156,7 +156,8 @@ def test_report_summarises_rows_into_tables_beside_the_paper():
         '| β = 10 (paper: "easy") | 0.9500 ± 0.0500 | 0.8000 ± nan | – | 2 (1)/1 (0) | 0.9772 ± 0.0042 |'
         in tables["table2.md"]
     )
-    assert f"| {POTHOLE} | PASTEL | 0.600 | 0.600 | 0.950 | 2 | 2 |" in tables["curves.md"]
+    assert f"| {POTHOLE} | PASTEL | 0.600 | 0.600 | 0.950 | 2 | 2 (0 of 1 never) |" in tables["curves.md"]
+    assert f"| {POTHOLE} | RDPS | 0.600 | 0.600 | 0.800 | not within 2 | – |" in tables["curves.md"]
     assert list(report.REGIME_LABELS) == list(ex.REGIMES) and ex.markdown_tables is report.markdown_tables
 
 
@@ -171,3 +172,24 @@ def test_best_known_bounds_widen_to_the_best_run_per_true_preference():
     table = report.markdown_tables(rows)["table3.md"]
     assert f"true preferences whose reference v_max a run beat: {POTHOLE} 1." in table
     assert "| PASTEL | 0.8333 ± 0.1667 |" in table and "| RDPS | 0.2500 ± 0.2500 |" in table
+
+
+def test_queries_to_rdps_final_pairs_each_run_with_the_rdps_run_of_its_theta_and_seed():
+    rows = [
+        _row("RDPS", 0.8, [0.5, 0.8], theta_index=0, seed=0),
+        _row("RDPS", 0.95, [0.9, 0.95], theta_index=0, seed=1),
+        _row("RDPS", 0.5, [0.2, 0.5], theta_index=1, seed=0),
+        _row("RDPS", 0.7, [0.7, 0.7], theta_index=2, seed=0),  # no PASTEL run to pair with
+        _row("PASTEL", 0.9, [0.7, 0.85, 0.9], theta_index=0, seed=0),  # >= 0.8 from query 2
+        _row("PASTEL", 0.94, [0.9, 0.96, 0.94], theta_index=0, seed=1),  # ends below 0.95: never
+        _row("PASTEL", 0.7, [0.6, 0.4, 0.7], theta_index=1, seed=0),  # >= 0.5 from query 3
+        _row("PASTEL", 0.1, [0.1, 0.1, 0.1], theta_index=3, seed=0),  # no RDPS run to pair with
+    ]
+    assert report.queries_to_match(rows, POTHOLE, "PASTEL") == (3.0, 1, 3)  # median of 2, 3, never
+    assert report.queries_to_match(rows, POTHOLE, "PASTEL", regime="eps0.25") == (None, 0, 0)
+    half = [r for r in rows if (r["method"], r["theta_index"]) != ("PASTEL", "1")]
+    assert report.queries_to_match(half, POTHOLE, "PASTEL") == (None, 1, 2)  # half never: no median
+    table = report.markdown_tables(rows)["curves.md"]
+    assert f"| {POTHOLE} | PASTEL | 0.575 | 0.575 | 0.660 | not within 3 | 3 (1 of 3 never) |" in table
+    line = f"| {POTHOLE} | PASTEL | 0.567 | 0.567 | 0.647 | not within 3 | not within 3 (1 of 2 never) |"
+    assert line in report.markdown_tables(half)["curves.md"]

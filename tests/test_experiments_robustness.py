@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 import pytest
 
-from pastel_lite import experiments as ex, report
+from pastel_lite import atomic_files, experiments as ex, json_cache, reference_caches, report, runs_file
 from pastel_lite.envs import POTHOLE
 from pastel_lite.tree_formats import to_json
 from pastel_lite.trees import Leaf
@@ -103,7 +103,7 @@ def test_a_failed_row_write_is_cut_back_and_says_the_row_was_not_saved(tmp_path,
         real_write(fd, bytes(data[:25]))
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(ex.os, "write", full_disk)
+    monkeypatch.setattr(runs_file.os, "write", full_disk)
     with pytest.raises(OSError, match="the row of PASTEL on PotholeWorld-v0 was not saved .No space left"):
         ex.append_row(fd, _row(1))
     monkeypatch.undo()
@@ -161,23 +161,23 @@ def test_an_unreadable_cache_warns_and_is_recomputed(tmp_path, content):
     path = tmp_path / "viper.json"
     path.write_bytes(content)
     with pytest.warns(UserWarning, match="the cache is unreadable .*; its entries will be recomputed"):
-        assert ex._load_json(path, {"a": 1}) == {}
+        assert json_cache.load_json(path, {"a": 1}) == {}
 
 
 def test_caches_are_replaced_atomically(tmp_path, monkeypatch):
     path = tmp_path / "ref" / "viper.json"
-    ex._save_json(path, {"a": 1}, {"x": 1})
-    assert ex._load_json(path, {"a": 1}) == {"x": 1} and ex._load_json(path, {"a": 2}) == {}
+    json_cache.save_json(path, {"a": 1}, {"x": 1})
+    assert json_cache.load_json(path, {"a": 1}) == {"x": 1} and json_cache.load_json(path, {"a": 2}) == {}
 
     def killed(*args):
         raise KeyboardInterrupt  # the process dies between writing the new file and the rename
 
-    monkeypatch.setattr(report.os, "replace", killed)
+    monkeypatch.setattr(atomic_files.os, "replace", killed)
     with pytest.raises(KeyboardInterrupt):
-        ex._save_json(path, {"a": 1}, {"x": 2})
+        json_cache.save_json(path, {"a": 1}, {"x": 2})
     monkeypatch.undo()
-    assert ex._load_json(path, {"a": 1}) == {"x": 1} and os.listdir(path.parent) == ["viper.json"]
-    assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~report._UMASK)
+    assert json_cache.load_json(path, {"a": 1}) == {"x": 1} and os.listdir(path.parent) == ["viper.json"]
+    assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~atomic_files._UMASK)
 
 
 def test_invalid_cache_entries_are_dropped_and_recomputed(tmp_path):
@@ -188,11 +188,13 @@ def test_invalid_cache_entries_are_dropped_and_recomputed(tmp_path):
         "3": {"v_min": 0, "v_max": np.inf},
     }
     with pytest.warns(UserWarning, match=r"entries \['1', '2', '3'\] are not valid; they will be recomputed"):
-        kept = ex._drop_invalid(bounds, lambda k, v: ex._valid_bounds(v), tmp_path / "r.json")
+        kept = reference_caches._drop_invalid(
+            bounds, lambda k, v: reference_caches._valid_bounds(v), tmp_path / "r.json"
+        )
     assert kept == {"0": bounds["0"]}
-    assert ex._valid_viper(to_json(Leaf(1), POTHOLE), POTHOLE)
-    assert not ex._valid_viper(to_json(Leaf(5)), POTHOLE)  # action out of range
-    assert not ex._valid_viper('{"schema": "pastel_lite/tree"', POTHOLE)
+    assert reference_caches._valid_viper(to_json(Leaf(1), POTHOLE), POTHOLE)
+    assert not reference_caches._valid_viper(to_json(Leaf(5)), POTHOLE)  # action out of range
+    assert not reference_caches._valid_viper('{"schema": "pastel_lite/tree"', POTHOLE)
 
 
 def test_a_killed_sweep_with_torn_files_is_repaired_and_recomputed_on_rerun(tmp_path, capsys):

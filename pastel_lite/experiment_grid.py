@@ -1,0 +1,62 @@
+"""The grid of the paper's §5 experiments: the 35 true preferences, the methods and the user-noise regimes.
+
+The ground floor of the experiments, imported by the runs and by the report alike (it imports
+neither): one list of methods and one of regimes, from which Table 3's rows (`ABLATIONS`) and
+Table 2's row labels (`REGIME_LABELS`) are derived.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+def true_preferences(d: int = 4, step: float = 0.25) -> np.ndarray:
+    """Return every non-negative (d,) vector with entries in {0, step, .., 1} summing to 1: (35, 4).
+
+    Rows in lexicographic order of their entries.
+    """
+    k = round(1 / step)
+    if not np.isclose(k * step, 1.0) or d < 1:
+        raise ValueError(f"step must divide 1 (e.g. 0.25) and d >= 1, got step={step}, d={d}")
+    grid = [c for c in itertools.product(range(k + 1), repeat=d) if sum(c) == k]
+    return np.array(grid, dtype=float) / k
+
+
+_PAPER_ELICITATION = {"selection": "cosine", "recommendation": "vote"}
+METHODS: dict[str, dict] = {
+    "PASTEL": {},
+    "PASTEL-DTEA": {"use_ea": False},
+    "PASTEL-ITER": {"iterative": False},
+    "PASTEL-PFF": {"pareto": False},
+    "PASTEL-CSS": {"selection": "random"},
+    "PASTEL-EQ7": _PAPER_ELICITATION,
+    "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION},
+    "RDPS": {},
+    "VIPER": {},
+}
+"""Method -> its `PastelConfig` flags (docs/DESIGN.md, "Ablations and baselines"). Two rows undo our
+defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
+particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
+own estimates (one unconstrained Eq. 8 step per answer)."""
+
+BASELINES = ("RDPS", "VIPER")
+"""The methods that are not PASTEL variants (their `METHODS` flags are empty)."""
+ABLATIONS = tuple(m for m in METHODS if m not in BASELINES)
+"""The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines)."""
+
+REGIMES: dict[str, tuple[str, float]] = {
+    "beta10": ("beta", 10.0),
+    "eps0.05": ("eps", 0.05),
+    "eps0.25": ("eps", 0.25),
+}
+"""User noise: a fixed beta, or the beta at which Π0's best beats its worst w.p. 1 - eps."""
+
+_PAPER_REGIME_NAMES = {"beta10": "easy", "eps0.25": "medium"}
+REGIME_LABELS: dict[str, str] = {
+    name: f"{'β' if kind == 'beta' else 'ε'} = {value:g}"
+    + (f' (paper: "{_PAPER_REGIME_NAMES[name]}")' if name in _PAPER_REGIME_NAMES else "")
+    for name, (kind, value) in REGIMES.items()
+}
+"""Regime name -> its row label in Table 2 (made from `REGIMES` and the paper's names for two of them)."""

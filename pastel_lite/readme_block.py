@@ -1,0 +1,216 @@
+"""The README's results block: a table and paragraphs whose every number is computed from runs.csv.
+
+`python -m pastel_lite.report readme [--check]` rewrites (or checks) the text between the
+README's markers `README_START` and `README_END` with `readme_results(runs_csv)`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.experiment_grid import ABLATIONS
+from pastel_lite.tables import PAPER, best_known_scores, mean_se, queries_to_reach, summarize
+
+README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+"""The markers around the README's generated results block (`python -m pastel_lite.report readme`)."""
+TARGET = 0.98
+"""The project's target for PASTEL's mean normalised score on both envs."""
+_TRIO = ("PASTEL", "RDPS", "VIPER")
+_LABELS = {
+    "PASTEL-EQ7": "PASTEL-EQ7 (the paper's Eq. 7 and vote)",
+    "PASTEL-EQ8": "PASTEL-EQ8 (the paper's elicitation as written)",
+}
+_SHORT = {POTHOLE: "PotholeWorld", CARTPOLE: "CartPole"}
+
+
+def theta_means(rows: Sequence[dict], env_id: str, method: str, regime: str = "beta10") -> dict[str, float]:
+    """Return `{theta: mean score over its seeds}` of one method's rows (`theta` spelt as in the CSV)."""
+    by_theta: dict[str, list[float]] = {}
+    for r in rows:
+        if (r["env"], r["method"], r["regime"]) == (env_id, method, regime):
+            by_theta.setdefault(r["theta"], []).append(float(r["score"]))
+    return {theta: float(np.mean(scores)) for theta, scores in by_theta.items()}
+
+
+def paired_difference(
+    rows: Sequence[dict], env_id: str, method: str, other: str, regime: str = "beta10"
+) -> tuple[float, float, int]:
+    """Return `(mean, s.e., n)` of `method`'s score minus `other`'s over the runs (theta, seed) both have."""
+    score = {
+        (r["method"], r["theta_index"], r["seed"]): float(r["score"])
+        for r in rows
+        if (r["env"], r["regime"]) == (env_id, regime) and r["method"] in (method, other)
+    }
+    diffs = np.array(
+        [
+            v - score[(other, t, seed)]
+            for (m, t, seed), v in score.items()
+            if m == method and (other, t, seed) in score
+        ]
+    )
+    if len(diffs) < 2:
+        raise ValueError(f"{env_id}: need >= 2 runs of both {method} and {other} to pair, got {len(diffs)}")
+    return float(diffs.mean()), float(diffs.std(ddof=1) / np.sqrt(len(diffs))), len(diffs)
+
+
+def _paragraph(text: str) -> str:
+    return textwrap.fill(text, width=100, break_long_words=False, break_on_hyphens=False)
+
+
+def _readme_table(stats: dict) -> list[str]:
+    """The results table: ours beside the paper's, per method and env (β = 10)."""
+    out = ["| method | ours PotholeWorld | paper | ours CartPole | paper |", "|---|---|---|---|---|"]
+    for method in _TRIO + ABLATIONS[1:]:
+        cells = []
+        for env_id in (POTHOLE, CARTPOLE):
+            ours = mean_se(stats.get((env_id, method, "beta10")))
+            paper = PAPER.get(("table3", env_id), {}).get(method)
+            cells += [
+                f"**{ours}**" if method == "PASTEL" else ours,
+                paper or PAPER.get(("table2", env_id, "beta10"), {}).get(method, "–"),
+            ]
+        if cells[0] != "–" or cells[2] != "–":
+            out.append(f"| {_LABELS.get(method, method)} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> list[str]:
+    """The paragraphs around the table, every number computed from `rows`."""
+    s = lambda e, m, regime="beta10": stats.get((e, m, regime))  # noqa: E731
+    envs, main = (POTHOLE, CARTPOLE), [r for r in rows if r["regime"] == "beta10"]
+    n_theta, n_seed = len({r["theta_index"] for r in main}), len({r["seed"] for r in main})
+    T = {e: max(int(r["queries"]) for r in main if (r["env"], r["method"]) == (e, "PASTEL")) for e in envs}
+    scoring = f"one fixed {episodes}-episode evaluation" if episodes else "one fixed evaluation"
+    clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}
+    intro = (
+        f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
+        f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in "
+        f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
+        f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs were clipped to [0, 1] (a run "
+        f"found a tree better than the reference EAs' best for θ; such a run counts as 1); PASTEL's "
+        f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
+        f"`table3.md` also scores every run with best-known bounds (below the table)."
+    )
+    facts = []
+    noisy = [g for g in ("eps0.05", "eps0.25") if all(s(POTHOLE, m, g) for m in _TRIO)]
+    if noisy:
+        trio = {g: " / ".join(f"{s(POTHOLE, m, g)['mean']:.4f}" for m in _TRIO) for g in noisy}
+        label = {"eps0.05": "ε = 0.05", "eps0.25": 'ε = 0.25 ("medium")'}
+        paper = " / ".join(PAPER[("table2", POTHOLE, "eps0.25")][m].split(" ±")[0] for m in _TRIO)
+        facts.append(
+            "User noise on PotholeWorld (Table 2), PASTEL / RDPS / VIPER: "
+            + "; ".join(f"{label[g]}: {trio[g]}" for g in noisy)
+            + f" (paper, medium: {paper})."
+        )
+    known = summarize([dict(r, score=k) for r, k in zip(rows, best_known_scores(rows))])
+    k = lambda e, m: known[(e, m, "beta10")]["mean"]  # noqa: E731
+    beaten = {
+        e: len({r["theta_index"] for r in main if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
+        for e in envs
+    }
+    facts.append(
+        f"With best-known bounds (v_max raised to the best utility any of the {len(rows):,} runs "
+        f"reached for that θ, v_min lowered likewise; `table3.md`), PASTEL scores "
+        f"{mean_se(known[(CARTPOLE, 'PASTEL', 'beta10')])} on CartPole and "
+        f"{mean_se(known[(POTHOLE, 'PASTEL', 'beta10')])} on PotholeWorld, RDPS "
+        f"{k(CARTPOLE, 'RDPS'):.4f} / {k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / "
+        f"{k(POTHOLE, 'VIPER'):.4f}. Some run beat the reference v_max on {beaten[CARTPOLE]} of "
+        f"CartPole's {n_theta} θ and "
+        f"{beaten[POTHOLE]} of PotholeWorld's."
+    )
+    orders = {e: " > ".join(sorted(_TRIO, key=lambda m: -s(e, m)["mean"])) for e in envs}
+    order = (
+        f"{orders[POTHOLE]} on both envs"
+        if orders[POTHOLE] == orders[CARTPOLE]
+        else f"{orders[POTHOLE]} on PotholeWorld and {orders[CARTPOLE]} on CartPole"
+    )
+    met = [_SHORT[e] for e in envs if s(e, "PASTEL")["mean"] >= TARGET]
+    verdict = {2: "meets the ≥ 0.98 target on both", 0: "misses the ≥ 0.98 target on both"}.get(
+        len(met), f"meets the ≥ 0.98 target on {''.join(met)} only"
+    )
+    cart, means = s(CARTPOLE, "PASTEL"), theta_means(rows, CARTPOLE, "PASTEL")
+    worst, close = min(means, key=means.get), abs(cart["mean"] - TARGET) < cart["se"]
+    facts.append(
+        f"{order}, and PASTEL {verdict}: PotholeWorld {s(POTHOLE, 'PASTEL')['mean']:.4f}, CartPole "
+        f"**{mean_se(cart)}** (paper {PAPER[('table3', CARTPOLE)]['PASTEL'].split(' ±')[0]}). "
+        f"CartPole's distance to the target is {'smaller' if close else 'larger'} than its standard "
+        f"error, and with best-known bounds CartPole is {k(CARTPOLE, 'PASTEL'):.4f}. "
+        f"{sum(v < 0.95 for v in means.values())} of CartPole's {len(means)} θ average below 0.95 "
+        f"over their seeds; the worst is θ = ({worst.replace(',', ', ')}) at {means[worst]:.3f}."
+    )
+    reach = []
+    for e in envs:
+        curves = {
+            m: s(e, m)["curve"]
+            for m in ("PASTEL", "PASTEL-EQ7", "PASTEL-CSS", "PASTEL-EQ8", "RDPS")
+            if s(e, m) and s(e, m)["curve"] is not None
+        }
+        steps = {m: queries_to_reach(c) for m, c in curves.items()}
+        reach.append(
+            f"{_SHORT[e]} "
+            + ", ".join(f"{m} {q}" if q else f"{m} never within {len(curves[m])}" for m, q in steps.items())
+        )
+    facts.append(
+        "Queries until the mean score stays ≥ 0.95 (from the learning curves, "
+        "`pastel_lite/data/results/curves.md`): " + "; ".join(reach) + "."
+    )
+    cosine = [
+        f"{_SHORT[e]} "
+        + ", ".join(
+            f"{m} {s(e, m)['cosine'][-1]:.3f}"
+            for m in ABLATIONS
+            if m in ("PASTEL", "PASTEL-EQ7", "PASTEL-EQ8") and s(e, m)
+        )
+        for e in (CARTPOLE, POTHOLE)
+    ]
+    facts.append("The estimates' mean cosine to θ after the last query: " + "; ".join(cosine) + ".")
+    paired = [
+        f"{_SHORT[e]} PASTEL − {other} {d:+.4f} ± {se:.4f} ({n} runs)"
+        for e in (CARTPOLE, POTHOLE)
+        for other in ("PASTEL-EQ7", "PASTEL-EQ8")
+        if s(e, other)
+        for d, se, n in [paired_difference(rows, e, "PASTEL", other)]
+    ]
+    facts.append("Paired over the same θ and seeds: " + "; ".join(paired) + ".")
+    return [intro, *facts]
+
+
+def readme_results(runs_csv: str | Path) -> str:
+    """Return the README's results block (Markdown, between the markers) computed from a results CSV.
+
+    Needs the β = 10 runs of PASTEL, RDPS and VIPER on both envs (and, as the full reproduction has
+    them, the ablations and PotholeWorld's noise regimes); the scoring episodes come from the
+    `config.json` beside the CSV when there is one.
+    """
+    path = Path(runs_csv)
+    if not path.exists():
+        raise ValueError(f"no results CSV at {path}; run `python -m pastel_lite.experiments all` first")
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    stats = summarize(rows)
+    missing = [f"{e} {m}" for e in (POTHOLE, CARTPOLE) for m in _TRIO if (e, m, "beta10") not in stats]
+    if missing:
+        raise ValueError(f"{path} lacks the beta = 10 runs of {', '.join(missing)}")
+    config = path.parent / "config.json"
+    episodes = json.loads(config.read_text()).get("score_episodes") if config.exists() else None
+    intro, *facts = _readme_facts(rows, stats, episodes)
+    blocks = [_paragraph(intro), "\n".join(_readme_table(stats)), *(_paragraph(f) for f in facts)]
+    return "\n\n".join(blocks) + "\n"
+
+
+def replace_results_block(readme: str, block: str) -> str:
+    """Return `readme` with the text between `README_START` and `README_END` replaced by `block`."""
+    start, end = readme.find(README_START), readme.find(README_END)
+    if start < 0 or end < start:
+        raise ValueError(
+            f"the README needs the markers {README_START} and {README_END} (in that order) "
+            "around its results block"
+        )
+    return readme[: start + len(README_START)] + "\n" + block + readme[end:]

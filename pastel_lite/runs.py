@@ -1,0 +1,134 @@
+"""The run grid of the paper's §5: one `Job` per (env, method, user noise, true preference, seed).
+
+`jobs_for(command, envs, config)` lists the runs a table or figure needs; `run_job` runs one
+(a PASTEL variant, RDPS or VIPER against a simulated user) and returns its `runs.csv` row: the
+chosen tree's normalised score (`metric`) and the curve of scores after each query.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pastel_lite import _worker_cache, seeding
+from pastel_lite.baselines import rdps
+from pastel_lite.envs import POTHOLE
+from pastel_lite.estimates import cosine_to
+from pastel_lite.evaluate import AdaptiveConfig
+from pastel_lite.experiment_config import ExperimentConfig
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, REGIMES, true_preferences
+from pastel_lite.metric import normalize, score_features
+from pastel_lite.pastel import run_pastel
+from pastel_lite.tree_formats import from_json, to_json
+from pastel_lite.users import SimulatedUser, noise_beta
+
+
+@dataclass(frozen=True)
+class Job:
+    """One row of the results: a method on one env, user noise regime, true preference and seed."""
+
+    env_id: str
+    method: str
+    regime: str
+    theta_index: int
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, str, str, str, str]:
+        """The CSV columns that identify this run (as strings)."""
+        return (self.env_id, self.method, self.regime, str(self.theta_index), str(self.seed))
+
+
+def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
+    kind, value = REGIMES[regime]
+    if kind == "beta":
+        return value
+    trees = _worker_cache.population(env_id).trees
+    return noise_beta(theta, _worker_cache.run_evaluator(env_id, AdaptiveConfig()).features(trees), value)
+
+
+def _theta_key(theta: np.ndarray) -> str:
+    return ",".join(f"{x:g}" for x in theta)
+
+
+def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | None = None) -> dict:
+    """Run one job and return its CSV row (score of the chosen tree, curve of scores per query)."""
+    start = time.perf_counter()
+    theta = true_preferences()[job.theta_index]
+    beta = _user_beta(job.env_id, theta, job.regime)
+    user = SimulatedUser(theta, beta, seeding.user_stream(job.seed, job.theta_index))
+    population, cosines = _worker_cache.population(job.env_id), []
+    adaptive = config.pastel.adaptive
+    if job.method == "VIPER":
+        curve_trees = [from_json(viper_json)]
+    elif job.method == "RDPS":
+        result = rdps(
+            job.env_id,
+            user,
+            config.pastel.queries(job.env_id),
+            job.seed,
+            population,
+            _worker_cache.run_evaluator(job.env_id, adaptive),
+        )
+        curve_trees = [result.trees[i] for i in result.champions[1:]]
+    else:
+        pastel_config = dataclasses.replace(config.pastel, **METHODS[job.method])
+        result = run_pastel(
+            job.env_id,
+            user,
+            pastel_config,
+            job.seed,
+            population,
+            _worker_cache.run_evaluator(job.env_id, adaptive),
+        )
+        curve_trees = [result.state.candidates[r.recommendation] for r in result.history] or [result.tree]
+        cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
+    F = score_features(job.env_id, curve_trees, config.score_episodes)
+    scores, raw = normalize(F @ theta, bounds)
+    return dict(
+        env=job.env_id,
+        method=job.method,
+        regime=job.regime,
+        theta_index=job.theta_index,
+        seed=job.seed,
+        theta=_theta_key(theta),
+        beta=round(beta, 6),
+        score=float(scores[-1]),
+        raw_score=float(raw[-1]),
+        clipped=int(not 0.0 <= raw[-1] <= 1.0),
+        utility=float(F[-1] @ theta),
+        v_min=bounds["v_min"],
+        v_max=bounds["v_max"],
+        **{f"f{j}": float(x) for j, x in enumerate(F[-1])},
+        queries=0 if job.method == "VIPER" else len(curve_trees),
+        seconds=round(time.perf_counter() - start, 3),
+        curve=json.dumps([round(float(s), 5) for s in scores]),
+        cosine=json.dumps([round(c, 5) for c in cosines]),
+        tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")),
+    )
+
+
+def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
+    """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
+    main = ("PASTEL", "RDPS", "VIPER")
+    wanted: dict[str, list[tuple[str, str]]] = {
+        "table2": [(m, "beta10") for m in main] + [(m, r) for r in ("eps0.05", "eps0.25") for m in main],
+        "table3": [(m, "beta10") for m in ABLATIONS],
+        "figure2": [(m, "beta10") for m in ("PASTEL", "VIPER")],
+        "curves": [(m, "beta10") for m in ABLATIONS + main],
+    }
+    if command not in (*wanted, "all"):
+        raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all'])}")
+    pairs = list(dict.fromkeys(itertools.chain(*wanted.values()) if command == "all" else wanted[command]))
+    jobs = []
+    for env_id, (method, regime) in itertools.product(envs, pairs):
+        if regime != "beta10" and env_id != POTHOLE:
+            continue  # the paper's noise regimes (Table 2) are PotholeWorld only
+        jobs += [Job(env_id, method, regime, i, s) for i in config.thetas() for s in config.seeds]
+    return jobs
