@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 
 from pastel_lite.envs import env_info
-from pastel_lite.pastel import PastelConfig
+from pastel_lite.pastel_config import PastelConfig
 from pastel_lite.session_log import config_from_dict, scan_log
 
 
