@@ -17,7 +17,7 @@ import numpy as np
 
 Path = tuple[int, ...]
 MAX_INDEX = 2**31
-"""Feature and action indices lie in 0..2**31 - 1 (they are stored as int64 and name a column / an action)."""
+"""One past the largest feature or action index: indices lie in 0..2**31 - 1 (a column, an action)."""
 
 
 def _literal(value: object) -> str:
