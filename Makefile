@@ -25,9 +25,11 @@ test: setup lint test-unit test-notebooks  ## lint, unit tests, doctests, every 
 
 # ruff's linter and formatter (config in pyproject.toml; `make format` applies the formatter).
 LINTED := pastel_lite tests benchmarks scripts
-lint: setup
+lint: setup  ## ruff, the import-layering contracts (.importlinter), and 0 import cycles
 	$(VENV)/bin/ruff check $(LINTED)
 	$(VENV)/bin/ruff format --check $(LINTED)
+	$(VENV)/bin/lint-imports --no-cache
+	$(PY) scripts/import_cycles.py
 
 format: setup
 	$(VENV)/bin/ruff format $(LINTED)

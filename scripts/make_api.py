@@ -194,19 +194,31 @@ def _class_block(cls: type, node: ast.ClassDef) -> list[str]:
 
 
 def _members(cls: type) -> list[str]:
-    """Bullets for the public methods and properties a class defines itself."""
-    members = []
-    for name, member in cls.__dict__.items():
-        if name.startswith("_"):
+    """Bullets for the public methods and properties of a class, with those of its pastel_lite bases."""
+    members, seen = [], set()
+    own = [
+        (name, member, k)
+        for k in cls.__mro__
+        if k.__module__.startswith("pastel_lite")
+        for name, member in vars(k).items()
+    ]
+    for name, member, owner in own:
+        if name.startswith("_") or name in seen:
             continue
+        seen.add(name)
+        via = (
+            ""
+            if owner is cls
+            else f" (from `{owner.__module__.removeprefix('pastel_lite.')}.{owner.__name__}`)"
+        )
         if isinstance(member, property):
-            members.append(f"- `.{name}` (property): {_doc(member)}")
+            members.append(f"- `.{name}` (property){via}: {_doc(member)}")
         elif isinstance(member, (classmethod, staticmethod)):
-            sig = _signature(member.__func__).replace("(cls, ", "(").replace("(cls)", "()")
-            members.append(f"- `{cls.__name__}.{name}{sig}`: {_doc(member.__func__)}")
+            sig = re.sub(r"^\(cls[^,)]*(, )?", "(", _signature(member.__func__))
+            members.append(f"- `{cls.__name__}.{name}{sig}`{via}: {_doc(member.__func__)}")
         elif inspect.isfunction(member):
             sig = _signature(member).replace("(self, ", "(").replace("(self)", "()")
-            members.append(f"- `.{name}{sig}`: {_doc(member)}")
+            members.append(f"- `.{name}{sig}`{via}: {_doc(member)}")
     return [*(m.replace("\n", "\n  ") for m in members), ""] if members else []
 
 
