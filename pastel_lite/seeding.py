@@ -23,6 +23,8 @@ Apart from a run's streams:
                  and RDPS of the same seed share a stream (kept, since the committed VIPER trees
                  come from it)
     USER         a simulated user's answers in the experiments, key `(7, theta_index)`
+    (no key)     `stream_of(seed)`: the particles a class view draws for a run that kept no
+                 posterior (`student_log.posterior_of`)
 
 Episode seeds are plain integers, not streams: `SCORE_SEED` for the metric's features,
 `REFERENCE_SEED` for the reference searches, `VIPER_SEED + 1000 * seed` for VIPER's pick.
@@ -49,6 +51,7 @@ __all__ = [
     "VOTE",
     "reference_stream",
     "stream",
+    "stream_of",
     "user_stream",
     "viper_streams",
 ]
@@ -72,6 +75,11 @@ def stream(seed: int, purpose: int, *keys: int) -> np.random.Generator:
 def viper_streams(seed: int, n: int) -> list[np.random.Generator]:
     """Return the VIPER baseline's `n` per-depth streams, depth 1 first: `SeedSequence(seed).spawn(n)`."""
     return [np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(n)]
+
+
+def stream_of(seed: int) -> np.random.Generator:
+    """Return the root stream of `seed` (no spawn key; `np.random.default_rng(seed)` draws the same)."""
+    return np.random.default_rng(np.random.SeedSequence(seed))
 
 
 def user_stream(seed: int, theta_index: int) -> np.random.Generator:

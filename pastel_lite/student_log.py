@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pastel_lite import seeding
 from pastel_lite.envs import env_info
 from pastel_lite.pastel import PastelConfig, PastelState, init_state, propose, recommend_tree, step, weights
 from pastel_lite.posterior import Particles, draw_particles, posterior_weights
@@ -138,7 +139,7 @@ def posterior_of(state: PastelState) -> tuple[Particles, np.ndarray]:
     """
     if state.particles is not None:
         return state.particles, weights(state)
-    particles = draw_particles(state.config.particles, state.F.shape[1], np.random.default_rng(state.seed))
+    particles = draw_particles(state.config.particles, state.F.shape[1], seeding.stream_of(state.seed))
     if not state.history:
         return particles, np.full(len(particles), 1.0 / len(particles))
     pairs = np.array([r.pair for r in state.history])

@@ -51,3 +51,7 @@ def test_purposes_never_share_a_stream():
     draws = {tuple(_draws(seeding.stream(0, p, t))) for p, t in keys}
     assert len(draws) == len(keys)
     assert seeding.SCORE_SEED != seeding.REFERENCE_SEED
+
+
+def test_the_root_stream_is_default_rng_of_the_seed():
+    assert _draws(seeding.stream_of(11)) == _draws(np.random.default_rng(11))
