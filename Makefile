@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab lint format test test-unit test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
+.PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
         clean-notebooks
 
 setup: $(STAMP)
@@ -21,7 +21,7 @@ lab: setup  ## open JupyterLab on the first notebook (localhost only, with a tok
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 $(ROOT_FLAG) --ServerApp.root_dir=$(CURDIR) \
 	  notebooks/00_start_here.ipynb
 
-test: setup lint test-unit test-notebooks  ## lint, unit tests, doctests, every notebook in quick mode
+test: setup lint test-unit test-integration test-notebooks  ## lint, unit and integration tests, doctests, every notebook (quick)
 
 # ruff's linter and formatter (config in pyproject.toml; `make format` applies the formatter).
 LINTED := pastel_lite tests benchmarks scripts
@@ -36,11 +36,15 @@ format: setup
 	$(VENV)/bin/ruff check --fix $(LINTED)
 
 # pytest exits 5 when it collected no test: that is a failure here like any other non-zero exit.
+# On both cores (pytest-xdist). Integration tests start processes, a cluster, git or the CLI.
 test-unit: setup
-	$(PY) -m pytest tests pastel_lite
+	$(PY) -m pytest tests pastel_lite -n 2 -m "not integration"
+
+test-integration: setup
+	$(PY) -m pytest tests -n 2 -m integration
 
 test-notebooks: setup
-	PASTEL_QUICK=1 PASTEL_HEADLESS=1 $(PY) -m pytest --nbmake -p no:randomly notebooks -o addopts="" -q
+	PASTEL_QUICK=1 PASTEL_HEADLESS=1 $(PY) -m pytest --nbmake -n 2 -p no:randomly notebooks -o addopts="" -q
 
 test-browser: setup  ## click the real labelling widget in headless Chromium
 	bash scripts/test_browser.sh

@@ -21,7 +21,7 @@ PY
 echo "test-min: $PINS"
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
-"$VENV/bin/python" -m pip install --quiet $PINS "pytest==8.0.0" "hypothesis==6.100.0"
+"$VENV/bin/python" -m pip install --quiet $PINS "pytest==8.0.0" "hypothesis==6.100.0" "import-linter>=2.1,<3"
 "$VENV/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e . 2>/dev/null \
   || "$VENV/bin/python" -m pip install --quiet --no-deps -e .
 "$VENV/bin/python" -m pip list --format=freeze | grep -iE "^(numpy|scipy|gymnasium|scikit-learn|matplotlib|graphviz|ipywidgets|tqdm|joblib|dask|distributed)==" 

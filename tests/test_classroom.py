@@ -261,6 +261,7 @@ def test_env_id_picks_which_logs_count(tmp_path):
     assert POTHOLE in next(s for s in cart.students if s.student == "pothole").reason
 
 
+@pytest.mark.integration
 def test_parallel_replay_gives_the_same_results(tmp_path):
     for n, name in [(3, "a"), (5, "b"), (2, "c")]:
         _first_answers(NAMES[1], n, tmp_path / f"{name}.jsonl")

@@ -13,6 +13,9 @@ from pastel_lite.envs import POTHOLE
 TINY = ["table2", "--quick", "--env", POTHOLE, "--n-thetas", "1", "--no-progress"]
 """The quick grid cut to one preference on PotholeWorld: PASTEL, RDPS and VIPER in three noise regimes."""
 
+# Each test starts worker processes or a cluster: `make test-integration` runs them.
+pytestmark = pytest.mark.integration
+
 
 def _cells(path):
     """The results CSV's rows without their run times, in a fixed order."""

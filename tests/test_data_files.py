@@ -77,6 +77,7 @@ def test_user_cache_dir_follows_xdg_cache_home(monkeypatch, tmp_path):
     assert user_cache_dir().name in ("pastel-lite", "Cache")
 
 
+@pytest.mark.integration
 def test_the_cli_writes_outside_the_package_by_default(monkeypatch, tmp_path, capsys):
     """Without --out and --references: ./pastel-results/quick and the user cache; never the package."""
     monkeypatch.chdir(tmp_path)

@@ -69,6 +69,7 @@ def test_queries_to_reach():
     assert ex.queries_to_reach(np.array([0.5, 0.6])) is None and ex.queries_to_reach(None) is None
 
 
+@pytest.mark.integration
 def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     argv = [
         "table3",

@@ -197,6 +197,7 @@ def test_invalid_cache_entries_are_dropped_and_recomputed(tmp_path):
     assert not reference_caches._valid_viper('{"schema": "pastel_lite/tree"', POTHOLE)
 
 
+@pytest.mark.integration
 def test_a_killed_sweep_with_torn_files_is_repaired_and_recomputed_on_rerun(tmp_path, capsys):
     """Run a tiny sweep, then damage everything a kill or a full disk could, and rerun it."""
     res, ref = tmp_path / "res", tmp_path / "ref"

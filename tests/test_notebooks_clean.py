@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
 FILTER_SCRIPT = ROOT / "scripts" / "install_git_filter.sh"
@@ -71,6 +73,7 @@ def test_dirty_cells_counts_outputs_and_execution_counts():
     assert n_code > 0 and dirty_cells(_executed(clean)) == n_code
 
 
+@pytest.mark.integration
 def test_the_git_filter_strips_what_jupyterlab_saved(tmp_path):
     # A teacher's checkout in miniature: a clean notebook committed, then run in JupyterLab.
     repo = tmp_path / "class"
@@ -107,6 +110,7 @@ def test_the_git_filter_strips_what_jupyterlab_saved(tmp_path):
     assert dirty_cells(committed_text(notebook, repo)) > 0  # staged without the filter: caught
 
 
+@pytest.mark.integration
 def test_the_filter_script_is_harmless_outside_git(tmp_path):
     env = dict(os.environ, NBSTRIPOUT_PYTHON=sys.executable, GIT_CEILING_DIRECTORIES=str(tmp_path))
     done = subprocess.run(

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import gymnasium
+import pytest
 
 import pastel_lite as pl
 
@@ -29,6 +30,7 @@ def test_import_registers_pothole_world_and_stays_light():
     assert out.stdout.split() == ["False", "False"], "heavy modules load on first use only"
 
 
+@pytest.mark.integration
 def test_submodules_are_not_shadowed_by_same_named_functions():
     code = (
         "from pastel_lite import evolve, viper; import types; "

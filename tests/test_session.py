@@ -213,6 +213,7 @@ KILLED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.integration
 def test_a_killed_session_resumes_with_every_complete_answer(tmp_path: Path) -> None:
     log = tmp_path / "killed.jsonl"
     proc = subprocess.Popen([sys.executable, "-c", KILLED, str(log)], stdout=subprocess.PIPE, text=True)

@@ -182,6 +182,7 @@ TRY = textwrap.dedent("""
 """)
 
 
+@pytest.mark.integration
 def test_another_process_is_told_who_holds_the_log(tmp_path: Path) -> None:
     session = new(tmp_path / "s.jsonl", ("left",))
     done = subprocess.run(
