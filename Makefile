@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce \
+.PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce references \
         clean-notebooks
 
 setup: $(STAMP)
@@ -65,6 +65,9 @@ bench: setup
 reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into the shipped data (a checkout)
 	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
+
+references: setup  ## the strongest reference bounds into the shipped data (hours; resumable: rerun to go on)
+	$(PY) -m pastel_lite.strongest_bounds --jobs 2 --hours 2 --out pastel_lite/data/references
 
 clean-notebooks: setup  ## strip outputs before committing
 	$(VENV)/bin/jupyter nbconvert --clear-output --inplace notebooks/*.ipynb

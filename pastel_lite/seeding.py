@@ -23,6 +23,8 @@ Apart from a run's streams:
                  and RDPS of the same seed share a stream (kept, since the committed VIPER trees
                  come from it)
     USER         a simulated user's answers in the experiments, key `(7, theta_index)`
+    STRONGEST    the strongest-bounds search for true preference i (`strongest_bounds.py`),
+                 entropy `[REFERENCE_SEED, STRONGEST, i]`
     (no key)     `stream_of(seed)`: the particles a class view draws for a run that kept no
                  posterior (`student_log.posterior_of`)
 
@@ -46,12 +48,14 @@ __all__ = [
     "RDPS",
     "REFERENCE_SEED",
     "SCORE_SEED",
+    "STRONGEST",
     "USER",
     "VIPER_SEED",
     "VOTE",
     "reference_stream",
     "stream",
     "stream_of",
+    "strongest_stream",
     "user_stream",
     "viper_streams",
 ]
@@ -61,6 +65,7 @@ ESTIMATES, ITER_PASS, EVOLVE, RANDOM_PAIR, VOTE, PARTICLES = range(6)
 DISPLAY = 0x5E55  # far from the run's purposes, so the coin never shares a run's draws
 RDPS = 0
 USER = 7
+STRONGEST = 0x57  # in the entropy list of the strongest-bounds search, after REFERENCE_SEED
 
 SCORE_SEED = 1_000_000  # the metric's episodes (experiments.score_features)
 REFERENCE_SEED = 2_000_000  # the reference EAs' episodes and streams
@@ -80,6 +85,11 @@ def viper_streams(seed: int, n: int) -> list[np.random.Generator]:
 def stream_of(seed: int) -> np.random.Generator:
     """Return the root stream of `seed` (no spawn key; `np.random.default_rng(seed)` draws the same)."""
     return np.random.default_rng(np.random.SeedSequence(seed))
+
+
+def strongest_stream(theta_index: int) -> np.random.Generator:
+    """Return the strongest-bounds search's stream for true preference `theta_index`."""
+    return np.random.default_rng(np.random.SeedSequence([REFERENCE_SEED, STRONGEST, theta_index]))
 
 
 def user_stream(seed: int, theta_index: int) -> np.random.Generator:
