@@ -63,9 +63,9 @@ RESULTS = REFERENCES.parent / "results"
 class SearchSettings:
     """The budget of the strongest-bounds search (part of its file's key: other settings, other file)."""
 
-    restarts: int = 3
+    restarts: int = 4
     """EAs per sign of each theta, each with its own stream."""
-    ea: EvolveConfig = field(default_factory=lambda: EvolveConfig(population=48, elitism=6, generations=80))
+    ea: EvolveConfig = field(default_factory=lambda: EvolveConfig(population=64, elitism=8, generations=150))
     """Each EA: population, elitism and generations (the sweep's reference EAs: 32, 4, 30)."""
     keep: int = 8
     """Best trees per (theta, sign) search offered to every other theta in `share_trees`."""
