@@ -73,6 +73,7 @@ from pastel_lite.runs_file import (
     repair_results,
     results_lock,
 )
+from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.sweep import run_all
 
 __all__ = [
@@ -185,7 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows = run_all(
                 args.command, envs, config, out, references, args.jobs, args.backend, not args.no_progress
             )
-            write_report(rows, out, config)  # under the lock: no second run starts while it is written
+            strongest = {} if args.quick else load_strongest(references) or load_strongest()
+            write_report(rows, out, config, strongest)  # under the lock: no second run starts meanwhile
     except (ResultsLocked, OSError) as e:  # another run holds `out`; a full disk (the row was not saved)
         parser.exit(1, f"{parser.prog}: error: {e}\n")
     print(f"{len(rows)} runs in {out / 'runs.csv'}; this command took {time.perf_counter() - start:.0f} s")

@@ -16,6 +16,7 @@ import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import ABLATIONS
+from pastel_lite.rescoring import rescored
 from pastel_lite.tables import PAPER, best_known_scores, mean_se, queries_to_reach, summarize
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
@@ -98,6 +99,18 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
         f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
         f"`table3.md` also scores every run with best-known bounds (below the table)."
     )
+    strongest = any("score_sweep" in r for r in rows)
+    if strongest:
+        intro = (
+            f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
+            f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring} and normalised with the "
+            f"strongest known bounds (`make references`: a long search per θ from every known tree, "
+            f"`pastel_lite/data/references/strongest-<env>.json`); results in "
+            f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
+            f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs are clipped to [0, 1]. "
+            f"The learning curves (`curves.md`, the queries to 0.95 below) are still scored with the "
+            f"sweep's reference bounds until the next full reproduction."
+        )
     facts = []
     noisy = [g for g in ("eps0.05", "eps0.25") if all(s(POTHOLE, m, g) for m in _TRIO)]
     if noisy:
@@ -115,16 +128,38 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
         e: len({r["theta_index"] for r in main if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
         for e in envs
     }
-    facts.append(
-        f"With best-known bounds (v_max raised to the best utility any of the {len(rows):,} runs "
-        f"reached for that θ, v_min lowered likewise; `table3.md`), PASTEL scores "
-        f"{mean_se(known[(CARTPOLE, 'PASTEL', 'beta10')])} on CartPole and "
-        f"{mean_se(known[(POTHOLE, 'PASTEL', 'beta10')])} on PotholeWorld, RDPS "
-        f"{k(CARTPOLE, 'RDPS'):.4f} / {k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / "
-        f"{k(POTHOLE, 'VIPER'):.4f}. Some run beat the reference v_max on {beaten[CARTPOLE]} of "
-        f"CartPole's {n_theta} θ and "
-        f"{beaten[POTHOLE]} of PotholeWorld's."
-    )
+    if strongest:
+        k = lambda e, m: s(e, m)["mean_sweep"]  # noqa: E731
+        swept = {
+            e: len(
+                {
+                    r["theta_index"]
+                    for r in main
+                    if r["env"] == e and float(r["utility"]) > float(r.get("v_max_sweep", r["v_max"]))
+                }
+            )
+            for e in envs
+        }
+        facts.append(
+            f"With the sweep's reference bounds (4 EAs of 32 trees, 30 generations per θ), which some run "
+            f"beat on {swept[CARTPOLE]} of CartPole's {n_theta} θ and {swept[POTHOLE]} of PotholeWorld's, "
+            f"the same runs scored PASTEL {k(CARTPOLE, 'PASTEL'):.4f} on CartPole and "
+            f"{k(POTHOLE, 'PASTEL'):.4f} on PotholeWorld, RDPS {k(CARTPOLE, 'RDPS'):.4f} / "
+            f"{k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / {k(POTHOLE, 'VIPER'):.4f} "
+            f"(`table3.md`, below the table)."
+        )
+    else:
+        facts.append(
+            f"With best-known bounds (v_max raised to the best utility any of the {len(rows):,} runs "
+            f"reached for that θ, v_min lowered likewise; `table3.md`), PASTEL scores "
+            f"{mean_se(known[(CARTPOLE, 'PASTEL', 'beta10')])} on CartPole and "
+            f"{mean_se(known[(POTHOLE, 'PASTEL', 'beta10')])} on PotholeWorld, RDPS "
+            f"{k(CARTPOLE, 'RDPS'):.4f} / {k(POTHOLE, 'RDPS'):.4f}, VIPER {k(CARTPOLE, 'VIPER'):.4f} / "
+            f"{k(POTHOLE, 'VIPER'):.4f}. Some run beat the reference v_max on {beaten[CARTPOLE]} of "
+            f"CartPole's {n_theta} θ and "
+            f"{beaten[POTHOLE]} of PotholeWorld's."
+        )
+    other_bounds = "the sweep's reference bounds" if strongest else "best-known bounds"
     orders = {e: " > ".join(sorted(_TRIO, key=lambda m: -s(e, m)["mean"])) for e in envs}
     order = (
         f"{orders[POTHOLE]} on both envs"
@@ -141,7 +176,7 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
         f"{order}, and PASTEL {verdict}: PotholeWorld {s(POTHOLE, 'PASTEL')['mean']:.4f}, CartPole "
         f"**{mean_se(cart)}** (paper {PAPER[('table3', CARTPOLE)]['PASTEL'].split(' ±')[0]}). "
         f"CartPole's distance to the target is {'smaller' if close else 'larger'} than its standard "
-        f"error, and with best-known bounds CartPole is {k(CARTPOLE, 'PASTEL'):.4f}. "
+        f"error, and with {other_bounds} CartPole is {k(CARTPOLE, 'PASTEL'):.4f}. "
         f"{sum(v < 0.95 for v in means.values())} of CartPole's {len(means)} θ average below 0.95 "
         f"over their seeds; the worst is θ = ({worst.replace(',', ', ')}) at {means[worst]:.3f}."
     )
@@ -182,18 +217,19 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
     return [intro, *facts]
 
 
-def readme_results(runs_csv: str | Path) -> str:
+def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     """Return the README's results block (Markdown, between the markers) computed from a results CSV.
 
     Needs the β = 10 runs of PASTEL, RDPS and VIPER on both envs (and, as the full reproduction has
     them, the ablations and PotholeWorld's noise regimes); the scoring episodes come from the
-    `config.json` beside the CSV when there is one.
+    `config.json` beside the CSV when there is one. With `strongest` (`load_strongest()`), final
+    scores use the strongest known bounds and the sweep's are reported beside them.
     """
     path = Path(runs_csv)
     if not path.exists():
         raise ValueError(f"no results CSV at {path}; run `python -m pastel_lite.experiments all` first")
     with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
+        rows = rescored(list(csv.DictReader(handle)), strongest or {})
     stats = summarize(rows)
     missing = [f"{e} {m}" for e in (POTHOLE, CARTPOLE) for m in _TRIO if (e, m, "beta10") not in stats]
     if missing:

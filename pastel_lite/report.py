@@ -31,7 +31,9 @@ from pastel_lite.readme_block import (
     replace_results_block,
     theta_means,
 )
+from pastel_lite.rescoring import rescored
 from pastel_lite.runs_file import KEY_COLUMNS, read_rows
+from pastel_lite.strongest_bounds import SearchSettings, load_strongest
 from pastel_lite.tables import (
     PAPER,
     best_known_scores,
@@ -73,15 +75,19 @@ __all__ = [
 ]
 
 
-def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | None = None) -> list[Path]:
+def write_report(
+    rows: Sequence[dict], out: Path, config: ExperimentConfig | None = None, strongest: dict | None = None
+) -> list[Path]:
     """Write the Markdown tables, `config.json`, Figure 2 and the learning curves of `rows` into `out`.
 
-    Each file is replaced atomically; returns the paths of every file written, in that order
-    (`config.json` only with a `config`, the figures only when some row has a known env).
+    With `strongest` (`strongest_bounds.load_strongest()`), final scores use those bounds and the
+    sweep's are shown beside them (`rescoring.rescored`). Each file is replaced atomically; returns
+    the paths of every file written, in that order (`config.json` only with a `config`, the figures
+    only when some row has a known env).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = unique_rows(rows)
+    rows = rescored(unique_rows(rows), strongest or {})
     written = []
     for name, text in markdown_tables(rows).items():
         write_atomic(out / name, text)
@@ -96,6 +102,13 @@ def write_report(rows: Sequence[dict], out: Path, config: ExperimentConfig | Non
     save_figure(figure2(rows, envs), out / "figure2.png")
     save_figure(curves_figure(stats, envs), out / "curves.png")
     return written + [out / "figure2.png", out / "curves.png"]
+
+
+def strongest_for(results: Path) -> dict:
+    """The shipped strongest bounds, for a results folder scored with the same evaluation (else none)."""
+    config = Path(results) / "config.json"
+    episodes = json.loads(config.read_text()).get("score_episodes") if config.exists() else None
+    return load_strongest() if episodes == SearchSettings().score_episodes else {}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -120,11 +133,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "tables":
         if args.results is None or not (args.results / "runs.csv").is_file():
             parser.error("tables needs --results FOLDER, a folder with a runs.csv")
-        written = write_report(read_rows(args.results / "runs.csv"), args.results)
+        written = write_report(
+            read_rows(args.results / "runs.csv"), args.results, strongest=strongest_for(args.results)
+        )
         print(f"wrote {', '.join(p.name for p in written)} in {args.results} from its runs.csv")
         return 0
     text = args.readme.read_text()
-    new = replace_results_block(text, readme_results(args.csv))
+    new = replace_results_block(text, readme_results(args.csv, strongest_for(args.csv.parent)))
     if args.check:
         print(f"{args.readme}: results block " + ("up to date" if new == text else "out of date"))
         return int(new != text)

@@ -82,6 +82,21 @@ def strongest_path(folder: Path, env_id: str) -> Path:
     return Path(folder) / f"strongest-{env_id}.json"
 
 
+def load_strongest(references: Path = REFERENCES, settings: SearchSettings | None = None) -> dict:
+    """Return `{env: {theta_index: {"v_min", "v_max", ...}}}` of every env whose search is complete.
+
+    Complete: every true preference searched and the trees shared (`share_trees`), with `settings`
+    (default `SearchSettings()`); an env still being searched is left out, so its runs keep the
+    sweep's bounds.
+    """
+    key, out = (settings or SearchSettings()).settings(), {}
+    for env_id in ENV_IDS:
+        doc = load_json(strongest_path(references, env_id), key)
+        if doc.get("shared") and len(doc.get("thetas", {})) == len(true_preferences()):
+            out[env_id] = doc["thetas"]
+    return out
+
+
 def seed_trees(
     env_id: str, results: Path = RESULTS, references: Path = REFERENCES
 ) -> tuple[list[Tree], list[str]]:

@@ -14,6 +14,7 @@ import numpy as np
 
 from pastel_lite.envs import CARTPOLE, ENV_IDS, POTHOLE
 from pastel_lite.experiment_grid import ABLATIONS, REGIME_LABELS
+from pastel_lite.rescoring import best_known_scores
 from pastel_lite.runs_file import KEY_COLUMNS
 
 PAPER = {
@@ -74,7 +75,8 @@ def unique_rows(rows: Sequence[dict]) -> list[dict]:
 def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
     """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows.
 
-    Each run counts once (`unique_rows`).
+    Each run counts once (`unique_rows`). `mean_sweep`/`se_sweep` are the same of `score_sweep`
+    (the score with the sweep's reference bounds) for `rescored` rows, else equal to mean/se.
     """
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for row in unique_rows(rows):
@@ -85,7 +87,10 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
         curves = [json.loads(r["curve"]) for r in group]
         cosines = [json.loads(r["cosine"]) for r in group if r["cosine"] != "[]"]
         same = lambda xs: len({len(x) for x in xs}) == 1  # noqa: E731
+        sweep = np.array([float(r.get("score_sweep", r["score"])) for r in group])
         out[key] = dict(
+            mean_sweep=float(sweep.mean()),
+            se_sweep=float(sweep.std(ddof=1) / np.sqrt(len(sweep))) if len(sweep) > 1 else float("nan"),
             mean=float(scores.mean()),
             n=len(scores),
             se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
@@ -94,23 +99,6 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
             cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None,
         )
     return out
-
-
-def best_known_scores(rows: Sequence[dict]) -> np.ndarray:
-    """Return each row's score with bounds widened to the best and worst utility any row reached.
-
-    Per (env, true preference), `v_max` becomes the larger of the reference EAs' and every chosen
-    tree's utility (`v_min` likewise), so no run scores above 1: the sensitivity of the tables to a
-    reference EA that a run beat.
-    """
-    keys = [(r["env"], r["theta_index"]) for r in rows]
-    utility = [float(r["utility"]) for r in rows]
-    hi: dict[tuple[str, str], float] = {}
-    lo: dict[tuple[str, str], float] = {}
-    for r, key, u in zip(rows, keys, utility):
-        hi[key] = max(hi.get(key, -np.inf), u, float(r["v_max"]))
-        lo[key] = min(lo.get(key, np.inf), u, float(r["v_min"]))
-    return np.array([(u - lo[k]) / (hi[k] - lo[k]) if hi[k] > lo[k] else 1.0 for k, u in zip(keys, utility)])
 
 
 def mean_se(stats: dict | None) -> str:
@@ -133,15 +121,19 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     """Return the Markdown of Table 2, Table 3 and the query-efficiency table (ours beside the paper)."""
     rows = unique_rows(rows)
     stats = summarize(rows)
+    strongest = any("score_sweep" in r for r in rows)  # `rescored` rows: the sweep's bounds beside
     envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
     t2 = ["# Table 2: mean normalised score ± s.e. by user noise", ""]
+    if strongest:
+        t2 += [_STRONGEST_NOTE, ""]
     for env_id in envs:
         t2 += [
             f"## {env_id}",
             "",
             "| user noise | PASTEL | RDPS | VIPER | runs (clipped) "
-            "| paper PASTEL | paper RDPS | paper VIPER |",
-            "|---|---|---|---|---|---|---|---|",
+            + ("| sweep bounds: PASTEL / RDPS / VIPER " if strongest else "")
+            + "| paper PASTEL | paper RDPS | paper VIPER |",
+            "|---|---|---|---|---|---|---|---|" + ("---|" if strongest else ""),
         ]
         for regime in REGIME_LABELS:
             cells = [stats.get((env_id, m, regime)) for m in ("PASTEL", "RDPS", "VIPER")]
@@ -153,6 +145,11 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
                 f"| {REGIME_LABELS[regime]} | "
                 + " | ".join(mean_se(c) for c in cells)
                 + f" | {runs} | "
+                + (
+                    " / ".join(f"{c['mean_sweep']:.4f}" if c else "–" for c in cells) + " | "
+                    if strongest
+                    else ""
+                )
                 + " | ".join(paper.get(m, "–") for m in ("PASTEL", "RDPS", "VIPER"))
                 + " |"
             )
@@ -175,6 +172,22 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
             )
             + " |"
         )
+    if strongest:
+        t3 += ["", _STRONGEST_NOTE, "", "## The same runs scored with the sweep's reference bounds", ""]
+        t3 += ["| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |", "|---|" + "---|" * len(envs)]
+        for method in ("PASTEL", "RDPS", "VIPER") + ABLATIONS[1:]:
+            cells = [stats.get((e, method, "beta10")) for e in envs]
+            if any(cells):
+                t3.append(
+                    f"| {method} | "
+                    + " | ".join(f"{c['mean_sweep']:.4f} ± {c['se_sweep']:.4f}" if c else "–" for c in cells)
+                    + " |"
+                )
+        return {
+            "table2.md": "\n".join(t2),
+            "table3.md": "\n".join(t3) + "\n",
+            "curves.md": curves_table(rows),
+        }
     known = summarize([dict(r, score=s) for r, s in zip(rows, best_known_scores(rows))])
     beaten = {
         e: len({r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
@@ -198,6 +211,12 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
                 f"| {method} | " + " | ".join(mean_se(known.get((e, method, "beta10"))) for e in envs) + " |"
             )
     return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": curves_table(rows)}
+
+
+_STRONGEST_NOTE = (
+    "Scored with the strongest known bounds (`pastel_lite/data/references/strongest-<env>.json`, "
+    "`make references`); the sweep's reference bounds, which some runs beat, are beside them."
+)
 
 
 def queries_to_match(

@@ -21,13 +21,13 @@ def _block(readme: str) -> str:
 
 
 def test_readme_results_block_is_generated_from_the_results_csv():
-    assert _block((ROOT / "README.md").read_text()) == report.readme_results(RUNS), (
-        "README.md's results block differs from pastel_lite/data/results/runs.csv: run `make readme-results`"
-    )
+    assert _block((ROOT / "README.md").read_text()) == report.readme_results(
+        RUNS, report.strongest_for(RUNS.parent)
+    ), "README.md's results block differs from pastel_lite/data/results/runs.csv: run `make readme-results`"
 
 
 def test_readme_results_quote_the_tables_the_experiments_wrote():
-    block = report.readme_results(RUNS)
+    block = report.readme_results(RUNS, report.strongest_for(RUNS.parent))
     table3 = (ROOT / "pastel_lite" / "data" / "results" / "table3.md").read_text()
     pastel_row = next(line for line in table3.splitlines() if line.startswith("| PASTEL |"))
     cartpole, pothole = pastel_row.split(" | ")[1], pastel_row.split(" | ")[3]
@@ -172,3 +172,15 @@ def test_api_md_shows_signatures_as_written_in_the_source():
         assert f"## `pastel_lite.{module}`" in text
     assert "#### `best_known_scores`" in text and "#### `reference_bounds`" in text
     assert "(done)" not in text and "(issue " not in text
+
+
+def test_the_readme_block_with_strongest_bounds_rescores_and_keeps_the_sweeps_beside(tmp_path):
+    rows = _rows(SCORES)
+    # bounds twice as wide above for every theta: every final score halves, the sweep's stay
+    strongest = {env: {str(i): dict(v_min=0.0, v_max=2.0) for i in (0, 1)} for env in (CARTPOLE, POTHOLE)}
+    block = report.readme_results(_write(tmp_path / "runs.csv", rows), strongest).replace("\n", " ")
+    cart = np.array(SCORES[(CARTPOLE, "PASTEL")]).ravel()
+    assert f"**{cart.mean() / 2:.4f} ± {cart.std(ddof=1) / 4:.4f}**" in block
+    assert "normalised with the strongest known bounds" in block
+    assert f"the same runs scored PASTEL {cart.mean():.4f} on CartPole" in block
+    assert "0 of 24 runs are clipped" in block

@@ -1,0 +1,60 @@
+"""Scores of the results rows under other bounds: the strongest known, or the best any row reached.
+
+Both are exact from the rows: a run's final score is a linear function of its chosen tree's
+utility (`utility` column), so rescoring needs no rerun (the per-query curves do).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["best_known_scores", "rescored"]
+
+
+def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[dict]:
+    """Return `rows` scored with `bounds` (`{env: {theta_index: {"v_min", "v_max"}}}`) where it has them.
+
+    A run's final score is `(utility - v_min) / (v_max - v_min)` of its chosen tree's utility, so
+    it is exact from the row; the score it was written with stays as `score_sweep` (the sweep's
+    reference bounds, `v_min_sweep`/`v_max_sweep`). The per-query `curve` is left as written.
+    """
+    out = []
+    for r in rows:
+        b = bounds.get(r["env"], {}).get(str(r["theta_index"]))
+        if b is None:
+            out.append(dict(r))
+            continue
+        raw = (float(r["utility"]) - b["v_min"]) / max(b["v_max"] - b["v_min"], 1e-12)
+        out.append(
+            dict(
+                r,
+                score=repr(float(np.clip(raw, 0.0, 1.0))),
+                raw_score=repr(float(raw)),
+                clipped=str(int(not 0.0 <= raw <= 1.0)),
+                v_min=repr(float(b["v_min"])),
+                v_max=repr(float(b["v_max"])),
+                score_sweep=r["score"],
+                v_min_sweep=r["v_min"],
+                v_max_sweep=r["v_max"],
+            )
+        )
+    return out
+
+
+def best_known_scores(rows: Sequence[dict]) -> np.ndarray:
+    """Return each row's score with bounds widened to the best and worst utility any row reached.
+
+    Per (env, true preference), `v_max` becomes the larger of the reference EAs' and every chosen
+    tree's utility (`v_min` likewise), so no run scores above 1: the sensitivity of the tables to a
+    reference EA that a run beat.
+    """
+    keys = [(r["env"], r["theta_index"]) for r in rows]
+    utility = [float(r["utility"]) for r in rows]
+    hi: dict[tuple[str, str], float] = {}
+    lo: dict[tuple[str, str], float] = {}
+    for r, key, u in zip(rows, keys, utility):
+        hi[key] = max(hi.get(key, -np.inf), u, float(r["v_max"]))
+        lo[key] = min(lo.get(key, np.inf), u, float(r["v_min"]))
+    return np.array([(u - lo[k]) / (hi[k] - lo[k]) if hi[k] > lo[k] else 1.0 for k, u in zip(keys, utility)])
