@@ -14,7 +14,7 @@ import numpy as np
 from pastel_lite import seeding
 from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.evaluate import AdaptiveConfig, Evaluator
-from pastel_lite.pastel import PAPER_QUERIES, User, check_answer
+from pastel_lite.pastel import PAPER_QUERIES, User, ask
 from pastel_lite.trees import Tree
 
 if TYPE_CHECKING:
@@ -50,7 +50,8 @@ def rdps(
     """Run T duels (default: the paper's budget): champion vs a uniformly random other tree of Π0.
 
     The champion starts uniformly at random; the duel's winner is the next champion ("about
-    the same", 0.5, keeps the champion). The user sees (champion, challenger) as `(f_a, f_b)`.
+    the same", 0.5, or a skipped duel keeps the champion). The user sees (champion, challenger)
+    as `(f_a, f_b)`.
     """
     env_info(env_id)
     T = PAPER_QUERIES[env_id] if T is None else T
@@ -70,7 +71,7 @@ def rdps(
         champion = champions[-1]
         challenger = int(rng.integers(len(trees) - 1))
         challenger += challenger >= champion  # uniform over the trees other than the champion
-        o = check_answer(user.answer(F[champion], F[challenger]))
+        o = ask(user, F, trees, champion, challenger)  # a skip (None) keeps the champion too
         champions.append(challenger if o == 0 else champion)
     index = champions[-1]
     return RdpsResult(trees[index], index, F[index].copy(), tuple(champions), trees)

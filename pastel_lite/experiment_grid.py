@@ -60,3 +60,23 @@ REGIME_LABELS: dict[str, str] = {
     for name, (kind, value) in REGIMES.items()
 }
 """Regime name -> its row label in Table 2 (made from `REGIMES` and the paper's names for two of them)."""
+
+PEOPLE: dict[str, tuple[str, float]] = {
+    "lapse0.1": ("lapse", 0.1),
+    "ties0.05": ("ties", 0.05),
+    "skip0.25": ("skip", 0.25),
+    "drift": ("drift", 17),
+}
+"""Simulated people who are not Bradley–Terry (`users.py`), each around a β = 10 user with the run's
+theta: `lapse` answers the other way at rate `value` whatever the gap; `ties` says "about the same"
+below a utility gap of `value`; `skip` skips a question with probability `value`; `drift`'s weights
+move over the session from true preference `(i + value) % 35` to the run's own `i`. Scored under
+the run's theta (`experiments people`; not part of `all`)."""
+
+PEOPLE_LABELS: dict[str, str] = {
+    "lapse0.1": "mistakes at 10 % whatever the gap",
+    "ties0.05": '"about the same" below a gap of 0.05',
+    "skip0.25": "skips 25 % of the questions",
+    "drift": "weights drift from another θ to θ",
+}
+"""Person name -> its row label in the people table."""

@@ -133,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m pastel_lite.experiments", description=__doc__.splitlines()[0]
     )
-    parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all"])
+    parser.add_argument("command", choices=["table2", "table3", "figure2", "curves", "all", "people"])
     parser.add_argument("--quick", action="store_true", help="a few thetas, 1 seed, small budgets (minutes)")
     parser.add_argument("--jobs", type=_jobs_arg, default=1, help="parallel joblib workers (-1: all cores)")
     parser.add_argument(

@@ -38,6 +38,7 @@ from pastel_lite.pastel_state import (  # the state and records, re-exported for
     PastelState,
     QueryRecord,
     User,
+    ask,
     check_answer,
     weights,
 )
@@ -61,8 +62,9 @@ def _updated_estimates(state: PastelState, a: int, b: int, o: float) -> np.ndarr
     if config.estimator == "sgd":
         estimates = update(state.estimates, state.F[a], state.F[b], o, config.alpha)
         return np.maximum(estimates, 0.0) if config.nonnegative else estimates
-    pairs = np.array([r.pair for r in state.history] + [(a, b)])
-    answers = np.array([r.answer for r in state.history] + [o])
+    answered = [r for r in state.history if not np.isnan(r.answer)]  # a skipped query teaches nothing
+    pairs = np.array([r.pair for r in answered] + [(a, b)])
+    answers = np.array([r.answer for r in answered] + [o])
     diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
     anchors = initial_estimates(config, state.F.shape[1], state.seed)
     return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative)
@@ -175,24 +177,26 @@ def propose(state: PastelState) -> tuple[int, int]:
     return next_pair(rule, state.F, pool, state.asked, behaviour, state.candidates)
 
 
-def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
+def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelState:
     """Return the state after answer `o` on candidates `pair = (a, b)`: update, then evolve.
 
     All N estimates learn from the answer (`config.estimator`: the Eq. 8 step, or a refit on
     every answer so far), and so does the particle posterior if the run keeps one; with `use_ea`
     and `iterative`, the N EAs then run
     `config.ea(env_id).generations` generations on the updated estimates and each EA's best tree
-    joins the candidates if it is new.
+    joins the candidates if it is new. `o = None` is a skipped question: the query is spent and
+    the pair counts as asked, but nothing is learned (its record's answer is NaN); the EAs still run.
     """
-    o = check_answer(o)
+    o = None if o is None else check_answer(o)
     a, b = (int(c) for c in pair)
     m = len(state.candidates)
     if a == b or not (0 <= a < m and 0 <= b < m):
         raise ValueError(f"pair must hold two different candidate indices in 0..{m - 1}, got {pair}")
     start = time.perf_counter()
-    estimates = _updated_estimates(state, a, b, o)
-    log_weights = state.log_weights
-    if state.particles is not None:
+    estimates, log_weights = state.estimates, state.log_weights
+    if o is not None:
+        estimates = _updated_estimates(state, a, b, o)
+    if o is not None and state.particles is not None:
         log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
     state = dataclasses.replace(
         state,
@@ -212,7 +216,7 @@ def step(state: PastelState, pair: tuple[int, int], o: float) -> PastelState:
     record = QueryRecord(
         state.t,
         (a, b),
-        o,
+        float("nan") if o is None else o,
         estimates,
         len(state.candidates),
         len(state.front),
@@ -256,6 +260,6 @@ def run_pastel(
     state = init_state(env_id, config, seed, population, evaluator)
     for _ in range(state.config.queries(env_id)):
         a, b = propose(state)
-        state = step(state, (a, b), check_answer(user.answer(state.F[a], state.F[b])))
+        state = step(state, (a, b), ask(user, state.F, state.candidates, a, b))
     index, tree = recommend_tree(state)
     return PastelResult(tree, index, state.F[index].copy(), state, time.perf_counter() - start)

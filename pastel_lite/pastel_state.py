@@ -8,6 +8,7 @@ query; `PastelResult` is what `pastel.run_pastel` returns. `User` is anything th
 from __future__ import annotations
 
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -23,11 +24,25 @@ from pastel_lite.trees import Tree
 
 
 class User(Protocol):
-    """Anything that answers a query: 1 if it prefers `a`, 0 if `b`, 0.5 for "about the same"."""
+    """Anything that answers a query: 1 if it prefers `a`, 0 if `b`, 0.5 for "about the same".
 
-    def answer(self, f_a: np.ndarray, f_b: np.ndarray) -> float:
-        """Return 1, 0 or 0.5 for the trees with features `f_a`, `f_b` (each (d,))."""
+    None skips the question (the loop moves on without learning). A user with a true attribute
+    `wants_trees` is also given the two trees (`answer(f_a, f_b, trees=(tree_a, tree_b))`), for
+    a taste the features do not capture (`users.HiddenFeatureUser`).
+    """
+
+    def answer(self, f_a: np.ndarray, f_b: np.ndarray) -> float | None:
+        """Return 1, 0 or 0.5 for the trees with features `f_a`, `f_b` (each (d,)), or None to skip."""
         ...
+
+
+def ask(user: User, F: np.ndarray, trees: Sequence[Tree], a: int, b: int) -> float | None:
+    """Return `user`'s checked answer on candidates `a`, `b` (rows of `F`), or None for a skip."""
+    if getattr(user, "wants_trees", False):
+        o = user.answer(F[a], F[b], trees=(trees[a], trees[b]))  # type: ignore[call-arg]
+    else:
+        o = user.answer(F[a], F[b])
+    return None if o is None else check_answer(o)
 
 
 def check_answer(o: object) -> float:
@@ -49,6 +64,7 @@ class QueryRecord:
     pair: tuple[int, int]
     """Candidate indices (a, b) shown; `answer` 1 means a was preferred."""
     answer: float
+    """1, 0 or 0.5; NaN for a skipped question (nothing was learned from it)."""
     estimates: np.ndarray
     """(N, d) estimates after the update."""
     n_candidates: int

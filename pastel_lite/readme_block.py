@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.experiment_grid import ABLATIONS
+from pastel_lite.experiment_grid import ABLATIONS, PEOPLE
 from pastel_lite.rescoring import rescored
 from pastel_lite.tables import PAPER, best_known_scores, mean_se, queries_to_reach, summarize
 
@@ -229,7 +229,8 @@ def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     if not path.exists():
         raise ValueError(f"no results CSV at {path}; run `python -m pastel_lite.experiments all` first")
     with path.open(newline="") as handle:
-        rows = rescored(list(csv.DictReader(handle)), strongest or {})
+        rows = [r for r in csv.DictReader(handle) if r["regime"] not in PEOPLE]  # `people.md` has those
+    rows = rescored(rows, strongest or {})
     stats = summarize(rows)
     missing = [f"{e} {m}" for e in (POTHOLE, CARTPOLE) for m in _TRIO if (e, m, "beta10") not in stats]
     if missing:

@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING
 
 from pastel_lite.atomic_files import write_atomic
 from pastel_lite.envs import ENV_IDS
-from pastel_lite.experiment_grid import ABLATIONS, REGIME_LABELS
+from pastel_lite.experiment_grid import ABLATIONS, PEOPLE, REGIME_LABELS
 from pastel_lite.figures import curves_figure, figure2, save_figure
+from pastel_lite.people_table import people_table
 from pastel_lite.readme_block import (
     README_END,
     README_START,
@@ -89,7 +90,10 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     rows = rescored(unique_rows(rows), strongest or {})
     written = []
-    for name, text in markdown_tables(rows).items():
+    tables = markdown_tables(rows)
+    if any(r["regime"] in PEOPLE for r in rows):
+        tables["people.md"] = people_table(rows)
+    for name, text in tables.items():
         write_atomic(out / name, text)
         written.append(out / name)
     if config is not None:

@@ -22,11 +22,11 @@ from pastel_lite.envs import POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
-from pastel_lite.experiment_grid import ABLATIONS, METHODS, REGIMES, true_preferences
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE, REGIMES, true_preferences
 from pastel_lite.metric import normalize, score_features
-from pastel_lite.pastel import run_pastel
+from pastel_lite.pastel import User, run_pastel
 from pastel_lite.tree_formats import from_json, to_json
-from pastel_lite.users import SimulatedUser, noise_beta
+from pastel_lite.users import DriftingUser, LapseUser, SimulatedUser, SkipUser, TieUser, noise_beta
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,20 @@ def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
     return noise_beta(theta, _worker_cache.run_evaluator(env_id, AdaptiveConfig()).features(trees), value)
 
 
+def _person(job: Job, base: SimulatedUser, queries: int) -> User:
+    """The simulated person `job.regime` (`PEOPLE`) around the Bradley–Terry user `base`."""
+    kind, value = PEOPLE[job.regime]
+    extra = seeding.person_stream(job.seed, job.theta_index)
+    if kind == "lapse":
+        return LapseUser(base, value, extra)
+    if kind == "ties":
+        return TieUser(base, value)
+    if kind == "skip":
+        return SkipUser(base, value, extra)
+    start = true_preferences()[(job.theta_index + int(value)) % len(true_preferences())]
+    return DriftingUser(start, base.theta, max(queries, 2), base.beta, base.rng)
+
+
 def _theta_key(theta: np.ndarray) -> str:
     return ",".join(f"{x:g}" for x in theta)
 
@@ -61,8 +75,10 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
     """Run one job and return its CSV row (score of the chosen tree, curve of scores per query)."""
     start = time.perf_counter()
     theta = true_preferences()[job.theta_index]
-    beta = _user_beta(job.env_id, theta, job.regime)
+    beta = 10.0 if job.regime in PEOPLE else _user_beta(job.env_id, theta, job.regime)
     user = SimulatedUser(theta, beta, seeding.user_stream(job.seed, job.theta_index))
+    if job.regime in PEOPLE:
+        user = _person(job, user, config.pastel.queries(job.env_id))
     population, cosines = _worker_cache.population(job.env_id), []
     adaptive = config.pastel.adaptive
     if job.method == "VIPER":
@@ -123,12 +139,16 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
         "figure2": [(m, "beta10") for m in ("PASTEL", "VIPER")],
         "curves": [(m, "beta10") for m in ABLATIONS + main],
     }
-    if command not in (*wanted, "all"):
-        raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all'])}")
-    pairs = list(dict.fromkeys(itertools.chain(*wanted.values()) if command == "all" else wanted[command]))
+    people = [(m, p) for p in PEOPLE for m in ("PASTEL", "PASTEL-EQ7", "RDPS", "VIPER")]
+    if command not in (*wanted, "all", "people"):
+        raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all', 'people'])}")
+    everything = itertools.chain(*wanted.values())  # `all` is the paper's experiments, without `people`
+    pairs = list(
+        dict.fromkeys(people if command == "people" else everything if command == "all" else wanted[command])
+    )
     jobs = []
     for env_id, (method, regime) in itertools.product(envs, pairs):
-        if regime != "beta10" and env_id != POTHOLE:
+        if regime in REGIMES and regime != "beta10" and env_id != POTHOLE:
             continue  # the paper's noise regimes (Table 2) are PotholeWorld only
         jobs += [Job(env_id, method, regime, i, s) for i in config.thetas() for s in config.seeds]
     return jobs

@@ -22,7 +22,8 @@ Apart from a run's streams:
                  (`viper_streams`) are `SeedSequence(seed).spawn(max_depth)`, keys `(0,)`..: depth 1
                  and RDPS of the same seed share a stream (kept, since the committed VIPER trees
                  come from it)
-    USER         a simulated user's answers in the experiments, key `(7, theta_index)`
+    USER         a simulated user's answers in the experiments, key `(7, theta_index)`; a
+                 simulated person's lapses or skips, `(7, theta_index, 1)`
     STRONGEST    the strongest-bounds search for true preference i (`strongest_bounds.py`),
                  entropy `[REFERENCE_SEED, STRONGEST, i]`
     (no key)     `stream_of(seed)`: the particles a class view draws for a run that kept no
@@ -52,6 +53,7 @@ __all__ = [
     "USER",
     "VIPER_SEED",
     "VOTE",
+    "person_stream",
     "reference_stream",
     "stream",
     "stream_of",
@@ -90,6 +92,11 @@ def stream_of(seed: int) -> np.random.Generator:
 def strongest_stream(theta_index: int) -> np.random.Generator:
     """Return the strongest-bounds search's stream for true preference `theta_index`."""
     return np.random.default_rng(np.random.SeedSequence([REFERENCE_SEED, STRONGEST, theta_index]))
+
+
+def person_stream(seed: int, theta_index: int) -> np.random.Generator:
+    """Return the second stream of a simulated person (its lapses or skips), apart from its answers'."""
+    return stream(seed, USER, theta_index, 1)
 
 
 def user_stream(seed: int, theta_index: int) -> np.random.Generator:

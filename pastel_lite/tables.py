@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pastel_lite.envs import CARTPOLE, ENV_IDS, POTHOLE
-from pastel_lite.experiment_grid import ABLATIONS, REGIME_LABELS
+from pastel_lite.experiment_grid import ABLATIONS, PEOPLE, REGIME_LABELS
 from pastel_lite.rescoring import best_known_scores
 from pastel_lite.runs_file import KEY_COLUMNS
 
@@ -120,6 +120,7 @@ def queries_to_reach(curve: np.ndarray | None, level: float = 0.95) -> int | Non
 def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
     """Return the Markdown of Table 2, Table 3 and the query-efficiency table (ours beside the paper)."""
     rows = unique_rows(rows)
+    rows = [r for r in rows if r["regime"] not in PEOPLE]  # the people have a table of their own
     stats = summarize(rows)
     strongest = any("score_sweep" in r for r in rows)  # `rescored` rows: the sweep's bounds beside
     envs = [e for e in ENV_IDS if any(k[0] == e for k in stats)]
@@ -210,7 +211,11 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
             t3.append(
                 f"| {method} | " + " | ".join(mean_se(known.get((e, method, "beta10"))) for e in envs) + " |"
             )
-    return {"table2.md": "\n".join(t2), "table3.md": "\n".join(t3) + "\n", "curves.md": curves_table(rows)}
+    return {
+        "table2.md": "\n".join(t2),
+        "table3.md": "\n".join(t3) + "\n",
+        "curves.md": curves_table(rows),
+    }
 
 
 _STRONGEST_NOTE = (

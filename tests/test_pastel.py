@@ -231,11 +231,27 @@ def test_a_user_who_always_answers_left_does_not_crash(pop):
     assert len(tie.history) == CONFIG.n_queries
 
 
-@pytest.mark.parametrize("bad", [2, -1, 0.3, "left", None, float("nan")])
+@pytest.mark.parametrize("bad", [2, -1, 0.3, "left", float("nan")])
 def test_answers_other_than_0_half_1_are_refused(pop, bad):
     with pytest.raises(ValueError, match="answer must be 1 .*0.5"):
         run_pastel(POTHOLE, Always(bad), CONFIG, seed=0, population=pop)
     assert check_answer(True) == 1.0 and check_answer(np.int64(0)) == 0.0
+
+
+def test_a_skipped_question_is_spent_but_teaches_nothing(pop):
+    state = init_state(POTHOLE, CONFIG, seed=0, population=pop)
+    pair = propose(state)
+    skipped = step(state, pair, None)
+    assert skipped.t == 1 and np.isnan(skipped.history[-1].answer)
+    np.testing.assert_array_equal(skipped.estimates, state.estimates)
+    np.testing.assert_array_equal(skipped.log_weights, state.log_weights)
+    assert frozenset(pair) in skipped.asked and propose(skipped) != pair  # the loop moves on
+    answered = step(skipped, propose(skipped), 1.0)  # later answers learn as if the skip never was
+    direct = step(state, propose(skipped), 1.0)
+    np.testing.assert_allclose(answered.estimates, direct.estimates)
+    result = run_pastel(POTHOLE, Always(None), CONFIG, seed=0, population=pop)
+    assert len(result.history) == CONFIG.n_queries and all(np.isnan(r.answer) for r in result.history)
+    np.testing.assert_array_equal(result.state.estimates, state.estimates)
 
 
 def test_bad_pairs_and_configs_are_refused(pop):

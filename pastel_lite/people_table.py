@@ -1,0 +1,63 @@
+"""The people table: PASTEL, PASTEL-EQ7, RDPS and VIPER under simulated people who are not Bradley–Terry.
+
+A pure function of the results rows, like the paper's tables (`tables`); the people are
+`experiment_grid.PEOPLE` (`python -m pastel_lite.experiments people`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from pastel_lite.envs import ENV_IDS
+from pastel_lite.experiment_grid import PEOPLE, PEOPLE_LABELS
+from pastel_lite.tables import mean_se, summarize, unique_rows
+
+__all__ = ["people_table"]
+
+
+def _paired(rows: Sequence[dict], env_id: str, a: tuple[str, str], b: tuple[str, str]) -> str:
+    """ "mean ± s.e." of run (method, regime) `a` minus `b` over the (theta, seed) both have."""
+    score = {
+        (r["method"], r["regime"], r["theta_index"], r["seed"]): float(r["score"])
+        for r in rows
+        if r["env"] == env_id
+    }
+    diffs = np.array(
+        [v - score[(*b, t, s)] for (m, g, t, s), v in score.items() if (m, g) == a and (*b, t, s) in score]
+    )
+    if len(diffs) < 2:
+        return "–"
+    return f"{diffs.mean():+.4f} ± {diffs.std(ddof=1) / np.sqrt(len(diffs)):.4f}"
+
+
+def people_table(rows: Sequence[dict]) -> str:
+    """Return the Markdown of the people table: each method under each simulated person (`PEOPLE`)."""
+    rows = unique_rows(rows)
+    stats = summarize(rows)
+    methods = ("PASTEL", "PASTEL-EQ7", "RDPS", "VIPER")
+    out = [
+        "# Simulated people who are not Bradley–Terry: mean normalised score ± s.e.",
+        "",
+        "Each person wraps a β = 10 Bradley–Terry user with the run's θ and is scored under that θ.",
+        "The last two columns pair runs over the same θ and seed.",
+        "",
+        "| env | person | " + " | ".join(methods) + " | runs | PASTEL − RDPS | PASTEL − PASTEL at β = 10 |",
+        "|---|---|" + "---|" * (len(methods) + 3),
+    ]
+    for env_id in ENV_IDS:
+        for person in PEOPLE:
+            cells = [stats.get((env_id, m, person)) for m in methods]
+            if not any(cells):
+                continue
+            out.append(
+                f"| {env_id} | {PEOPLE_LABELS[person]} | "
+                + " | ".join(mean_se(c) for c in cells)
+                + f" | {'/'.join(str(c['n']) for c in cells if c)} | "
+                + _paired(rows, env_id, ("PASTEL", person), ("RDPS", person))
+                + " | "
+                + _paired(rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
+                + " |"
+            )
+    return "\n".join(out) + "\n"

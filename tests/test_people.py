@@ -1,0 +1,64 @@
+"""Simulated people who are not Bradley–Terry in the experiments: the grid, their users, the table."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pastel_lite import experiments as ex
+from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.experiment_grid import PEOPLE, true_preferences
+from pastel_lite.people_table import people_table
+from pastel_lite.runs import Job, _person, run_job
+from pastel_lite.users import DriftingUser, LapseUser, SimulatedUser, SkipUser, TieUser
+
+
+def test_the_people_grid_is_its_own_command():
+    config = ex.ExperimentConfig()
+    jobs = ex.jobs_for("people", [POTHOLE, CARTPOLE], config)
+    assert {j.regime for j in jobs} == set(PEOPLE)
+    assert {j.method for j in jobs} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
+    assert len(jobs) == 2 * 4 * len(PEOPLE) * 35 * 3
+    assert not {j.regime for j in ex.jobs_for("all", [POTHOLE, CARTPOLE], config)} & set(PEOPLE)
+
+
+def test_each_person_wraps_the_runs_bradley_terry_user():
+    theta = true_preferences()[5]
+    base = SimulatedUser(theta, 10.0, np.random.default_rng(0))
+    made = {p: _person(Job(POTHOLE, "PASTEL", p, 5, 0), base, 40) for p in PEOPLE}
+    assert isinstance(made["lapse0.1"], LapseUser) and made["lapse0.1"].eps == 0.1
+    assert isinstance(made["ties0.05"], TieUser) and made["ties0.05"].delta == 0.05
+    assert isinstance(made["skip0.25"], SkipUser) and made["skip0.25"].p_skip == 0.25
+    drift = made["drift"]
+    assert isinstance(drift, DriftingUser) and drift.n == 40
+    np.testing.assert_array_equal(drift.start, true_preferences()[22])
+    np.testing.assert_array_equal(drift.end, theta)
+
+
+@pytest.mark.parametrize("person", list(PEOPLE))
+def test_a_people_run_is_a_row_like_any_other(person):
+    config = ex.ExperimentConfig.quick()
+    bounds = dict(v_min=0.0, v_max=1.0)
+    row = run_job(Job(POTHOLE, "RDPS", person, 5, 0), config, bounds)
+    assert (row["regime"], row["beta"]) == (person, 10.0)
+    assert 0.0 <= row["score"] <= 1.0 and len(json.loads(row["curve"])) == config.pastel.queries(POTHOLE)
+    assert run_job(Job(POTHOLE, "RDPS", person, 5, 0), config, bounds) | {"seconds": 0} == row | {
+        "seconds": 0
+    }
+
+
+def _row(method, regime, theta_index, seed, score):
+    return dict(
+        env=POTHOLE, method=method, regime=regime, theta_index=str(theta_index), seed=str(seed),
+        score=str(score), clipped="0", curve="[0.5]", cosine="[]",
+    )  # fmt: skip
+
+
+def test_the_people_table_pairs_runs_over_theta_and_seed():
+    rows = [_row("PASTEL", "skip0.25", t, 0, s) for t, s in ((0, 0.9), (1, 0.7))]
+    rows += [_row("RDPS", "skip0.25", t, 0, s) for t, s in ((0, 0.5), (1, 0.6))]
+    rows += [_row("PASTEL", "beta10", t, 0, s) for t, s in ((0, 1.0), (1, 0.9))]
+    table = people_table(rows)
+    line = next(line for line in table.splitlines() if "skips 25 %" in line)
+    assert "| 0.8000 ± 0.1000 | – | 0.5500 ± 0.0500 | – | 2/2 |" in line
+    assert "| +0.2500 ± 0.1500 | -0.1500 ± 0.0500 |" in line  # PASTEL - RDPS; PASTEL - PASTEL at beta = 10
