@@ -8,14 +8,20 @@ means a consistent user, `beta = 0` a coin flipper, `beta = math.inf` a perfectl
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from pastel_lite._numeric import as_finite, sigmoid
 
+if TYPE_CHECKING:
+    from pastel_lite.trees import Tree
+
 __all__ = [
     "DriftingUser",
+    "HiddenFeatureUser",
     "LapseUser",
     "LexicographicUser",
     "SimulatedUser",
@@ -239,3 +245,34 @@ class DriftingUser:
 
     def __repr__(self) -> str:
         return f"DriftingUser(answered={self.answered} of {self.n}, beta={self.user.beta:g})"
+
+
+class HiddenFeatureUser:
+    """A Bradley–Terry user whose utility also counts something the feature map does not contain.
+
+    Utility `theta @ f + weight * hidden(tree)`, e.g. `hidden` = the share of pothole-free
+    steps or how close the cart stays to the centre, in [0, 1]. It is given the trees
+    (`wants_trees`: the loop calls `answer(f_a, f_b, trees=(tree_a, tree_b))`, `pastel.ask`).
+    Draws one uniform number per answer from `base.rng`, like `base`.
+    """
+
+    wants_trees = True
+
+    def __init__(self, base: SimulatedUser, hidden: Callable[[Tree], float], weight: float) -> None:
+        if not math.isfinite(weight):
+            raise ValueError(f"weight (of the hidden feature) must be finite, got {weight}")
+        self.base, self.hidden, self.weight = base, hidden, float(weight)
+
+    def utility(self, f: ArrayLike, tree: Tree) -> float:
+        """This user's utility of a tree with features `f` (d,)."""
+        return float(self.base.utility(f)) + self.weight * float(self.hidden(tree))
+
+    def answer(self, f_a: ArrayLike, f_b: ArrayLike, trees: tuple[Tree, Tree] | None = None) -> float:
+        """Return 1 if the user prefers `a` to `b` (their features and `trees`), else 0."""
+        if trees is None:
+            raise ValueError("a HiddenFeatureUser needs the two trees: ask it through pastel.ask")
+        gap = self.utility(f_a, trees[0]) - self.utility(f_b, trees[1])
+        return float(self.base.rng.random() < float(prefer_probability(gap, 0.0, self.base.beta)))
+
+    def __repr__(self) -> str:
+        return f"HiddenFeatureUser({self.base!r}, weight={self.weight:g})"

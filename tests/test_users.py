@@ -9,6 +9,7 @@ from hypothesis import given, strategies as st
 
 from pastel_lite.users import (
     DriftingUser,
+    HiddenFeatureUser,
     LapseUser,
     LexicographicUser,
     SimulatedUser,
@@ -212,3 +213,19 @@ def test_a_drifting_user_answers_with_weights_that_move_to_the_end():
 def test_bad_user_settings_are_refused_with_what_to_change(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+def test_a_hidden_feature_user_prefers_by_what_the_features_do_not_show():
+    from pastel_lite.pastel import ask
+    from pastel_lite.trees import Leaf
+
+    base = SimulatedUser(np.array([1.0, 0.0]), math.inf, np.random.default_rng(0))
+    user = HiddenFeatureUser(base, hidden=lambda tree: float(tree == Leaf(1)), weight=2.0)
+    F, trees = np.array([[0.9, 0.0], [0.1, 0.0]]), [Leaf(0), Leaf(1)]
+    assert ask(user, F, trees, 0, 1) == 0.0  # 0.9 < 0.1 + 2: the hidden feature wins
+    assert ask(user, F, trees, 1, 0) == 1.0
+    assert user.utility(F[1], trees[1]) == pytest.approx(2.1)
+    with pytest.raises(ValueError, match="needs the two trees"):
+        user.answer(F[0], F[1])
+    with pytest.raises(ValueError, match="must be finite"):
+        HiddenFeatureUser(base, hidden=lambda tree: 0.0, weight=float("nan"))
