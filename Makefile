@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 # .venv/bin first, so a `dot` from graphviz-pure is found by the graphviz package.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce references \
+.PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce people references \
         clean-notebooks
 
 setup: $(STAMP)
@@ -64,6 +64,10 @@ bench: setup
 
 reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into the shipped data (a checkout)
 	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
+	  --references pastel_lite/data/references
+
+people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under simulated people who are not Bradley-Terry (resumable)
+	$(PY) -m pastel_lite.experiments people --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 
 references: setup  ## the strongest reference bounds into the shipped data (hours; resumable: rerun to go on)

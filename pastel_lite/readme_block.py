@@ -16,6 +16,7 @@ import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import ABLATIONS, PEOPLE
+from pastel_lite.people_table import people_table
 from pastel_lite.rescoring import rescored
 from pastel_lite.tables import PAPER, best_known_scores, mean_se, queries_to_reach, summarize
 
@@ -217,6 +218,19 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
     return [intro, *facts]
 
 
+def _people_fact(rows: Sequence[dict]) -> str:
+    """The paragraph before the people table: where the runs are and what each person is."""
+    people = [r for r in rows if r["regime"] in PEOPLE]
+    per = {
+        e: len({(r["theta_index"], r["seed"]) for r in people if r["env"] == e}) for e in (POTHOLE, CARTPOLE)
+    }
+    return (
+        f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
+        f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole): each wraps a "
+        f"β = 10 user with the run's θ and is scored under that θ."
+    )
+
+
 def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     """Return the README's results block (Markdown, between the markers) computed from a results CSV.
 
@@ -229,8 +243,8 @@ def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     if not path.exists():
         raise ValueError(f"no results CSV at {path}; run `python -m pastel_lite.experiments all` first")
     with path.open(newline="") as handle:
-        rows = [r for r in csv.DictReader(handle) if r["regime"] not in PEOPLE]  # `people.md` has those
-    rows = rescored(rows, strongest or {})
+        every = rescored(list(csv.DictReader(handle)), strongest or {})
+    rows = [r for r in every if r["regime"] not in PEOPLE]  # the people have a table of their own
     stats = summarize(rows)
     missing = [f"{e} {m}" for e in (POTHOLE, CARTPOLE) for m in _TRIO if (e, m, "beta10") not in stats]
     if missing:
@@ -239,6 +253,8 @@ def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     episodes = json.loads(config.read_text()).get("score_episodes") if config.exists() else None
     intro, *facts = _readme_facts(rows, stats, episodes)
     blocks = [_paragraph(intro), "\n".join(_readme_table(stats)), *(_paragraph(f) for f in facts)]
+    if len(every) > len(rows):
+        blocks += [_paragraph(_people_fact(every)), people_table(every).split("\n", 1)[1].strip("\n")]
     return "\n\n".join(blocks) + "\n"
 
 
