@@ -234,8 +234,8 @@ def queries_to_match(
     query (1-based; a run that never gets there counts as later than any, so the median is None
     when half or more never do) and `never`, how many do not within their T queries.
     """
-    final = {
-        (r["theta_index"], r["seed"]): float(r["score"])
+    final = {  # the end of the other run's curve: scored with the same bounds as the curves
+        (r["theta_index"], r["seed"]): float(json.loads(r["curve"])[-1])
         for r in rows
         if (r["env"], r["method"], r["regime"]) == (env_id, other, regime)
     }
