@@ -226,8 +226,8 @@ def _people_fact(rows: Sequence[dict]) -> str:
     }
     return (
         f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
-        f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole): each wraps a "
-        f"β = 10 user with the run's θ and is scored under that θ."
+        f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole; "
+        f"`pastel_lite/data/results/people.md`)."
     )
 
 
