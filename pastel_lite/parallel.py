@@ -73,7 +73,7 @@ def cluster(backend: str | None, scheduler: str | None = None, jobs: int | None 
                 yield f"dask scheduler {client.scheduler.address}"
             return
         with (
-            LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as local,
+            LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=":0") as local,
             Client(local) as client,
         ):
             yield f"a dask LocalCluster of {len(client.scheduler_info()['workers'])} workers"

@@ -100,7 +100,7 @@ def test_a_scheduler_needs_a_cluster_backend(capsys):
 def test_a_scheduler_address_runs_the_calls_on_that_cluster():
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as running:
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as running:
         with ex.cluster("dask", running.scheduler_address) as where:
             assert where == f"dask scheduler {running.scheduler_address}"
             ran = list(ex.as_finished(None, "dask")(delayed(_where)(i) for i in range(4)))
