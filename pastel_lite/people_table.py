@@ -12,21 +12,14 @@ import numpy as np
 
 from pastel_lite.envs import ENV_IDS
 from pastel_lite.experiment_grid import PEOPLE, PEOPLE_LABELS
-from pastel_lite.tables import mean_se, summarize, unique_rows
+from pastel_lite.tables import mean_se, paired_runs, summarize, unique_rows
 
 __all__ = ["people_table"]
 
 
 def _paired(rows: Sequence[dict], env_id: str, a: tuple[str, str], b: tuple[str, str]) -> str:
     """ "mean ± s.e." of run (method, regime) `a` minus `b` over the (theta, seed) both have."""
-    score = {
-        (r["method"], r["regime"], r["theta_index"], r["seed"]): float(r["score"])
-        for r in rows
-        if r["env"] == env_id
-    }
-    diffs = np.array(
-        [v - score[(*b, t, s)] for (m, g, t, s), v in score.items() if (m, g) == a and (*b, t, s) in score]
-    )
+    diffs = paired_runs(rows, env_id, a, b)
     if len(diffs) < 2:
         return "–"
     return f"{diffs.mean():+.4f} ± {diffs.std(ddof=1) / np.sqrt(len(diffs)):.4f}"

@@ -18,7 +18,7 @@ from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import ABLATIONS, PEOPLE
 from pastel_lite.people_table import people_table
 from pastel_lite.rescoring import rescored
-from pastel_lite.tables import PAPER, best_known_scores, mean_se, queries_to_reach, summarize
+from pastel_lite.tables import PAPER, best_known_scores, mean_se, paired_runs, queries_to_reach, summarize
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 """The markers around the README's generated results block (`python -m pastel_lite.report readme`)."""
@@ -45,18 +45,7 @@ def paired_difference(
     rows: Sequence[dict], env_id: str, method: str, other: str, regime: str = "beta10"
 ) -> tuple[float, float, int]:
     """Return `(mean, s.e., n)` of `method`'s score minus `other`'s over the runs (theta, seed) both have."""
-    score = {
-        (r["method"], r["theta_index"], r["seed"]): float(r["score"])
-        for r in rows
-        if (r["env"], r["regime"]) == (env_id, regime) and r["method"] in (method, other)
-    }
-    diffs = np.array(
-        [
-            v - score[(other, t, seed)]
-            for (m, t, seed), v in score.items()
-            if m == method and (other, t, seed) in score
-        ]
-    )
+    diffs = paired_runs(rows, env_id, (method, regime), (other, regime))
     if len(diffs) < 2:
         raise ValueError(f"{env_id}: need >= 2 runs of both {method} and {other} to pair, got {len(diffs)}")
     return float(diffs.mean()), float(diffs.std(ddof=1) / np.sqrt(len(diffs))), len(diffs)
@@ -231,6 +220,12 @@ def _people_fact(rows: Sequence[dict]) -> str:
     )
 
 
+def score_episodes_of(results: str | Path) -> int | None:
+    """The scoring episodes the `config.json` in folder `results` records (None without one)."""
+    config = Path(results) / "config.json"
+    return json.loads(config.read_text()).get("score_episodes") if config.exists() else None
+
+
 def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     """Return the README's results block (Markdown, between the markers) computed from a results CSV.
 
@@ -249,8 +244,7 @@ def readme_results(runs_csv: str | Path, strongest: dict | None = None) -> str:
     missing = [f"{e} {m}" for e in (POTHOLE, CARTPOLE) for m in _TRIO if (e, m, "beta10") not in stats]
     if missing:
         raise ValueError(f"{path} lacks the beta = 10 runs of {', '.join(missing)}")
-    config = path.parent / "config.json"
-    episodes = json.loads(config.read_text()).get("score_episodes") if config.exists() else None
+    episodes = score_episodes_of(path.parent)
     intro, *facts = _readme_facts(rows, stats, episodes)
     blocks = [_paragraph(intro), "\n".join(_readme_table(stats)), *(_paragraph(f) for f in facts)]
     if len(every) > len(rows):

@@ -30,6 +30,7 @@ from pastel_lite.readme_block import (
     paired_difference,
     readme_results,
     replace_results_block,
+    score_episodes_of,
     theta_means,
 )
 from pastel_lite.rescoring import rescored
@@ -110,9 +111,7 @@ def write_report(
 
 def strongest_for(results: Path) -> dict:
     """The shipped strongest bounds, for a results folder scored with the same evaluation (else none)."""
-    config = Path(results) / "config.json"
-    episodes = json.loads(config.read_text()).get("score_episodes") if config.exists() else None
-    return load_strongest() if episodes == SearchSettings().score_episodes else {}
+    return load_strongest() if score_episodes_of(results) == SearchSettings().score_episodes else {}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

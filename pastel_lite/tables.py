@@ -279,3 +279,15 @@ def curves_table(rows: Sequence[dict]) -> str:
             f"{to_95 if to_95 is not None else f'not within {len(c)}'} | {rdps} |"
         )
     return "\n".join(out) + "\n"
+
+
+def paired_runs(rows: Sequence[dict], env_id: str, a: tuple[str, str], b: tuple[str, str]) -> np.ndarray:
+    """Return scores of runs `a` minus `b` (each `(method, regime)`) over the (theta, seed) both have."""
+    score = {
+        (r["method"], r["regime"], r["theta_index"], r["seed"]): float(r["score"])
+        for r in rows
+        if r["env"] == env_id
+    }
+    return np.array(
+        [v - score[(*b, t, s)] for (m, g, t, s), v in score.items() if (m, g) == a and (*b, t, s) in score]
+    )
