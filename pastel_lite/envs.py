@@ -21,6 +21,9 @@ class EnvInfo:
     """Default depth cap for tree policies in this env."""
     feature_names: tuple[str, ...]
     """Names of the tree features `f = m(tree, env)` (`features`), in index order."""
+    obs_groups: tuple[tuple[int, ...], ...] = ()
+    """Groups of observation variables that a feature tells apart (CartPole's `cart_focus`: the
+    cart's variables against the pole's); `mutate_rebuild_group` refits a subtree on one group."""
 
     @property
     def obs_dim(self) -> int:
@@ -45,6 +48,7 @@ ENVS: dict[str, EnvInfo] = {
         ("left", "right"),
         max_depth=6,
         feature_names=("return", "simplicity", "cart_focus", "coverage"),
+        obs_groups=((0, 1), (2, 3)),
     ),
     POTHOLE: EnvInfo(
         POTHOLE,

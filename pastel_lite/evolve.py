@@ -7,6 +7,7 @@ batched call; `evolve` is the visible loop over `generation` for one `theta`. Th
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -15,7 +16,14 @@ import numpy as np
 
 from pastel_lite.dataset import Dataset
 from pastel_lite.envs import MAX_DEPTH, env_info
-from pastel_lite.tree_operators import MUTATIONS, crossover, mutate_random, mutate_rebuild, mutate_remove
+from pastel_lite.tree_operators import (
+    MUTATIONS,
+    crossover,
+    mutate_random,
+    mutate_rebuild,
+    mutate_rebuild_group,
+    mutate_remove,
+)
 from pastel_lite.trees import Tree, validate
 
 if TYPE_CHECKING:
@@ -23,7 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MUTATIONS", "EAPopulation", "EvolveConfig", "crossover", "evolve", "generation", "init_populations",
-    "mutate_random", "mutate_rebuild", "mutate_remove",
+    "mutate_random", "mutate_rebuild", "mutate_rebuild_group", "mutate_remove",
 ]  # fmt: skip
 
 
@@ -43,6 +51,10 @@ class EvolveConfig:
     """Probability that each child is mutated once."""
     mutation_weights: tuple[float, float, float] = (0.4, 0.4, 0.2)
     """Relative weights of random split / subtree rebuild / subtree removal."""
+    group_rebuild: float = 0.0
+    """Relative weight (beside `mutation_weights`) of a subtree rebuild within one group of
+    observation variables (`mutate_rebuild_group`); the default EA gives it 0.2 on CartPole
+    (`pastel_config.MUTATION_WEIGHTS`, docs/DECISIONS.md, "Rebuilding within a group of variables")."""
     generations: int = 5
     """G, generations per `evolve` call."""
     max_depth: int | None = None
@@ -60,8 +72,24 @@ class EvolveConfig:
         w = np.asarray(self.mutation_weights, dtype=float)
         if w.shape != (3,) or (w < 0).any() or w.sum() <= 0:
             raise ValueError(f"mutation_weights must be 3 non-negative numbers, got {w}")
+        if not self.group_rebuild >= 0:
+            raise ValueError(f"group_rebuild must be a non-negative weight, got {self.group_rebuild}")
         if self.max_depth is not None and self.max_depth < 1:
             raise ValueError(f"max_depth must be at least 1, got {self.max_depth}")
+
+    def settings(self) -> dict:
+        """`dataclasses.asdict`, without `group_rebuild` while it is 0: the cache keys and results
+        configs written before the field existed stay the same."""
+        out = dataclasses.asdict(self)
+        if not self.group_rebuild:
+            del out["group_rebuild"]
+        return out
+
+    @property
+    def mutation_probabilities(self) -> np.ndarray:
+        """The (4,) chances of each of `MUTATIONS`: `mutation_weights` and `group_rebuild`, normalised."""
+        w = np.array([*self.mutation_weights, self.group_rebuild], dtype=float)
+        return w / w.sum()
 
     @classmethod
     def quick(cls) -> EvolveConfig:
@@ -110,7 +138,7 @@ def _offspring(
         drawn = rng.integers(len(parents), size=config.tournament)
         return parents[drawn[np.argmax(fitness[drawn])]]
 
-    weights = np.asarray(config.mutation_weights, dtype=float)
+    p = config.mutation_probabilities
     children: list[Tree] = []
     while len(children) < n:
         a, b = tournament(), tournament()
@@ -118,7 +146,7 @@ def _offspring(
             a, b = crossover(a, b, rng, max_depth=cap)
         for child in (a, b):
             if rng.random() < config.p_mutation:
-                mutate = MUTATIONS[rng.choice(len(MUTATIONS), p=weights / weights.sum())]
+                mutate = MUTATIONS[rng.choice(len(MUTATIONS), p=p)]
                 child = mutate(child, rng, dataset=dataset, max_depth=cap, env_id=env_id)
             children.append(child)
     return children[:n]

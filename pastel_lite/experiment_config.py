@@ -109,7 +109,7 @@ class ExperimentConfig:
     def settings(self) -> dict:
         """The fields the cached references depend on (JSON-able), with a fingerprint of each Π0."""
         settings = dict(
-            reference=dataclasses.asdict(self.reference),
+            reference=self.reference.settings(),
             score_episodes=self.score_episodes,
             reference_seeds=REFERENCE_SEEDS,
             populations=_population_fingerprints(),
@@ -118,7 +118,11 @@ class ExperimentConfig:
 
     def as_dict(self) -> dict:
         """Return the config as `results/config.json` records it: `asdict`, with `viper.settings()`."""
-        return {**dataclasses.asdict(self), "viper": self.viper.settings()}
+        return {
+            **dataclasses.asdict(self),
+            "reference": self.reference.settings(),
+            "viper": self.viper.settings(),
+        }
 
 
 def _population_fingerprints() -> dict[str, str]:

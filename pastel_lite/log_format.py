@@ -47,12 +47,16 @@ def check_seed(seed: typing.Any) -> int:
 
 def new_header(env_id: str, seed: int, config: typing.Any) -> dict:
     """Return the header line of a new log for `env_id`, `seed` and a config dataclass."""
+    record = dataclasses.asdict(config)
+    evolve = record.get("evolve")
+    if isinstance(evolve, dict) and evolve.get("group_rebuild") == 0.0:
+        del evolve["group_rebuild"]  # written only when used, so logs read as before the field
     return {
         "schema": SCHEMA,
         "version": SCHEMA_VERSION,
         "env_id": env_id,
         "seed": check_seed(seed),
-        "config": dataclasses.asdict(config),
+        "config": record,
         "library_version": library_version(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

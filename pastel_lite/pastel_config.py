@@ -20,6 +20,11 @@ PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
 GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
 """EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
+MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2)}
+"""The default EA's mutation weights per env: random split, subtree rebuild, subtree removal, and
+rebuild within a group of variables (`EvolveConfig.group_rebuild`). On CartPole half the rebuilds
+stay within the cart's or the pole's variables (docs/DECISIONS.md, "Rebuilding within a group of
+variables"); PotholeWorld has one variable, so no groups."""
 
 
 @dataclass(frozen=True)
@@ -37,8 +42,8 @@ class PastelConfig:
     PASTEL loop")."""
     evolve: EvolveConfig | None = None
     """EA settings; `evolve.generations` run after each query. None is docs/DESIGN.md's EA
-    (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations (`ea(env_id)`);
-    see docs/DECISIONS.md, "EA generations per query"."""
+    (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations and the env's
+    `MUTATION_WEIGHTS` (`ea(env_id)`); see docs/DECISIONS.md, "EA generations per query"."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
     use_ea: bool = True
@@ -121,10 +126,11 @@ class PastelConfig:
     def ea(self, env_id: str) -> EvolveConfig:
         """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
         env_info(env_id)
-        return (
-            self.evolve
-            if self.evolve is not None
-            else EvolveConfig(generations=GENERATIONS_PER_QUERY[env_id])
+        if self.evolve is not None:
+            return self.evolve
+        *weights, group = MUTATION_WEIGHTS[env_id]
+        return EvolveConfig(
+            generations=GENERATIONS_PER_QUERY[env_id], mutation_weights=tuple(weights), group_rebuild=group
         )
 
     def queries(self, env_id: str) -> int:

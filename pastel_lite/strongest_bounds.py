@@ -74,7 +74,8 @@ class SearchSettings:
 
     def settings(self) -> dict:
         """The JSON-able key of a strongest-bounds file."""
-        return json.loads(json.dumps(dict(search="strongest-1", **dataclasses.asdict(self))))
+        fields = {**dataclasses.asdict(self), "ea": self.ea.settings()}
+        return json.loads(json.dumps(dict(search="strongest-1", **fields)))
 
 
 def strongest_path(folder: Path, env_id: str) -> Path:

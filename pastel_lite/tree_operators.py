@@ -1,4 +1,4 @@
-"""The EA's tree operators (paper §4.3): subtree crossover and three mutations.
+"""The EA's tree operators (paper §4.3): subtree crossover and four mutations.
 
 Operators take and return immutable trees and keep the depth cap; they share one signature,
 `op(tree, rng, *, dataset, max_depth, env_id)` (`crossover` takes two trees). Each draws from
@@ -19,7 +19,14 @@ from pastel_lite.dataset import Dataset, fit_tree
 from pastel_lite.envs import env_info
 from pastel_lite.trees import Leaf, Path, Split, Tree, depth, reaches, replace_at, simplify, subtree_at
 
-__all__ = ["MUTATIONS", "crossover", "mutate_random", "mutate_rebuild", "mutate_remove"]
+__all__ = [
+    "MUTATIONS",
+    "crossover",
+    "mutate_random",
+    "mutate_rebuild",
+    "mutate_rebuild_group",
+    "mutate_remove",
+]
 
 
 def _check_cap(max_depth: int, *trees: Tree) -> None:
@@ -157,12 +164,14 @@ def mutate_rebuild(
     env_id: str | None = None,
     oracle_actions: np.ndarray | None = None,
     max_states: int = 1000,
+    variables: tuple[int, ...] | None = None,
 ) -> Tree:
     """Refit the subtree at a random node by weighted CART on the oracle data reaching it.
 
     Labels are `oracle_actions` (default `dataset.actions`, already the oracle's). The fit gets
     the remaining depth budget `max_depth - level` and at most `max_states` of the reaching
-    states, drawn uniformly (docs/DECISIONS.md, "EA operators").
+    states, drawn uniformly (docs/DECISIONS.md, "EA operators"). With `variables`, the new
+    subtree splits only on those observation variables (the others are held constant for CART).
     With no budget left it is the weighted majority leaf; with no data reaching the node, the
     majority leaf of all data.
     """
@@ -179,7 +188,11 @@ def mutate_rebuild(
     else:
         if len(rows) > max_states:
             rows = np.sort(rng.choice(rows, size=max_states, replace=False))
-        local = Dataset(dataset.obs[rows], labels[rows], weights[rows])
+        obs = dataset.obs[rows]
+        if variables is not None:  # a constant column is one CART never splits on
+            obs = np.array(obs, dtype=float)
+            obs[:, np.setdiff1d(np.arange(obs.shape[1]), variables)] = 0.0
+        local = Dataset(obs, labels[rows], weights[rows])
         new = fit_tree(local, budget, random_state=int(rng.integers(2**31 - 1)))
     return simplify(replace_at(tree, path, new))
 
@@ -208,6 +221,23 @@ def mutate_remove(
     return simplify(replace_at(tree, path, leaf))
 
 
-MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove)
+def mutate_rebuild_group(
+    tree: Tree, rng: np.random.Generator, *, dataset: Dataset, max_depth: int, env_id: str
+) -> Tree:
+    """`mutate_rebuild` within one of the env's observation groups (`EnvInfo.obs_groups`), drawn uniformly.
+
+    CartPole's cart-focus feature counts splits on the cart's variables: a subtree refit on the
+    cart's variables alone (or the pole's alone) is a step the plain refit, which picks the best
+    split on any variable, rarely takes (docs/DECISIONS.md, "Rebuilding within a group of
+    variables"). An env without groups gets the plain refit.
+    """
+    groups = env_info(env_id).obs_groups
+    if not groups:
+        return mutate_rebuild(tree, rng, dataset=dataset, max_depth=max_depth, env_id=env_id)
+    group = groups[int(rng.integers(len(groups)))]
+    return mutate_rebuild(tree, rng, dataset=dataset, max_depth=max_depth, env_id=env_id, variables=group)
+
+
+MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove, mutate_rebuild_group)
 """The mutations, in the order of `EvolveConfig.mutation_weights`; each is called
 `mutate(tree, rng, *, dataset=..., max_depth=..., env_id=...)`."""

@@ -270,7 +270,8 @@ def test_bad_pairs_and_configs_are_refused(pop):
 
 
 def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
-    assert PastelConfig().ea("CartPole-v1") == EvolveConfig(generations=2)  # 40 per run at T = 20
+    cartpole = EvolveConfig(generations=2, mutation_weights=(0.4, 0.2, 0.2), group_rebuild=0.2)
+    assert PastelConfig().ea("CartPole-v1") == cartpole  # 40 per run at T = 20; half the rebuilds in a group
     assert PastelConfig().ea(POTHOLE) == EvolveConfig(generations=1)  # 40 per run at T = 40
     assert CONFIG.ea("CartPole-v1") is CONFIG.evolve  # an explicit EA is used as given
     with pytest.raises(ValueError, match="MountainCar-v0"):
