@@ -1,5 +1,6 @@
 """EA operators keep trees valid and within the cap; rebuild is local; the EA is deterministic."""
 
+import json
 from types import SimpleNamespace
 
 import numpy as np
@@ -16,10 +17,14 @@ from pastel_lite.evolve import (
     init_populations,
     mutate_random,
     mutate_rebuild,
+    mutate_rebuild_group,
     mutate_remove,
 )
+from pastel_lite.log_checks import config_from_dict
+from pastel_lite.log_format import new_header
+from pastel_lite.pastel import PastelConfig
 from pastel_lite.tree_formats import from_sklearn
-from pastel_lite.trees import Leaf, Split, depth, n_leaves, nodes, replace_at, validate
+from pastel_lite.trees import Leaf, Split, depth, features_used, n_leaves, nodes, replace_at, validate
 from tests.strategies import random_trees
 
 
@@ -101,6 +106,74 @@ def test_rebuild_fits_only_the_states_reaching_the_node():
     assert wrong not in expected.values()
     seen = {mutate_rebuild(tree, np.random.default_rng(s), dataset=ds, max_depth=2) for s in range(40)}
     assert seen == set(expected.values())
+
+
+def _cartpole_oracle(n: int = 400, seed: int = 1) -> SimpleNamespace:
+    """CartPole-like states labelled by a rule that reads every variable (so CART wants them all)."""
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, size=(n, 4))
+    actions = (obs @ np.array([0.3, 0.5, 1.0, 0.8]) > 0).astype(int)
+    return SimpleNamespace(obs=obs, actions=actions, weights=np.ones(n))
+
+
+def test_rebuild_within_variables_splits_only_on_them():
+    ds = _cartpole_oracle()
+    free = {
+        features_used(mutate_rebuild(Leaf(0), np.random.default_rng(s), dataset=ds, max_depth=4))
+        for s in range(5)
+    }
+    assert any(len(used) > 2 for used in free)  # the plain refit reads the pole's variables too
+    for variables in ((0, 1), (2, 3), (1,)):
+        for s in range(5):
+            tree = mutate_rebuild(
+                Leaf(0), np.random.default_rng(s), dataset=ds, max_depth=4, variables=variables
+            )
+            assert features_used(tree) and features_used(tree) <= set(variables)
+
+
+def test_group_rebuild_refits_within_one_cartpole_group_and_is_the_plain_refit_without_groups():
+    ds = _cartpole_oracle()
+    used = [
+        features_used(
+            mutate_rebuild_group(Leaf(0), np.random.default_rng(s), dataset=ds, max_depth=4, env_id=CARTPOLE)
+        )
+        for s in range(30)
+    ]
+    assert all(u <= {0, 1} or u <= {2, 3} for u in used)
+    assert any(u <= {0, 1} for u in used) and any(u <= {2, 3} for u in used)  # both groups drawn
+    pothole, tree = DATA[POTHOLE], Split(0, 25.0, Leaf(0), Leaf(1))
+    for s in range(5):
+        plain = mutate_rebuild(tree, np.random.default_rng(s), dataset=pothole, max_depth=3, env_id=POTHOLE)
+        grouped = mutate_rebuild_group(
+            tree, np.random.default_rng(s), dataset=pothole, max_depth=3, env_id=POTHOLE
+        )
+        assert grouped == plain
+
+
+def test_group_rebuild_weight_zero_draws_the_mutations_as_before_the_field():
+    config = EvolveConfig()
+    assert config.mutation_probabilities.tolist() == pytest.approx([0.4, 0.4, 0.2, 0.0])
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    three = np.array(config.mutation_weights) / sum(config.mutation_weights)
+    assert [a.choice(3, p=three) for _ in range(2000)] == [
+        b.choice(4, p=config.mutation_probabilities) for _ in range(2000)
+    ]
+    assert "group_rebuild" not in config.settings()  # cache keys written before the field still match
+    assert EvolveConfig(group_rebuild=0.2).settings()["group_rebuild"] == 0.2
+    with pytest.raises(ValueError, match="group_rebuild"):
+        EvolveConfig(group_rebuild=-1.0)
+
+
+def test_logs_record_group_rebuild_only_when_used_and_read_back_either_way():
+    quick = PastelConfig.quick()
+    header = json.loads(json.dumps(new_header(CARTPOLE, 0, quick)["config"]))  # as a log line holds it
+    assert "group_rebuild" not in header["evolve"]  # a log reads as one written before the field
+    assert config_from_dict(PastelConfig, header) == quick
+    grouped = PastelConfig(evolve=EvolveConfig(group_rebuild=0.2))
+    assert (
+        config_from_dict(PastelConfig, json.loads(json.dumps(new_header(CARTPOLE, 0, grouped)["config"])))
+        == grouped
+    )
 
 
 def test_rebuild_without_data_or_budget_gives_a_majority_leaf():
