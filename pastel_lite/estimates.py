@@ -70,15 +70,21 @@ def update(estimates: ArrayLike, f_a: ArrayLike, f_b: ArrayLike, o: float, alpha
 
 
 def fit_estimates(
-    anchors: ArrayLike, diffs: ArrayLike, answers: ArrayLike, prior_scale: float, nonnegative: bool
+    anchors: ArrayLike,
+    diffs: ArrayLike,
+    answers: ArrayLike,
+    prior_scale: float,
+    nonnegative: bool,
+    counts: ArrayLike | None = None,
 ) -> np.ndarray:
     """Return (n, d) estimates: each the MAP fit of all answers so far, anchored to its row of `anchors`.
 
-    Estimate `j` minimises `sum_t logloss(o_t, sigmoid(theta @ diffs_t)) + |theta - anchors_j|^2
-    / (2 prior_scale^2)`, subject to `theta >= 0` when `nonnegative`; `diffs` (T, d) are the
-    answered pairs' `f_a - f_b` and `answers` (T,) their `o`. The objective is strictly convex,
-    so the fit is unique (projected Newton, to a gradient of 1e-10); with no answers it returns
-    the (clipped) anchors.
+    Estimate `j` minimises `sum_t c_t logloss(o_t, sigmoid(theta @ diffs_t)) + |theta -
+    anchors_j|^2 / (2 prior_scale^2)`, subject to `theta >= 0` when `nonnegative`; `diffs` (T, d)
+    are the answered pairs' `f_a - f_b`, `answers` (T,) their `o` and `counts` (T,) how much each
+    answer counts (default 1 each; `PastelConfig.forget` discounts old ones). The objective is
+    strictly convex, so the fit is unique (projected Newton, to a gradient of 1e-10); with no
+    answers it returns the (clipped) anchors.
     """
     A = _estimates(anchors)
     d = A.shape[1]
@@ -90,29 +96,42 @@ def fit_estimates(
         )
     lam = 1.0 / _positive(prior_scale, "prior_scale") ** 2
     out = np.maximum(A, 0.0) if nonnegative else A.copy()
+    C = None if counts is None else as_finite(counts, "counts", "(T,)", ndim=1)
+    if C is not None and (len(C) != len(D) or (C <= 0).any()):
+        raise ValueError(f"need one positive count per row of diffs, got counts {C} for {len(D)} rows")
     if len(D):
         for j in range(len(A)):
-            out[j] = _map_fit(out[j], A[j], D, O, lam, nonnegative)
+            out[j] = _map_fit(out[j], A[j], D, O, lam, nonnegative, C)
     return out
 
 
 def _map_fit(
-    theta: np.ndarray, anchor: np.ndarray, D: np.ndarray, O: np.ndarray, lam: float, nonnegative: bool
+    theta: np.ndarray,
+    anchor: np.ndarray,
+    D: np.ndarray,
+    O: np.ndarray,
+    lam: float,
+    nonnegative: bool,
+    C: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Projected Newton (Bertsekas 1982) on the anchored log-loss, from `theta`."""
+    """Projected Newton (Bertsekas 1982) on the anchored log-loss, from `theta` (answers counted `C`)."""
 
     def objective(th: np.ndarray) -> float:
         z = D @ th  # logloss(o, sigmoid(z)) = log(1 + e^z) - o z, without overflow
-        return float(np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((th - anchor) ** 2))
+        loss = np.logaddexp(0.0, z) - O * z
+        total = np.sum(loss) if C is None else C @ loss
+        return float(total + 0.5 * lam * np.sum((th - anchor) ** 2))
 
     value = objective(theta)
     for _ in range(100):
         p = sigmoid(D @ theta)
-        grad = D.T @ (p - O) + lam * (theta - anchor)
+        residual = p - O if C is None else C * (p - O)
+        grad = D.T @ residual + lam * (theta - anchor)
         free = ~((theta <= 0.0) & (grad > 0.0)) if nonnegative else np.ones(len(theta), dtype=bool)
         if not free.any() or np.max(np.abs(grad[free])) < 1e-10:
             break
-        hess = (D[:, free] * (p * (1.0 - p))[:, None]).T @ D[:, free] + lam * np.eye(int(free.sum()))
+        curvature = p * (1.0 - p) if C is None else C * p * (1.0 - p)
+        hess = (D[:, free] * curvature[:, None]).T @ D[:, free] + lam * np.eye(int(free.sum()))
         direction = np.zeros_like(theta)
         direction[free] = np.linalg.solve(hess, grad[free])
         step = 1.0

@@ -33,18 +33,24 @@ METHODS: dict[str, dict] = {
     "PASTEL-CSS": {"selection": "random"},
     "PASTEL-EQ7": _PAPER_ELICITATION,
     "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION},
+    "PASTEL-FORGET": {"forget": 0.9},
     "RDPS": {},
     "VIPER": {},
 }
 """Method -> its `PastelConfig` flags (docs/DESIGN.md, "Ablations and baselines"). Two rows undo our
 defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
 particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
-own estimates (one unconstrained Eq. 8 step per answer)."""
+own estimates (one unconstrained Eq. 8 step per answer). PASTEL-FORGET discounts an answer by 0.9
+per later query (`PastelConfig.forget`), for people whose preference drifts; it is run with the
+people (`experiments people`), not in Table 3."""
 
 BASELINES = ("RDPS", "VIPER")
 """The methods that are not PASTEL variants (their `METHODS` flags are empty)."""
-ABLATIONS = tuple(m for m in METHODS if m not in BASELINES)
-"""The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines)."""
+EXTENSIONS = ("PASTEL-FORGET",)
+"""PASTEL variants that are not the paper's ablations: run with the people, not in Table 3."""
+ABLATIONS = tuple(m for m in METHODS if m not in BASELINES + EXTENSIONS)
+"""The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines and
+`EXTENSIONS`)."""
 
 REGIMES: dict[str, tuple[str, float]] = {
     "beta10": ("beta", 10.0),

@@ -133,6 +133,7 @@ ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
         "nonnegative": False,
         "recommendation": "vote",
         "distinct": False,
+        "forget": 1.0,
     },
     "AdaptiveConfig": {"first": None},
     "EvolveConfig": {"group_rebuild": 0.0},

@@ -48,9 +48,11 @@ def check_seed(seed: typing.Any) -> int:
 def new_header(env_id: str, seed: int, config: typing.Any) -> dict:
     """Return the header line of a new log for `env_id`, `seed` and a config dataclass."""
     record = dataclasses.asdict(config)
-    evolve = record.get("evolve")
+    evolve = record.get("evolve")  # fields added later are written only when used: logs read as before
     if isinstance(evolve, dict) and evolve.get("group_rebuild") == 0.0:
-        del evolve["group_rebuild"]  # written only when used, so logs read as before the field
+        del evolve["group_rebuild"]
+    if record.get("forget") == 1.0:
+        del record["forget"]
     return {
         "schema": SCHEMA,
         "version": SCHEMA_VERSION,

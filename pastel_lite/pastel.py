@@ -67,7 +67,10 @@ def _updated_estimates(state: PastelState, a: int, b: int, o: float) -> np.ndarr
     answers = np.array([r.answer for r in answered] + [o])
     diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
     anchors = initial_estimates(config, state.F.shape[1], state.seed)
-    return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative)
+    counts = None
+    if config.forget < 1.0:  # the answer of query t counts forget**(now - t)
+        counts = config.forget ** np.array([state.t + 1 - r.t for r in answered] + [0], dtype=float)
+    return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative, counts)
 
 
 def _evolve(
@@ -196,6 +199,8 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
     estimates, log_weights = state.estimates, state.log_weights
     if o is not None:
         estimates = _updated_estimates(state, a, b, o)
+    if state.particles is not None and state.config.forget < 1.0:
+        log_weights = state.config.forget * log_weights  # every earlier answer counts gamma times less
     if o is not None and state.particles is not None:
         log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
     state = dataclasses.replace(

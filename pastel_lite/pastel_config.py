@@ -83,7 +83,15 @@ class PastelConfig:
     recommendation is unchanged. False is the pair choice of logs written before the field
     (they replay with False)."""
 
+    forget: float = 1.0
+    """gamma in (0, 1]: the answer given `k` queries ago counts `gamma**k` in the anchored fit and
+    in the posterior, so a person whose preference drifts is followed; 1 keeps every answer at
+    full weight (the paper). The "sgd" estimator ignores it (docs/DECISIONS.md, "People who are
+    not Bradley–Terry")."""
+
     def __post_init__(self) -> None:
+        if not 0.0 < self.forget <= 1.0:
+            raise ValueError(f"forget must be in (0, 1] (1 forgets nothing), got {self.forget}")
         if self.selection not in RULES:
             raise ValueError(
                 f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '

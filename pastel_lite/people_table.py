@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pastel_lite.envs import ENV_IDS
-from pastel_lite.experiment_grid import PEOPLE, PEOPLE_LABELS
+from pastel_lite.experiment_grid import METHODS, PEOPLE, PEOPLE_LABELS
 from pastel_lite.tables import mean_se, paired_runs, summarize, unique_rows
 
 __all__ = ["people_table"]
@@ -53,4 +53,30 @@ def people_table(rows: Sequence[dict]) -> str:
                 + _paired(rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
                 + " |"
             )
-    return "\n".join(out) + "\n"
+    return "\n".join(out + _forgetting(rows, stats)) + "\n"
+
+
+def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
+    """The lines of the forgetting table: PASTEL-FORGET beside PASTEL at beta = 10 and under drift."""
+    lines = []
+    for env_id in ENV_IDS:
+        for regime, label in (("beta10", "Bradley–Terry, β = 10"), ("drift", PEOPLE_LABELS["drift"])):
+            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL-FORGET", "PASTEL")]
+            if not all(cells):
+                continue
+            gain = _paired(rows, env_id, ("PASTEL-FORGET", regime), ("PASTEL", regime))
+            means = " | ".join(mean_se(c) for c in cells)
+            lines.append(f"| {env_id} | {label} | {means} | {cells[0]['n']} | {gain} |")
+    if not lines:
+        return []
+    return [
+        "",
+        f"## Forgetting old answers: PASTEL-FORGET (γ = {METHODS['PASTEL-FORGET']['forget']:g})",
+        "",
+        "PASTEL-FORGET counts the answer given k queries ago γ^k times, in the estimates' fit and in",
+        "the posterior (`PastelConfig.forget`). The last column pairs runs over the same θ and seed.",
+        "",
+        "| env | person | PASTEL-FORGET | PASTEL | runs | PASTEL-FORGET − PASTEL |",
+        "|---|---|---|---|---|---|",
+        *lines,
+    ]

@@ -241,6 +241,24 @@ def test_fit_estimates_satisfies_the_optimality_conditions(seed, nonnegative):
             assert (theta >= 0).all() and (grad[~free] >= -1e-5).all()
 
 
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000), st.booleans())
+def test_counted_answers_fit_as_repeated_answers(seed, nonnegative):
+    """An answer counted 2 (or 3) fits as that answer given twice (or three times); counts of 1 change
+    nothing."""
+    rng = np.random.default_rng(seed)
+    anchors, D = rng.normal(size=(3, 4)), rng.normal(size=(6, 4))
+    O = rng.choice([0.0, 0.5, 1.0], size=6)
+    counts = rng.integers(1, 4, size=6)
+    repeated = np.repeat(np.arange(6), counts)
+    counted = fit_estimates(anchors, D, O, 2.0, nonnegative, counts.astype(float))
+    assert np.allclose(counted, fit_estimates(anchors, D[repeated], O[repeated], 2.0, nonnegative), atol=1e-7)
+    ones = fit_estimates(anchors, D, O, 2.0, nonnegative, np.ones(6))
+    assert np.array_equal(ones, fit_estimates(anchors, D, O, 2.0, nonnegative))
+    with pytest.raises(ValueError, match="one positive count per row"):
+        fit_estimates(anchors, D, O, 2.0, nonnegative, np.ones(5))
+
+
 def test_fit_estimates_with_a_weak_prior_finds_the_users_direction():
     rng = np.random.default_rng(0)
     theta = np.array([0.6, 0.2, 0.2, 0.0])

@@ -99,7 +99,7 @@ def test_regime_labels_are_made_from_the_regimes():
     }
 
 
-def test_table3_rows_are_the_methods_without_the_baselines():
+def test_table3_rows_are_the_methods_without_the_baselines_and_extensions():
     assert ABLATIONS == (
         "PASTEL",
         "PASTEL-DTEA",
@@ -109,7 +109,7 @@ def test_table3_rows_are_the_methods_without_the_baselines():
         "PASTEL-EQ7",
         "PASTEL-EQ8",
     )
-    assert set(METHODS) - set(ABLATIONS) == {"RDPS", "VIPER"}
+    assert set(METHODS) - set(ABLATIONS) == {"RDPS", "VIPER", "PASTEL-FORGET"}
 
 
 def test_viper_settings_are_typed_and_key_the_shipped_cache_as_before():

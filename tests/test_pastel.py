@@ -17,6 +17,7 @@ from pastel_lite.pastel import (
     PastelConfig,
     check_answer,
     init_state,
+    initial_estimates,
     propose,
     recommend_tree,
     run_pastel,
@@ -24,7 +25,7 @@ from pastel_lite.pastel import (
     weights,
 )
 from pastel_lite.population import Population, random_tree
-from pastel_lite.posterior import posterior_weights, recommend_expected
+from pastel_lite.posterior import log_likelihood, posterior_weights, recommend_expected
 from pastel_lite.selection import select_pair_information
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
@@ -252,6 +253,37 @@ def test_a_skipped_question_is_spent_but_teaches_nothing(pop):
     result = run_pastel(POTHOLE, Always(None), CONFIG, seed=0, population=pop)
     assert len(result.history) == CONFIG.n_queries and all(np.isnan(r.answer) for r in result.history)
     np.testing.assert_array_equal(result.state.estimates, state.estimates)
+
+
+def test_forgetting_discounts_every_earlier_answer_by_gamma_per_query(pop):
+    config = dataclasses.replace(CONFIG, forget=0.8)
+    state = init_state(POTHOLE, config, seed=0, population=pop)
+    first = step(state, propose(state), 1.0)
+    skipped = step(first, propose(first), None)  # a skip still ages the earlier answers
+    second = step(skipped, propose(skipped), 0.0)
+    pairs = [r.pair for r in second.history if not np.isnan(r.answer)]
+    ll = [
+        log_likelihood(second.particles, (second.F[a] - second.F[b])[None], [o])
+        for (a, b), o in zip(pairs, (1.0, 0.0))
+    ]
+    np.testing.assert_allclose(second.log_weights, 0.8**2 * ll[0] + ll[1])
+    diffs = np.array([second.F[a] - second.F[b] for a, b in pairs])
+    anchors = initial_estimates(config, second.F.shape[1], 0)
+    expected = fit_estimates(anchors, diffs, [1.0, 0.0], config.prior_scale, True, [0.8**2, 1.0])
+    np.testing.assert_allclose(second.estimates, expected)
+    plain = step(
+        step(
+            step(init_state(POTHOLE, CONFIG, seed=0, population=pop), first.history[0].pair, 1.0),
+            skipped.history[1].pair,
+            None,
+        ),
+        second.history[2].pair,
+        0.0,
+    )
+    assert not np.allclose(plain.estimates, second.estimates)  # forgetting changed the fit
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="forget must be in"):
+            PastelConfig(forget=bad)
 
 
 def test_bad_pairs_and_configs_are_refused(pop):

@@ -16,9 +16,12 @@ from pastel_lite.users import DriftingUser, LapseUser, SimulatedUser, SkipUser, 
 def test_the_people_grid_is_its_own_command():
     config = ex.ExperimentConfig()
     jobs = ex.jobs_for("people", [POTHOLE, CARTPOLE], config)
-    assert {j.regime for j in jobs} == set(PEOPLE)
-    assert {j.method for j in jobs} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
-    assert len(jobs) == 2 * 4 * len(PEOPLE) * 35 * 3
+    people = [j for j in jobs if j.method != "PASTEL-FORGET"]
+    assert {j.regime for j in people} == set(PEOPLE)
+    assert {j.method for j in people} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
+    assert len(people) == 2 * 4 * len(PEOPLE) * 35 * 3
+    forget = [j for j in jobs if j.method == "PASTEL-FORGET"]  # its gain under drift, its cost without
+    assert {j.regime for j in forget} == {"beta10", "drift"} and len(forget) == 2 * 2 * 35 * 3
     assert not {j.regime for j in ex.jobs_for("all", [POTHOLE, CARTPOLE], config)} & set(PEOPLE)
 
 

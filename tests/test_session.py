@@ -73,7 +73,9 @@ def test_display_coin_is_deterministic_and_uses_both_sides() -> None:
 def test_answer_is_on_disk_before_the_next_pair(session: LabelingSession) -> None:
     header = lines(session.log_path)[0]
     assert (header["env_id"], header["seed"], header["version"]) == (POTHOLE, 3, SCHEMA_VERSION)
-    assert header["config"] == json.loads(json.dumps(dataclasses.asdict(CONFIG)))
+    written = json.loads(json.dumps(dataclasses.asdict(CONFIG)))
+    del written["forget"], written["evolve"]["group_rebuild"]  # at their legacy values: left out
+    assert header["config"] == written
     left, right = session.pair
     index = session.pair_index
     session.answer("left")
