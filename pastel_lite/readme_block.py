@@ -213,10 +213,18 @@ def _people_fact(rows: Sequence[dict]) -> str:
     per = {
         e: len({(r["theta_index"], r["seed"]) for r in people if r["env"] == e}) for e in (POTHOLE, CARTPOLE)
     }
+    forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
     return (
         f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
         f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole; "
         f"`pastel_lite/data/results/people.md`)."
+        + (
+            " The drifting person is the one that costs PASTEL most, so `make people` also runs "
+            "PASTEL-FORGET, which counts older answers less (`PastelConfig(forget=0.9)`), under it "
+            "and at β = 10: the second table."
+            if forget
+            else ""
+        )
     )
 
 
