@@ -1,11 +1,11 @@
 """Check that committed results and shipped session logs still reproduce bit for bit.
 
-Reruns a few committed rows of pastel_lite/data/results/runs.csv (in a scratch copy, with the
-committed reference bounds and VIPER trees) and compares every column but `seconds` (the `tree`
-column as a tree: CartPole rows committed before its observations took Gymnasium's names carry the
-old names, which `from_json` still reads); then replays
-every shipped session log (the example sessions and the example class), which checks that each
-logged pair and both trees shown are what the code proposes today.
+Reruns a few committed rows of pastel_lite/data/results/runs.csv, of the paper's grid and of the
+people's (in a scratch copy, with the committed reference bounds and VIPER trees), and compares
+every column but `seconds` (the `tree` column as a tree: CartPole rows committed before its
+observations took Gymnasium's names carry the old names, which `from_json` still reads); then
+replays every shipped session log (the example sessions and the example class), which checks that
+each logged pair and both trees shown are what the code proposes today.
 
 Usage: .venv/bin/python scripts/check_committed.py [--rows ENV/METHOD/REGIME/THETA/SEED ...]
 Exits 1 on any difference. Takes about a minute for the default rows.
@@ -33,6 +33,8 @@ DEFAULT_ROWS = [
     "PotholeWorld-v0/PASTEL/eps0.25/5/1",
     "PotholeWorld-v0/PASTEL-EQ7/beta10/3/1",
     "PotholeWorld-v0/PASTEL-ITER/beta10/20/2",
+    "CartPole-v1/PASTEL-EQ7/skip0.25/9/2",
+    "PotholeWorld-v0/PASTEL-FORGET/drift/4/1",
 ]
 KEY = ("env", "method", "regime", "theta_index", "seed")
 
@@ -58,9 +60,10 @@ def rerun_rows(keys: list[tuple[str, ...]]) -> list[str]:
             writer = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
             writer.writeheader()
             writer.writerows(r for r in rows if tuple(r[c] for c in KEY) not in keys)
-        command = [sys.executable, "-m", "pastel_lite.experiments", "all", "--jobs", "2"]
-        command += ["--out", str(out), "--references", str(refs)]
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        for sweep in ("all", "people"):  # the paper's grid, then the people's (each reruns only its own)
+            command = [sys.executable, "-m", "pastel_lite.experiments", sweep, "--jobs", "2"]
+            command += ["--out", str(out), "--references", str(refs)]
+            subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
         with open(out / "runs.csv", newline="") as f:
             again = {tuple(r[c] for c in KEY): r for r in csv.DictReader(f)}
     problems = []
