@@ -33,6 +33,7 @@ DEFAULT_ROWS = [
     "PotholeWorld-v0/PASTEL/eps0.25/5/1",
     "PotholeWorld-v0/PASTEL-EQ7/beta10/3/1",
     "PotholeWorld-v0/PASTEL-ITER/beta10/20/2",
+    "CartPole-v1/PASTEL-PFF/beta10/5/0",
     "CartPole-v1/PASTEL-EQ7/skip0.25/9/2",
     "PotholeWorld-v0/PASTEL-FORGET/drift/4/1",
 ]
