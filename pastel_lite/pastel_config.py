@@ -86,8 +86,8 @@ class PastelConfig:
     forget: float = 1.0
     """gamma in (0, 1]: the answer given `k` queries ago counts `gamma**k` in the anchored fit and
     in the posterior, so a person whose preference drifts is followed; 1 keeps every answer at
-    full weight (the paper). The "sgd" estimator ignores it (docs/DECISIONS.md, "People who are
-    not Bradley–Terry")."""
+    full weight (the paper). The "sgd" estimator's steps do not use it (the posterior, if the run
+    keeps one, still forgets); docs/DECISIONS.md, "People who are not Bradley–Terry"."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forget <= 1.0:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.experiment_grid import ABLATIONS, PEOPLE
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE
 from pastel_lite.people_table import people_table
 from pastel_lite.rescoring import rescored
 from pastel_lite.tables import PAPER, best_known_scores, mean_se, paired_runs, queries_to_reach, summarize
@@ -220,8 +220,9 @@ def _people_fact(rows: Sequence[dict]) -> str:
         f"`pastel_lite/data/results/people.md`)."
         + (
             " The drifting person is the one that costs PASTEL most, so `make people` also runs "
-            "PASTEL-FORGET, which counts older answers less (`PastelConfig(forget=0.9)`), under it "
-            "and at β = 10: the second table."
+            f"PASTEL-FORGET, which counts older answers less "
+            f"(`PastelConfig(forget={METHODS['PASTEL-FORGET']['forget']:g})`), under it and at β = 10: "
+            "the second table."
             if forget
             else ""
         )
