@@ -10,6 +10,7 @@ with `.venv/bin/python scripts/make_class.py`.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import html
 import importlib.util
 import json
@@ -31,7 +32,7 @@ from pastel_lite.classroom import (
     replay_log,
 )
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.pastel import weights
+from pastel_lite.pastel import PastelConfig, init_state, propose, step, weights
 from pastel_lite.posterior import TOP
 from pastel_lite.session import LabelingSession
 
@@ -286,6 +287,28 @@ def test_a_trail_reuses_states_without_changing_the_replay(tmp_path):
     np.testing.assert_array_equal(weights(alone), weights(state))
     other, _ = replay_log(_first_answers(NAMES[2], 3, tmp_path / "other.jsonl"), POTHOLE, trail)
     np.testing.assert_array_equal(weights(other), weights(replay_log(tmp_path / "other.jsonl")[0]))
+
+
+def test_a_run_without_a_posterior_gets_one_that_forgets_and_skips_as_the_loop_does():
+    config = dataclasses.replace(
+        PastelConfig.quick(), selection="cosine", recommendation="vote", forget=0.8, n_queries=4
+    )
+    state = init_state(POTHOLE, config, seed=3)
+    for o in (1.0, None, 0.0, 1.0):  # the second question skipped
+        state = step(state, propose(state), o)
+    assert state.particles is None
+    particles, w = posterior_of(state)
+    log_w = np.zeros(len(particles))
+    for record in state.history:  # by hand: a skip adds nothing, the answer of query t counts 0.8**(4 - t)
+        if np.isnan(record.answer):
+            continue
+        z = particles.thetas @ (state.F[record.pair[0]] - state.F[record.pair[1]])
+        log_p, log_q = -np.logaddexp(0, -z), -np.logaddexp(0, z)
+        log_w += 0.8 ** (state.t - record.t) * (record.answer * log_p + (1 - record.answer) * log_q)
+    by_hand = np.exp(log_w - log_w.max()) / np.exp(log_w - log_w.max()).sum()
+    np.testing.assert_allclose(w, by_hand, rtol=1e-6, atol=1e-12)
+    steady = posterior_of(dataclasses.replace(state, config=dataclasses.replace(config, forget=1.0)))[1]
+    assert not np.allclose(w, steady)  # forgetting changed the weights
 
 
 def test_a_log_without_a_posterior_gets_one_from_its_answers():
