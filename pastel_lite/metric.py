@@ -29,6 +29,7 @@ __all__ = [
     "REFERENCES",
     "REFERENCE_SEED",
     "SCORE_SEED",
+    "bounds_entry",
     "extreme_trees",
     "normalize",
     "normalized_score",
@@ -115,7 +116,16 @@ def reference_bounds(
             pool.extend(pops[0])
     pool = list(dict.fromkeys(pool))
     v = score_features(env_id, pool, config.score_episodes) @ theta
-    hi, lo = int(np.argmax(v)), int(np.argmin(v))
+    return bounds_entry(env_id, theta, pool, v, int(np.argmax(v)), int(np.argmin(v)))
+
+
+def bounds_entry(
+    env_id: str, theta: np.ndarray, pool: Sequence[Tree], v: np.ndarray, hi: int, lo: int
+) -> dict:
+    """Return the bounds entry of `theta`: `v_max = v[hi]`, `v_min = v[lo]` and their trees in `pool`.
+
+    `v` (m,) holds `theta @ f` of `pool`'s trees; the caller picks `hi` and `lo` (how ties break).
+    """
     return dict(
         theta=theta.tolist(),
         v_max=float(v[hi]),

@@ -42,7 +42,7 @@ from pastel_lite.evaluate import Evaluator
 from pastel_lite.evolve import EvolveConfig, generation, init_populations
 from pastel_lite.experiment_grid import true_preferences
 from pastel_lite.json_cache import REFERENCES, load_json, save_json
-from pastel_lite.metric import extreme_trees, score_features
+from pastel_lite.metric import bounds_entry, extreme_trees, score_features
 from pastel_lite.runs_file import read_rows
 from pastel_lite.tree_formats import from_json, to_json
 from pastel_lite.trees import Tree
@@ -166,13 +166,9 @@ def search_theta(
     v = score_features(env_id, pool, settings.score_episodes) @ theta
     order = np.argsort(-v, kind="stable")
     shared = [pool[i] for i in order[: settings.keep]] + [pool[i] for i in order[::-1][: settings.keep]]
-    hi, lo = int(order[0]), int(order[-1])
+    hi, lo = int(order[0]), int(order[-1])  # the last of ties for the minimum, as the files were made
     return dict(
-        theta=theta.tolist(),
-        v_max=float(v[hi]),
-        v_min=float(v[lo]),
-        tree_max=to_json(pool[hi], env_id),
-        tree_min=to_json(pool[lo], env_id),
+        bounds_entry(env_id, theta, pool, v, hi, lo),
         found_max=label[pool[hi]],
         found_min=label[pool[lo]],
         shared=[to_json(t, env_id) for t in shared],
