@@ -173,43 +173,32 @@ def markdown_tables(rows: Sequence[dict]) -> dict[str, str]:
             )
             + " |"
         )
-    if strongest:
+    if strongest:  # the second table: the sweep's bounds
+        other = {k: dict(c, mean=c["mean_sweep"], se=c["se_sweep"]) for k, c in stats.items()}
         t3 += ["", _STRONGEST_NOTE, "", "## The same runs scored with the sweep's reference bounds", ""]
-        t3 += ["| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |", "|---|" + "---|" * len(envs)]
-        for method in ("PASTEL", "RDPS", "VIPER") + ABLATIONS[1:]:
-            cells = [stats.get((e, method, "beta10")) for e in envs]
-            if any(cells):
-                t3.append(
-                    f"| {method} | "
-                    + " | ".join(f"{c['mean_sweep']:.4f} ± {c['se_sweep']:.4f}" if c else "–" for c in cells)
-                    + " |"
-                )
-        return {
-            "table2.md": "\n".join(t2),
-            "table3.md": "\n".join(t3) + "\n",
-            "curves.md": curves_table(rows),
+    else:  # the second table: best-known bounds
+        other = summarize([dict(r, score=s) for r, s in zip(rows, best_known_scores(rows))])
+        beaten = {
+            e: len(
+                {r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])}
+            )
+            for e in envs
         }
-    known = summarize([dict(r, score=s) for r, s in zip(rows, best_known_scores(rows))])
-    beaten = {
-        e: len({r["theta_index"] for r in rows if r["env"] == e and float(r["utility"]) > float(r["v_max"])})
-        for e in envs
-    }
-    t3 += [
-        "",
-        "## The same runs scored with best-known bounds",
-        "",
-        "v_max (v_min) raised (lowered) to the best (worst) utility any run reached for that true",
-        "preference, so no run is clipped; true preferences whose reference v_max a run beat: "
-        + ", ".join(f"{e} {beaten[e]}" for e in envs)
-        + ".",
-        "",
-        "| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |",
-        "|---|" + "---|" * len(envs),
-    ]
+        t3 += [
+            "",
+            "## The same runs scored with best-known bounds",
+            "",
+            "v_max (v_min) raised (lowered) to the best (worst) utility any run reached for that true",
+            "preference, so no run is clipped; true preferences whose reference v_max a run beat: "
+            + ", ".join(f"{e} {beaten[e]}" for e in envs)
+            + ".",
+            "",
+        ]
+    t3 += ["| method | " + " | ".join(f"{e}, β = 10" for e in envs) + " |", "|---|" + "---|" * len(envs)]
     for method in ("PASTEL", "RDPS", "VIPER") + ABLATIONS[1:]:
-        if any((e, method, "beta10") in known for e in envs):
+        if any((e, method, "beta10") in other for e in envs):
             t3.append(
-                f"| {method} | " + " | ".join(mean_se(known.get((e, method, "beta10"))) for e in envs) + " |"
+                f"| {method} | " + " | ".join(mean_se(other.get((e, method, "beta10"))) for e in envs) + " |"
             )
     return {
         "table2.md": "\n".join(t2),
