@@ -67,9 +67,7 @@ def _updated_estimates(state: PastelState, a: int, b: int, o: float) -> np.ndarr
     answers = np.array([r.answer for r in answered] + [o])
     diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
     anchors = initial_estimates(config, state.F.shape[1], state.seed)
-    counts = None
-    if config.forget < 1.0:  # the answer of query t counts forget**(now - t)
-        counts = config.forget ** np.array([state.t + 1 - r.t for r in answered] + [0], dtype=float)
+    counts = config.answer_counts([r.t for r in answered] + [state.t + 1], state.t + 1)
     return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative, counts)
 
 
@@ -199,10 +197,11 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
     estimates, log_weights = state.estimates, state.log_weights
     if o is not None:
         estimates = _updated_estimates(state, a, b, o)
-    if state.particles is not None and state.config.forget < 1.0:
-        log_weights = state.config.forget * log_weights  # every earlier answer counts gamma times less
-    if o is not None and state.particles is not None:
-        log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
+    if state.particles is not None:
+        if state.config.forget < 1.0:
+            log_weights = state.config.forget * log_weights  # every earlier answer counts gamma times less
+        if o is not None:
+            log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
     state = dataclasses.replace(
         state,
         estimates=estimates,

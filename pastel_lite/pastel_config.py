@@ -9,7 +9,10 @@ in the field docstrings.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 from pastel_lite.evaluate import AdaptiveConfig
@@ -140,6 +143,13 @@ class PastelConfig:
         return EvolveConfig(
             generations=GENERATIONS_PER_QUERY[env_id], mutation_weights=tuple(weights), group_rebuild=group
         )
+
+    def answer_counts(self, asked_at: Sequence[int], now: int) -> np.ndarray | None:
+        """How much the answers given at queries `asked_at` count at query `now`: `forget ** (now - t)`;
+        None when nothing is forgotten (`forget = 1`)."""
+        if self.forget == 1.0:
+            return None
+        return self.forget ** (now - np.asarray(asked_at, dtype=float))
 
     def queries(self, env_id: str) -> int:
         """Return T for `env_id`: `n_queries`, or the paper's budget when it is None."""

@@ -70,8 +70,13 @@ def draw_particles(
     return Particles(directions, np.exp(rng.uniform(np.log(lo), np.log(hi), size=n)))
 
 
-def log_likelihood(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -> np.ndarray:
-    """Return the (P,) log-likelihood of the answers `answers` (T,) on pairs with `diffs` (T, d)."""
+def log_likelihood(
+    particles: Particles, diffs: ArrayLike, answers: ArrayLike, counts: ArrayLike | None = None
+) -> np.ndarray:
+    """Return the (P,) log-likelihood of the answers `answers` (T,) on pairs with `diffs` (T, d).
+
+    `counts` (T,) weighs each answer's term (default 1 each; `PastelConfig.answer_counts`).
+    """
     D = as_finite(diffs, "diffs", "(T, d)", ndim=2)
     O = as_finite(answers, "answers", "(T,)", ndim=1)
     if D.shape != (len(O), particles.directions.shape[1]):
@@ -80,7 +85,13 @@ def log_likelihood(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -
             f"got diffs {D.shape} and {len(O)} answers"
         )
     z = particles.thetas @ D.T  # (P, T); log-likelihood of o is o z - log(1 + e^z)
-    return np.sum(O * z - np.logaddexp(0.0, z), axis=1)
+    terms = O * z - np.logaddexp(0.0, z)
+    if counts is None:
+        return np.sum(terms, axis=1)
+    C = as_finite(counts, "counts", "(T,)", ndim=1)
+    if len(C) != len(O):
+        raise ValueError(f"need one count per answer, got {len(C)} counts for {len(O)} answers")
+    return terms @ C
 
 
 def normalise(log_weights: ArrayLike) -> np.ndarray:
@@ -90,9 +101,12 @@ def normalise(log_weights: ArrayLike) -> np.ndarray:
     return w / w.sum()
 
 
-def posterior_weights(particles: Particles, diffs: ArrayLike, answers: ArrayLike) -> np.ndarray:
-    """Return the (P,) normalised posterior weights after the answers `answers` (T,) on `diffs` (T, d)."""
-    return normalise(log_likelihood(particles, diffs, answers))
+def posterior_weights(
+    particles: Particles, diffs: ArrayLike, answers: ArrayLike, counts: ArrayLike | None = None
+) -> np.ndarray:
+    """Return the (P,) normalised posterior weights after the answers `answers` (T,) on `diffs` (T, d),
+    each counted `counts` (default 1)."""
+    return normalise(log_likelihood(particles, diffs, answers, counts))
 
 
 def _top(particles: Particles, weights: np.ndarray, top: int) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ import numpy as np
 from pastel_lite import seeding
 from pastel_lite.envs import env_info
 from pastel_lite.pastel import PastelConfig, PastelState, init_state, propose, recommend_tree, step, weights
-from pastel_lite.posterior import Particles, draw_particles, log_likelihood, normalise, posterior_weights
+from pastel_lite.posterior import Particles, draw_particles, posterior_weights
 from pastel_lite.session_log import CHOICES, Answer, config_from_dict, library_version, read_log
 from pastel_lite.session_view import left_is_a
 from pastel_lite.trees import Tree
@@ -146,15 +146,8 @@ def posterior_of(state: PastelState) -> tuple[Particles, np.ndarray]:
         return particles, np.full(len(particles), 1.0 / len(particles))
     pairs = np.array([r.pair for r in answered])
     diffs = state.F[pairs[:, 0]] - state.F[pairs[:, 1]]
-    gamma = state.config.forget
-    if gamma == 1.0:
-        return particles, posterior_weights(particles, diffs, [r.answer for r in answered])
-    # as the loop's posterior forgets: the answer of query t counts gamma**(now - t)
-    log_w = sum(
-        gamma ** (state.t - r.t) * log_likelihood(particles, diff[None], [r.answer])
-        for r, diff in zip(answered, diffs)
-    )
-    return particles, normalise(log_w)
+    counts = state.config.answer_counts([r.t for r in answered], state.t)  # as the loop's posterior forgets
+    return particles, posterior_weights(particles, diffs, [r.answer for r in answered], counts)
 
 
 def read_student(path: str | Path, env_id: str | None = None, trail: Trail | None = None) -> StudentLog:

@@ -63,6 +63,17 @@ def test_weights_concentrate_on_the_users_direction():
     assert prior_mean @ theta / np.linalg.norm(prior_mean) / np.linalg.norm(theta) < 0.85
 
 
+def test_counted_answers_weigh_their_log_likelihood_terms():
+    rng = np.random.default_rng(5)
+    p, diffs, answers = particles(50), rng.normal(size=(3, 4)), [1.0, 0.0, 0.5]
+    each = [log_likelihood(p, diffs[t : t + 1], [answers[t]]) for t in range(3)]
+    counted = log_likelihood(p, diffs, answers, [0.25, 0.5, 1.0])
+    np.testing.assert_allclose(counted, 0.25 * each[0] + 0.5 * each[1] + each[2])
+    np.testing.assert_array_equal(log_likelihood(p, diffs, answers), log_likelihood(p, diffs, answers, None))
+    with pytest.raises(ValueError, match="one count per answer"):
+        log_likelihood(p, diffs, answers, [1.0, 1.0])
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 10_000))
 def test_answer_information_matches_its_definition(seed):
