@@ -79,27 +79,29 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
     n_theta, n_seed = len({r["theta_index"] for r in main}), len({r["seed"] for r in main})
     T = {e: max(int(r["queries"]) for r in main if (r["env"], r["method"]) == (e, "PASTEL")) for e in envs}
     scoring = f"one fixed {episodes}-episode evaluation" if episodes else "one fixed evaluation"
-    clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}
-    intro = (
+    grid = (
         f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
-        f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}; results in "
-        f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
-        f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs were clipped to [0, 1] (a run "
-        f"found a tree better than the reference EAs' best for θ; such a run counts as 1); PASTEL's "
-        f"clipped runs: {clipped[CARTPOLE]} on CartPole, {clipped[POTHOLE]} on PotholeWorld. "
-        f"`table3.md` also scores every run with best-known bounds (below the table)."
+        f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring}"
+    )
+    results = (
+        "results in `pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, "
+        f"`curves.png`). {sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs"
     )
     strongest = any("score_sweep" in r for r in rows)
     if strongest:
         intro = (
-            f"{n_theta} true preferences × {n_seed} seeds, β = 10, T = {T[POTHOLE]} (PotholeWorld) / "
-            f"{T[CARTPOLE]} (CartPole); every chosen tree scored by {scoring} and normalised with the "
-            f"strongest known bounds (`make references`: a long search per θ from every known tree, "
-            f"`pastel_lite/data/references/strongest-<env>.json`); results in "
-            f"`pastel_lite/data/results/` (one CSV row per run, the tables, `figure2.png`, `curves.png`). "
-            f"{sum(int(r['clipped']) for r in rows):,} of {len(rows):,} runs are clipped to [0, 1]. "
-            f"The learning curves (`curves.md`, the queries to 0.95 below) are still scored with the "
-            f"sweep's reference bounds until the next full reproduction."
+            f"{grid} and normalised with the strongest known bounds (`make references`: a long search per "
+            f"θ from every known tree, `pastel_lite/data/references/strongest-<env>.json`); {results} are "
+            f"clipped to [0, 1]. The learning curves (`curves.md`, the queries to 0.95 below) are still "
+            f"scored with the sweep's reference bounds until the next full reproduction."
+        )
+    else:
+        clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}
+        intro = (
+            f"{grid}; {results} were clipped to [0, 1] (a run found a tree better than the reference EAs' "
+            f"best for θ; such a run counts as 1); PASTEL's clipped runs: {clipped[CARTPOLE]} on CartPole, "
+            f"{clipped[POTHOLE]} on PotholeWorld. `table3.md` also scores every run with best-known "
+            f"bounds (below the table)."
         )
     facts = []
     noisy = [g for g in ("eps0.05", "eps0.25") if all(s(POTHOLE, m, g) for m in _TRIO)]
