@@ -72,17 +72,27 @@ PEOPLE: dict[str, tuple[str, float]] = {
     "ties0.05": ("ties", 0.05),
     "skip0.25": ("skip", 0.25),
     "drift": ("drift", 17),
+    "hidden": ("hidden", 0.5),
+    "satisficer": ("satisficer", 0.9),
 }
-"""Simulated people who are not Bradley–Terry (`users.py`), each around a β = 10 user with the run's
-theta: `lapse` answers the other way at rate `value` whatever the gap; `ties` says "about the same"
-below a utility gap of `value`; `skip` skips a question with probability `value`; `drift`'s weights
-move over the session from true preference `(i + value) % 35` to the run's own `i`. Scored under
-the run's theta (`experiments people`; not part of `all`)."""
+"""Simulated people who are not Bradley–Terry (`users.py`), each built on the run's theta (`experiments
+people`; not part of `all`). Around a β = 10 user and scored under theta: `lapse` answers the other
+way at rate `value` whatever the gap; `ties` says "about the same" below a utility gap of `value`;
+`skip` skips a question with probability `value`; `drift`'s weights move over the session from true
+preference `(i + value) % 35` to the run's own `i`. Two the features cannot describe, each scored
+by its own utility (`person_scores`, `OWN_SCORE`): `hidden` is a β = 10 user who also values
+something the features lack, with weight `value`; `satisficer` wants theta's top feature at `value`
+of the best known tree's, then the most of its second (no noise)."""
+
+OWN_SCORE = ("hidden", "satisficer")
+"""The kinds of person scored by their own utility among known trees, not by theta's bounds."""
 
 PEOPLE_LABELS: dict[str, str] = {
     "lapse0.1": "mistakes at 10 % whatever the gap",
     "ties0.05": '"about the same" below a gap of 0.05',
     "skip0.25": "skips 25 % of the questions",
     "drift": "weights drift from another θ to θ",
+    "hidden": "also values what the features lack (weight 0.5)",
+    "satisficer": "θ's top feature at 90 % of the best, then its second",
 }
 """Person name -> its row label in the people table."""

@@ -22,11 +22,20 @@ from pastel_lite.envs import POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
-from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE, REGIMES, true_preferences
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, OWN_SCORE, PEOPLE, REGIMES, true_preferences
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import User, run_pastel
+from pastel_lite.person_scores import hidden_feature, own_score, satisficer
 from pastel_lite.tree_formats import from_json, to_json
-from pastel_lite.users import DriftingUser, LapseUser, SimulatedUser, SkipUser, TieUser, noise_beta
+from pastel_lite.users import (
+    DriftingUser,
+    HiddenFeatureUser,
+    LapseUser,
+    SimulatedUser,
+    SkipUser,
+    TieUser,
+    noise_beta,
+)
 
 
 @dataclass(frozen=True)
@@ -53,9 +62,13 @@ def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
     return noise_beta(theta, _worker_cache.run_evaluator(env_id, AdaptiveConfig()).features(trees), value)
 
 
-def _person(job: Job, base: SimulatedUser, queries: int) -> User:
+def _person(job: Job, base: SimulatedUser, queries: int, episodes: int) -> User:
     """The simulated person `job.regime` (`PEOPLE`) around the Bradley–Terry user `base`."""
     kind, value = PEOPLE[job.regime]
+    if kind == "hidden":
+        return HiddenFeatureUser(base, lambda tree: float(hidden_feature([tree], job.env_id)[0]), value)
+    if kind == "satisficer":
+        return satisficer(job.env_id, base.theta, value, episodes)
     extra = seeding.person_stream(job.seed, job.theta_index)
     if kind == "lapse":
         return LapseUser(base, value, extra)
@@ -78,7 +91,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
     beta = 10.0 if job.regime in PEOPLE else _user_beta(job.env_id, theta, job.regime)
     user = SimulatedUser(theta, beta, seeding.user_stream(job.seed, job.theta_index))
     if job.regime in PEOPLE:
-        user = _person(job, user, config.pastel.queries(job.env_id))
+        user = _person(job, user, config.pastel.queries(job.env_id), config.score_episodes)
     population, cosines = _worker_cache.population(job.env_id), []
     adaptive = config.pastel.adaptive
     if job.method == "VIPER":
@@ -106,7 +119,11 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         curve_trees = [result.state.candidates[r.recommendation] for r in result.history] or [result.tree]
         cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
     F = score_features(job.env_id, curve_trees, config.score_episodes)
-    scores, raw = normalize(F @ theta, bounds)
+    scores, raw, utilities = (*normalize(F @ theta, bounds), F @ theta)
+    if job.regime in PEOPLE and PEOPLE[job.regime][0] in OWN_SCORE:  # scored by its own utility
+        scores, raw, bounds, utilities = own_score(
+            *PEOPLE[job.regime], job.env_id, theta, curve_trees, config.score_episodes
+        )
     return dict(
         env=job.env_id,
         method=job.method,
@@ -118,7 +135,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         score=float(scores[-1]),
         raw_score=float(raw[-1]),
         clipped=int(not 0.0 <= raw[-1] <= 1.0),
-        utility=float(F[-1] @ theta),
+        utility=float(utilities[-1]),
         v_min=bounds["v_min"],
         v_max=bounds["v_max"],
         **{f"f{j}": float(x) for j, x in enumerate(F[-1])},

@@ -30,7 +30,8 @@ Apart from a run's streams:
                  posterior (`student_log.posterior_of`)
 
 Episode seeds are plain integers, not streams: `SCORE_SEED` for the metric's features,
-`REFERENCE_SEED` for the reference searches, `VIPER_SEED + 1000 * seed` for VIPER's pick.
+`REFERENCE_SEED` for the reference searches, `VIPER_SEED + 1000 * seed` for VIPER's pick,
+`HIDDEN_SEED` for the hidden feature a simulated person judges trees on (`person_scores`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ __all__ = [
     "DISPLAY",
     "ESTIMATES",
     "EVOLVE",
+    "HIDDEN_SEED",
     "ITER_PASS",
     "PARTICLES",
     "RANDOM_PAIR",
@@ -72,6 +74,7 @@ STRONGEST = 0x57  # in the entropy list of the strongest-bounds search, after RE
 SCORE_SEED = 1_000_000  # the metric's episodes (experiments.score_features)
 REFERENCE_SEED = 2_000_000  # the reference EAs' episodes and streams
 VIPER_SEED = 10_000  # VIPER's best-by-return episodes, + 1000 * seed
+HIDDEN_SEED = 3_000_000  # the episodes a hidden-taste person judges the hidden feature on (person_scores)
 
 
 def stream(seed: int, purpose: int, *keys: int) -> np.random.Generator:

@@ -198,15 +198,27 @@ class LexicographicUser:
 
     def answer(self, f_a: ArrayLike, f_b: ArrayLike) -> float:
         """Return 1 or 0 by the first rule only one tree passes, else by `last`, else 0.5."""
-        a, b = as_finite(f_a, "f_a", "(d,)", ndim=1), as_finite(f_b, "f_b", "(d,)", ndim=1)
+        return float(
+            self.preference(as_finite(f_a, "f_a", "(d,)", ndim=1), as_finite(f_b, "f_b", "(d,)", ndim=1))
+        )
+
+    def preference(self, f_a: ArrayLike, F_b: ArrayLike) -> np.ndarray:
+        """Return `answer(f_a, f_b)` for every row `f_b` of `F_b` `(m, d)` (or one `(d,)`): 1, 0 or 0.5."""
+        a = as_finite(f_a, "f_a", "(d,)", ndim=1)
+        B = as_finite(F_b, "F_b", "(m, d) or (d,)")
         top = max(i for i, _ in self.rules + [(self.last, 0.0)])
-        if a.size != b.size or a.size <= top:
-            raise ValueError(f"f_a and f_b must have the same length > {top}, got {a.size} and {b.size}")
+        if B.ndim not in (1, 2) or B.shape[-1] != a.size or a.size <= top:
+            raise ValueError(
+                f"f_a and the rows of F_b must have the same length > {top}, got {a.size} and {B.shape}"
+            )
+        out = 0.5 + 0.5 * np.sign(a[self.last] - B[..., self.last])
+        decided = np.zeros(B.shape[:-1], dtype=bool)
         for feature, threshold in self.rules:
-            pass_a, pass_b = a[feature] >= threshold, b[feature] >= threshold
-            if pass_a != pass_b:
-                return 1.0 if pass_a else 0.0
-        return 0.5 + 0.5 * float(np.sign(a[self.last] - b[self.last]))
+            pass_a, pass_b = a[feature] >= threshold, B[..., feature] >= threshold
+            now = (pass_b != pass_a) & ~decided
+            out = np.where(now, 1.0 if pass_a else 0.0, out)
+            decided |= now
+        return out
 
     def __repr__(self) -> str:
         return f"LexicographicUser(rules={self.rules}, last={self.last})"

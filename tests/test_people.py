@@ -10,7 +10,15 @@ from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import PEOPLE, true_preferences
 from pastel_lite.people_table import people_table
 from pastel_lite.runs import Job, _person, run_job
-from pastel_lite.users import DriftingUser, LapseUser, SimulatedUser, SkipUser, TieUser
+from pastel_lite.users import (
+    DriftingUser,
+    HiddenFeatureUser,
+    LapseUser,
+    LexicographicUser,
+    SimulatedUser,
+    SkipUser,
+    TieUser,
+)
 
 
 def test_the_people_grid_is_its_own_command():
@@ -28,7 +36,7 @@ def test_the_people_grid_is_its_own_command():
 def test_each_person_wraps_the_runs_bradley_terry_user():
     theta = true_preferences()[5]
     base = SimulatedUser(theta, 10.0, np.random.default_rng(0))
-    made = {p: _person(Job(POTHOLE, "PASTEL", p, 5, 0), base, 40) for p in PEOPLE}
+    made = {p: _person(Job(POTHOLE, "PASTEL", p, 5, 0), base, 40, 100) for p in PEOPLE}
     assert isinstance(made["lapse0.1"], LapseUser) and made["lapse0.1"].eps == 0.1
     assert isinstance(made["ties0.05"], TieUser) and made["ties0.05"].delta == 0.05
     assert isinstance(made["skip0.25"], SkipUser) and made["skip0.25"].p_skip == 0.25
@@ -36,6 +44,11 @@ def test_each_person_wraps_the_runs_bradley_terry_user():
     assert isinstance(drift, DriftingUser) and drift.n == 40
     np.testing.assert_array_equal(drift.start, true_preferences()[22])
     np.testing.assert_array_equal(drift.end, theta)
+    hidden = made["hidden"]
+    assert isinstance(hidden, HiddenFeatureUser) and hidden.base is base and hidden.weight == 0.5
+    satisficer = made["satisficer"]  # theta 5 = (0, 0.25, 0, 0.75): coverage first, then simplicity
+    assert isinstance(satisficer, LexicographicUser) and satisficer.last == 1
+    assert [feature for feature, _ in satisficer.rules] == [3]
 
 
 @pytest.mark.parametrize("person", list(PEOPLE))
