@@ -87,6 +87,12 @@ of the best known tree's, then the most of its second (no noise)."""
 OWN_SCORE = ("hidden", "satisficer")
 """The kinds of person scored by their own utility among known trees, not by theta's bounds."""
 
+
+def own_scored(regime: str) -> bool:
+    """Whether runs of `regime` are scored by the person's own utility (`OWN_SCORE`), not theta's bounds."""
+    return regime in PEOPLE and PEOPLE[regime][0] in OWN_SCORE
+
+
 PEOPLE_LABELS: dict[str, str] = {
     "lapse0.1": "mistakes at 10 % whatever the gap",
     "ties0.05": '"about the same" below a gap of 0.05',

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pastel_lite.envs import ENV_IDS
-from pastel_lite.experiment_grid import METHODS, PEOPLE, PEOPLE_LABELS
+from pastel_lite.experiment_grid import METHODS, PEOPLE, PEOPLE_LABELS, own_scored
 from pastel_lite.tables import mean_se, paired_runs, summarize, unique_rows
 
 __all__ = ["people_table"]
@@ -40,7 +40,7 @@ def people_table(rows: Sequence[dict]) -> str:
         "|---|---|" + "---|" * (len(methods) + 3),
     ]
     for env_id in ENV_IDS:
-        for person in PEOPLE:
+        for person in (p for p in PEOPLE if not own_scored(p)):
             cells = [stats.get((env_id, m, person)) for m in methods]
             if not any(cells):
                 continue
@@ -53,7 +53,47 @@ def people_table(rows: Sequence[dict]) -> str:
                 + _paired(rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
                 + " |"
             )
-    return "\n".join(out + _forgetting(rows, stats)) + "\n"
+    return "\n".join(out + _own_scored(rows, stats, methods) + _forgetting(rows, stats)) + "\n"
+
+
+def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> list[str]:
+    """The lines of the table of the people scored by their own utility among the known trees."""
+    theta_rows = [dict(r, score=r["score_theta"]) if "score_theta" in r else r for r in rows]
+    lines = []
+    for env_id in ENV_IDS:
+        for person in filter(own_scored, PEOPLE):
+            cells = [stats.get((env_id, m, person)) for m in methods]
+            if not any(cells):
+                continue
+            lines.append(
+                f"| {env_id} | {PEOPLE_LABELS[person]} | "
+                + " | ".join(mean_se(c) for c in cells)
+                + f" | {'/'.join(str(c['n']) for c in cells if c)} | "
+                + _paired(rows, env_id, ("PASTEL", person), ("RDPS", person))
+                + " | "
+                + _paired(theta_rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
+                + " |"
+            )
+    if not lines:
+        return []
+    return [
+        "",
+        "## People the features cannot describe: scored by their own utility",
+        "",
+        "The hidden taste's utility is θ · f plus 0.5 × something the four features lack (CartPole: how",
+        "close the cart stays to the centre; PotholeWorld: the share of the road driven in the middle",
+        "lane), normalised between the worst and the best known tree. The satisficer's score is the",
+        "share of known trees its rule ranks below the chosen one (ties count half). Known trees: every",
+        "tree the strongest-bounds search kept, Π0 and the corner trees (`person_scores`). The last",
+        "column is the chosen tree's score under θ alone minus PASTEL's at β = 10, paired over θ and seed:",
+        "how far the person pulled PASTEL from θ's best.",
+        "",
+        "| env | person | "
+        + " | ".join(methods)
+        + " | runs | PASTEL − RDPS | PASTEL under θ − PASTEL at β = 10 |",
+        "|---|---|" + "---|" * (len(methods) + 3),
+        *lines,
+    ]
 
 
 def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE, own_scored
 from pastel_lite.people_table import people_table
 from pastel_lite.rescoring import rescored
 from pastel_lite.tables import PAPER, best_known_scores, mean_se, paired_runs, queries_to_reach, summarize
@@ -216,15 +216,23 @@ def _people_fact(rows: Sequence[dict]) -> str:
         e: len({(r["theta_index"], r["seed"]) for r in people if r["env"] == e}) for e in (POTHOLE, CARTPOLE)
     }
     forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
+    own = any(own_scored(r["regime"]) for r in rows)
     return (
         f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
         f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole; "
         f"`pastel_lite/data/results/people.md`)."
         + (
-            " The drifting person is the one that costs PASTEL most, so `make people` also runs "
-            f"PASTEL-FORGET, which counts older answers less "
+            " The two the features cannot describe, a hidden taste and a satisficer, have no bounds "
+            "under θ, so they are scored by their own utility among the known trees "
+            "(`pastel_lite.person_scores`): the second table."
+            if own
+            else ""
+        )
+        + (
+            " Of the four scored under θ, the drifting person costs PASTEL most (the first table's last "
+            "column), so `make people` also runs PASTEL-FORGET, which counts older answers less "
             f"(`PastelConfig(forget={METHODS['PASTEL-FORGET']['forget']:g})`), under it and at β = 10: "
-            "the second table."
+            f"the {'third' if own else 'second'} table."
             if forget
             else ""
         )

@@ -1,7 +1,8 @@
 """Scores of the results rows under other bounds: the strongest known, or the best any row reached.
 
 Both are exact from the rows: a run's final score is a linear function of its chosen tree's
-utility (`utility` column), so rescoring needs no rerun (the per-query curves do).
+utility (`utility` column), so rescoring needs no rerun (the per-query curves do). Rows of a
+person scored by their own utility (`experiment_grid.own_scored`) keep their score.
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
+from pastel_lite.experiment_grid import own_scored
 
 __all__ = ["best_known_scores", "rescored"]
 
@@ -18,7 +21,9 @@ def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[d
 
     A run's final score is `(utility - v_min) / (v_max - v_min)` of its chosen tree's utility, so
     it is exact from the row; the score it was written with stays as `score_sweep` (the sweep's
-    reference bounds, `v_min_sweep`/`v_max_sweep`). The per-query `curve` is left as written.
+    reference bounds, `v_min_sweep`/`v_max_sweep`). The per-query `curve` is left as written. A
+    row scored by its person's own utility keeps its score and gains `score_theta`: its chosen
+    tree's score under theta alone, from its features `f0..` (theta's utility is not its `utility`).
     """
     out = []
     for r in rows:
@@ -26,7 +31,12 @@ def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[d
         if b is None:
             out.append(dict(r))
             continue
-        raw = (float(r["utility"]) - b["v_min"]) / max(b["v_max"] - b["v_min"], 1e-12)
+        if own_scored(r["regime"]):
+            theta = np.array([float(x) for x in r["theta"].split(",")])
+            utility = float(np.array([float(r[f"f{j}"]) for j in range(len(theta))]) @ theta)
+            out.append(dict(r, score_theta=repr(float(np.clip(_raw(utility, b), 0.0, 1.0)))))
+            continue
+        raw = _raw(float(r["utility"]), b)
         out.append(
             dict(
                 r,
@@ -41,6 +51,10 @@ def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[d
             )
         )
     return out
+
+
+def _raw(utility: float, b: dict) -> float:
+    return (utility - b["v_min"]) / max(b["v_max"] - b["v_min"], 1e-12)
 
 
 def best_known_scores(rows: Sequence[dict]) -> np.ndarray:

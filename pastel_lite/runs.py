@@ -22,7 +22,7 @@ from pastel_lite.envs import POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
-from pastel_lite.experiment_grid import ABLATIONS, METHODS, OWN_SCORE, PEOPLE, REGIMES, true_preferences
+from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE, REGIMES, own_scored, true_preferences
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import User, run_pastel
 from pastel_lite.person_scores import hidden_feature, own_score, satisficer
@@ -120,7 +120,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
     F = score_features(job.env_id, curve_trees, config.score_episodes)
     scores, raw, utilities = (*normalize(F @ theta, bounds), F @ theta)
-    if job.regime in PEOPLE and PEOPLE[job.regime][0] in OWN_SCORE:  # scored by its own utility
+    if own_scored(job.regime):  # a person scored by its own utility among the known trees
         scores, raw, bounds, utilities = own_score(
             *PEOPLE[job.regime], job.env_id, theta, curve_trees, config.score_episodes
         )
