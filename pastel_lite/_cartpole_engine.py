@@ -61,15 +61,35 @@ POOL_SIZE = 64
 """Idle CartPole vector envs kept for reuse (creating one costs several of its steps)."""
 
 
+class _CheckedActions(gymnasium.spaces.MultiDiscrete):
+    """The action space of the fast engine's envs, whose `contains` passes every action.
+
+    `CartPoleVectorEnv.step` asserts `action_space.contains(action)` on every step (about a fifth
+    of a 500-row step). The actions the fast path passes come from trees whose every leaf was
+    checked against the env's actions when they were compiled (`tree_validation`), or from an
+    oracle of the env, so the per-step check can never fail; the physics is untouched.
+    """
+
+    def contains(self, x: object) -> bool:
+        """True: the actions were checked before the rollout (see the class)."""
+        return True
+
+
+def _fresh(n: int) -> gymnasium.vector.VectorEnv:
+    """Return a new `CartPoleVectorEnv` with `n` rows, reset, its per-step action check lifted."""
+    env = gymnasium.make_vec(CARTPOLE, num_envs=n, vectorization_mode="vector_entry_point")
+    env.reset(seed=0)  # seeds the autoreset of ended rows, whose states no result reads
+    env.unwrapped.action_space = _CheckedActions(np.full(n, 2))
+    return env
+
+
 def _vector_env(n: int) -> gymnasium.vector.VectorEnv:
     """Return an idle `CartPoleVectorEnv` with `n` rows (the caller sets its state)."""
     with _POOL_LOCK:
         idle = _POOL.get(n)
         if idle:
             return idle.pop()
-    env = gymnasium.make_vec(CARTPOLE, num_envs=n, vectorization_mode="vector_entry_point")
-    env.reset(seed=0)  # seeds the autoreset of ended rows, whose states no result reads
-    return env
+    return _fresh(n)
 
 
 def release(env: gymnasium.vector.VectorEnv) -> None:
@@ -129,8 +149,7 @@ def at_states(states: np.ndarray) -> gymnasium.vector.VectorEnv:
         for sub, row in zip(env.envs, states):
             sub.unwrapped.state = row.copy()  # CartPoleEnv's documented-by-use public state
         return env
-    env = gymnasium.make_vec(CARTPOLE, num_envs=n, vectorization_mode="vector_entry_point")
-    env.reset(seed=0)
+    env = _fresh(n)
     _write(env, states.T.copy(), np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.bool_))
     return env
 

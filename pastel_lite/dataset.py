@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import numbers
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import sklearn
+import sklearn.tree._classes as _sklearn_classes
 from sklearn.tree import DecisionTreeClassifier
 
 from pastel_lite.tree_formats import from_sklearn
@@ -76,6 +78,8 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     # and re-seeding this thread's RandomState with `random_state` fits the same tree (the builder
     # sees the same float32 data and the same RandomState state). Data whose float32 sum is not
     # finite (NaN, inf, overflow) and unusual arguments take sklearn's checked path.
+    # sklearn's label check (`check_classification_targets`, about a third of a small fit) is
+    # skipped too for labels it surely accepts (`_plain_labels`, `_trusted_labels`).
     X = np.asarray(dataset.obs, dtype=np.float32)
     plain = (
         isinstance(max_depth, numbers.Integral)
@@ -89,10 +93,54 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     if state is None:
         state = _RANDOM.state = np.random.RandomState()
     state.seed(random_state)  # the state `np.random.RandomState(random_state)` starts in
-    with sklearn.config_context(skip_parameter_validation=True):
-        clf = DecisionTreeClassifier(max_depth=int(max_depth), random_state=state)
-        return from_sklearn(clf.fit(X, dataset.actions, sample_weight=weights, check_input=False))
+    actions = np.asarray(dataset.actions)
+    _TRUSTED.on = _plain_labels(actions)
+    try:
+        with sklearn.config_context(skip_parameter_validation=True):
+            clf = DecisionTreeClassifier(max_depth=int(max_depth), random_state=state)
+            return from_sklearn(clf.fit(X, actions, sample_weight=weights, check_input=False))
+    finally:
+        _TRUSTED.on = False
 
 
 _RANDOM = threading.local()
 """Each thread's RandomState for `fit_tree` (re-seeded for every fit)."""
+_TRUSTED = threading.local()
+"""Whether this thread's current `fit_tree` skips sklearn's label check (`_trusted_labels`)."""
+_MAX_LABEL = 16
+"""Labels a fast fit passes unchecked lie in 0.._MAX_LABEL - 1 (every env here has 2 or 3 actions)."""
+
+
+def _plain_labels(actions: np.ndarray) -> bool:
+    """Whether sklearn's label check surely accepts `actions` without a warning: integers in
+    0.._MAX_LABEL - 1, at least 2 * _MAX_LABEL of them (so at most half of them are distinct)."""
+    return (
+        actions.dtype.kind in "iu"
+        and len(actions) >= 2 * _MAX_LABEL
+        and 0 <= actions.min()
+        and actions.max() < _MAX_LABEL
+    )
+
+
+def _trusted_labels(check: Callable[[object], None]) -> Callable[[object], None]:
+    """Wrap sklearn's `check_classification_targets` to pass the labels of this thread's fast fit.
+
+    Those labels pass `_plain_labels`, which the check always accepts without a warning (it
+    rejects non-integer labels and warns when more than half of 20+ labels are distinct); every
+    other call, in any thread, runs the check as before.
+    """
+
+    def checked(y: object) -> None:
+        if not getattr(_TRUSTED, "on", False):
+            check(y)
+
+    checked.__wrapped__ = check  # type: ignore[attr-defined]
+    return checked
+
+
+if callable(getattr(_sklearn_classes, "check_classification_targets", None)) and not hasattr(
+    _sklearn_classes.check_classification_targets, "__wrapped__"
+):
+    _sklearn_classes.check_classification_targets = _trusted_labels(
+        _sklearn_classes.check_classification_targets
+    )

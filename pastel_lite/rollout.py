@@ -26,6 +26,7 @@ from pastel_lite.vector_rows import (  # noqa: F401  (re-exported: the row loops
     Policy,
     RowPolicy,
     RowWatch,
+    checked_actions,
     chunked_rows,
     rollout_rows,
 )
@@ -161,9 +162,12 @@ def rollout_policy(
     _check_episodes(env_id, n_episodes)
     if not callable(policy):
         raise ValueError(f"policy must be callable obs -> actions, got {type(policy).__name__}")
-    seeds = seed + np.arange(n_episodes)
+    seeds, n_actions = seed + np.arange(n_episodes), env_info(env_id).n_actions
     merged, states = chunked_rows(
-        env_id, seeds, lambda rows: lambda obs: np.asarray(policy(obs), dtype=np.int64), record_states
+        env_id,
+        seeds,
+        lambda rows: lambda obs: checked_actions(policy(obs), len(obs), n_actions),
+        record_states,
     )
     return _to_rollouts(merged, 1, n_episodes), states
 

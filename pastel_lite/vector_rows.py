@@ -25,10 +25,11 @@ import numpy as np
 
 import pastel_lite.pothole  # noqa: F401  (registers PotholeWorld-v0)
 from pastel_lite import _cartpole_engine
-from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 
 __all__ = [
-    "COMPACT_BELOW", "MAX_ROWS", "Binder", "Policy", "RowPolicy", "RowWatch", "chunked_rows", "rollout_rows",
+    "COMPACT_BELOW", "MAX_ROWS", "Binder", "Policy", "RowPolicy", "RowWatch", "checked_actions",
+    "chunked_rows", "rollout_rows",
 ]  # fmt: skip
 
 MAX_ROWS = 8192
@@ -199,9 +200,29 @@ def rollout_rows(
     `lane_distance`) and, when `record_states`, every observation acted on in a live episode,
     grouped by row (row 0's `lengths[0]` states in time order, then row 1's, ...).
     """
+    n_actions = env_info(env_id).n_actions
     return _rollout_bound(
-        lambda rows: lambda obs: np.asarray(act(obs, rows), dtype=np.int64), env_id, seeds, record_states
+        lambda rows: lambda obs: checked_actions(act(obs, rows), len(obs), n_actions),
+        env_id,
+        seeds,
+        record_states,
     )
+
+
+def checked_actions(actions: object, n: int, n_actions: int) -> np.ndarray:
+    """Return a policy's `actions` as an `(n,)` int64 array; `ValueError` unless each is in 0..n_actions - 1.
+
+    The envs' own per-step action check is lifted for compiled trees (checked once, when compiled;
+    `_cartpole_engine`), so a callable policy's actions are checked here.
+    """
+    a = np.asarray(actions, dtype=np.int64)
+    if a.shape != (n,) or (n and (a.min() < 0 or a.max() >= n_actions)):
+        raise ValueError(
+            f"a policy must return one action in 0..{n_actions - 1} per observation row ({n}), "
+            f"got an array of shape {a.shape} with values in [{a.min() if a.size else '-'}, "
+            f"{a.max() if a.size else '-'}]"
+        )
+    return a
 
 
 def _rollout_bound(

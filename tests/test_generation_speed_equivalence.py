@@ -6,12 +6,14 @@ state."""
 
 import math
 import pickle
+import threading
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 from sklearn.tree import DecisionTreeClassifier
 
+import pastel_lite.dataset as dataset_module
 from pastel_lite.envs import CARTPOLE, MAX_DEPTH, POTHOLE, env_info
 from pastel_lite.population import load_population
 from pastel_lite.tree_formats import from_sklearn
@@ -249,3 +251,31 @@ def test_bound_policy_reads_f_and_c_ordered_obs_the_same(forest, seed):
     for _ in range(2):  # the F-ordered path reuses its buffers
         assert np.array_equal(policy(np.asfortranarray(obs)), expected)
         assert np.array_equal(policy(np.ascontiguousarray(obs)), expected)
+
+
+def test_sklearns_label_check_is_skipped_only_for_labels_it_surely_accepts():
+    ok = np.tile(np.arange(3), 11)  # 33 integer labels in 0..2
+    assert dataset_module._plain_labels(ok)
+    assert not dataset_module._plain_labels(ok[:31])  # too few to rule out the "mostly distinct" warning
+    assert not dataset_module._plain_labels(ok.astype(float))
+    assert not dataset_module._plain_labels(np.r_[ok, 16]) and not dataset_module._plain_labels(np.r_[ok, -1])
+    X, continuous = np.random.default_rng(0).normal(size=(40, 2)), np.linspace(0.0, 1.0, 40)
+    with pytest.raises(ValueError, match="Unknown label type"):  # every other fit is still checked
+        DecisionTreeClassifier().fit(X, continuous)
+    errors = []
+    dataset_module._TRUSTED.on = True  # this thread's fast fit does not lift another thread's check
+    try:
+        worker = threading.Thread(target=lambda: errors.append(_fit_error(X, continuous)))
+        worker.start()
+        worker.join()
+    finally:
+        dataset_module._TRUSTED.on = False
+    assert errors == ["Unknown label type"]
+
+
+def _fit_error(X, y):
+    try:
+        DecisionTreeClassifier().fit(X, y)
+    except ValueError as e:
+        return str(e).split(":")[0]
+    return None

@@ -255,3 +255,13 @@ def test_plain_path_gives_the_episodes_of_the_fast_engine(tree, monkeypatch):
     plain_q = get_oracle(CART).q_values(obs)
     monkeypatch.setattr(engine, "FAST", True)
     np.testing.assert_allclose(get_oracle(CART).q_values(obs), plain_q, rtol=1e-12)
+
+
+@pytest.mark.parametrize("env_id", [CART, "PotholeWorld-v0"])
+def test_a_callable_policys_actions_are_checked_every_step(env_id):
+    n_actions = 2 if env_id == CART else 3
+    for bad in (lambda obs: np.full(len(obs), n_actions), lambda obs: np.full(len(obs), -1), lambda obs: [0]):
+        with pytest.raises(ValueError, match=f"one action in 0..{n_actions - 1} per observation row"):
+            rollout_policy(bad, env_id, 3)
+    with pytest.raises(ValueError, match="one action in"):
+        vector_rows.rollout_rows(lambda obs, rows: np.full(len(obs), 7), env_id, np.arange(2))
