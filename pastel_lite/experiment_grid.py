@@ -82,10 +82,28 @@ way at rate `value` whatever the gap; `ties` says "about the same" below a utili
 preference `(i + value) % 35` to the run's own `i`. Two the features cannot describe, each scored
 by its own utility (`person_scores`, `OWN_SCORE`): `hidden` is a β = 10 user who also values
 something the features lack, with weight `value`; `satisficer` wants theta's top feature at `value`
-of the best known tree's, then the most of its second (no noise)."""
+of the best known tree's, then the most of its second (no noise; run for `satisficer_thetas()`)."""
 
 OWN_SCORE = ("hidden", "satisficer")
 """The kinds of person scored by their own utility among known trees, not by theta's bounds."""
+
+
+def priorities(theta: np.ndarray) -> tuple[int, int]:
+    """Return `theta`'s two heaviest features, heaviest first (ties: the lower index first)."""
+    first, second = np.argsort(-np.asarray(theta, dtype=float), kind="stable")[:2]
+    return int(first), int(second)
+
+
+def satisficer_thetas() -> list[int]:
+    """Return the true preferences a satisficer is run for: the first of each distinct `priorities`.
+
+    A satisficer sees only theta's two heaviest features, so the 35 true preferences make 12
+    distinct people; running each once per seed keeps n honest.
+    """
+    first: dict[tuple[int, int], int] = {}
+    for i, theta in enumerate(true_preferences()):
+        first.setdefault(priorities(theta), i)
+    return sorted(first.values())
 
 
 def own_scored(regime: str) -> bool:

@@ -27,6 +27,7 @@ import numpy as np
 
 from pastel_lite import _worker_cache, seeding
 from pastel_lite.envs import CARTPOLE, env_info
+from pastel_lite.experiment_grid import priorities
 from pastel_lite.json_cache import REFERENCES
 from pastel_lite.metric import extreme_trees, normalize, score_features
 from pastel_lite.rollout import rollout_rows, rollout_trees
@@ -131,7 +132,7 @@ def _best_known(env_id: str, episodes: int) -> np.ndarray:
 def satisficer(env_id: str, theta: np.ndarray, share: float, episodes: int = 100) -> LexicographicUser:
     """Return the satisficer with `theta`'s priorities: its top feature must reach `share` of the best
     known tree's, then the more of its second feature wins (ties in `theta`: lower index first)."""
-    first, second = (int(j) for j in np.argsort(-np.asarray(theta, float), kind="stable")[:2])
+    first, second = priorities(theta)
     return LexicographicUser([(first, share * float(_best_known(env_id, episodes)[first]))], last=second)
 
 

@@ -22,7 +22,15 @@ from pastel_lite.envs import POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
-from pastel_lite.experiment_grid import ABLATIONS, METHODS, PEOPLE, REGIMES, own_scored, true_preferences
+from pastel_lite.experiment_grid import (
+    ABLATIONS,
+    METHODS,
+    PEOPLE,
+    REGIMES,
+    own_scored,
+    satisficer_thetas,
+    true_preferences,
+)
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import User, run_pastel
 from pastel_lite.person_scores import hidden_feature, own_score, satisficer
@@ -168,5 +176,6 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
     for env_id, (method, regime) in itertools.product(envs, pairs):
         if regime in REGIMES and regime != "beta10" and env_id != POTHOLE:
             continue  # the paper's noise regimes (Table 2) are PotholeWorld only
-        jobs += [Job(env_id, method, regime, i, s) for i in config.thetas() for s in config.seeds]
+        thetas = [i for i in config.thetas() if regime != "satisficer" or i in satisficer_thetas()]
+        jobs += [Job(env_id, method, regime, i, s) for i in thetas for s in config.seeds]
     return jobs

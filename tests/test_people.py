@@ -7,7 +7,7 @@ import pytest
 
 from pastel_lite import experiments as ex
 from pastel_lite.envs import CARTPOLE, POTHOLE
-from pastel_lite.experiment_grid import PEOPLE, true_preferences
+from pastel_lite.experiment_grid import PEOPLE, priorities, satisficer_thetas, true_preferences
 from pastel_lite.people_table import people_table
 from pastel_lite.runs import Job, _person, run_job
 from pastel_lite.users import (
@@ -27,7 +27,8 @@ def test_the_people_grid_is_its_own_command():
     people = [j for j in jobs if j.method != "PASTEL-FORGET"]
     assert {j.regime for j in people} == set(PEOPLE)
     assert {j.method for j in people} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
-    assert len(people) == 2 * 4 * len(PEOPLE) * 35 * 3
+    assert len(people) == 2 * 4 * (len(PEOPLE) - 1) * 35 * 3 + 2 * 4 * 12 * 3  # 12 distinct satisficers
+    assert {j.theta_index for j in people if j.regime == "satisficer"} == set(satisficer_thetas())
     forget = [j for j in jobs if j.method == "PASTEL-FORGET"]  # its gain under drift, its cost without
     assert {j.regime for j in forget} == {"beta10", "drift"} and len(forget) == 2 * 2 * 35 * 3
     assert not {j.regime for j in ex.jobs_for("all", [POTHOLE, CARTPOLE], config)} & set(PEOPLE)
@@ -78,3 +79,12 @@ def test_the_people_table_pairs_runs_over_theta_and_seed():
     line = next(line for line in table.splitlines() if "skips 25 %" in line)
     assert "| 0.8000 ± 0.1000 | – | 0.5500 ± 0.0500 | – | 2/2 |" in line
     assert "| +0.2500 ± 0.1500 | -0.1500 ± 0.0500 |" in line  # PASTEL - RDPS; PASTEL - PASTEL at beta = 10
+
+
+def test_the_satisficers_are_the_distinct_priorities_of_the_true_preferences():
+    thetas = true_preferences()
+    chosen = satisficer_thetas()
+    orders = [priorities(thetas[i]) for i in chosen]
+    assert len(set(orders)) == len(orders) == 12  # every ordered pair of the 4 features, once
+    assert {priorities(t) for t in thetas} == set(orders)
+    assert priorities(np.array([0.25, 0.25, 0.5, 0.0])) == (2, 0)  # ties: the lower index first
