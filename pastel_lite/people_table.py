@@ -33,7 +33,7 @@ def people_table(rows: Sequence[dict]) -> str:
     out = [
         "# Simulated people who are not Bradley–Terry: mean normalised score ± s.e.",
         "",
-        "Each person wraps a β = 10 Bradley–Terry user with the run's θ and is scored under that θ.",
+        "Each person here wraps a β = 10 Bradley–Terry user with the run's θ and is scored under that θ.",
         "The last two columns pair runs over the same θ and seed.",
         "",
         "| env | person | " + " | ".join(methods) + " | runs | PASTEL − RDPS | PASTEL − PASTEL at β = 10 |",
