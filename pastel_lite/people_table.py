@@ -39,29 +39,18 @@ def people_table(rows: Sequence[dict]) -> str:
         "| env | person | " + " | ".join(methods) + " | runs | PASTEL − RDPS | PASTEL − PASTEL at β = 10 |",
         "|---|---|" + "---|" * (len(methods) + 3),
     ]
-    for env_id in ENV_IDS:
-        for person in (p for p in PEOPLE if not own_scored(p)):
-            cells = [stats.get((env_id, m, person)) for m in methods]
-            if not any(cells):
-                continue
-            out.append(
-                f"| {env_id} | {PEOPLE_LABELS[person]} | "
-                + " | ".join(mean_se(c) for c in cells)
-                + f" | {'/'.join(str(c['n']) for c in cells if c)} | "
-                + _paired(rows, env_id, ("PASTEL", person), ("RDPS", person))
-                + " | "
-                + _paired(rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
-                + " |"
-            )
+    out += _person_lines(rows, stats, methods, [p for p in PEOPLE if not own_scored(p)], rows)
     return "\n".join(out + _own_scored(rows, stats, methods) + _forgetting(rows, stats)) + "\n"
 
 
-def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> list[str]:
-    """The lines of the table of the people scored by their own utility among the known trees."""
-    theta_rows = [dict(r, score=r["score_theta"]) if "score_theta" in r else r for r in rows]
+def _person_lines(
+    rows: Sequence[dict], stats: dict, methods: Sequence[str], people: Sequence[str], last: Sequence[dict]
+) -> list[str]:
+    """One line per (env, person) with runs: the methods' means, the run counts, PASTEL − RDPS, and
+    PASTEL − PASTEL at beta = 10 with PASTEL's scores read from the rows `last`."""
     lines = []
     for env_id in ENV_IDS:
-        for person in filter(own_scored, PEOPLE):
+        for person in people:
             cells = [stats.get((env_id, m, person)) for m in methods]
             if not any(cells):
                 continue
@@ -71,9 +60,16 @@ def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> li
                 + f" | {'/'.join(str(c['n']) for c in cells if c)} | "
                 + _paired(rows, env_id, ("PASTEL", person), ("RDPS", person))
                 + " | "
-                + _paired(theta_rows, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
+                + _paired(last, env_id, ("PASTEL", person), ("PASTEL", "beta10"))
                 + " |"
             )
+    return lines
+
+
+def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> list[str]:
+    """The lines of the table of the people scored by their own utility among the known trees."""
+    theta_rows = [dict(r, score=r["score_theta"]) if "score_theta" in r else r for r in rows]
+    lines = _person_lines(rows, stats, methods, list(filter(own_scored, PEOPLE)), theta_rows)
     if not lines:
         return []
     return [
