@@ -68,7 +68,11 @@ def _person_lines(
 
 def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> list[str]:
     """The lines of the table of the people scored by their own utility among the known trees."""
-    theta_rows = [dict(r, score=r["score_theta"]) if "score_theta" in r else r for r in rows]
+    theta_rows = [  # the own-scored rows with a score under theta (rescored with its bounds); the rest as is
+        dict(r, score=r["score_theta"]) if "score_theta" in r else r
+        for r in rows
+        if "score_theta" in r or not own_scored(r["regime"])
+    ]
     lines = _person_lines(rows, stats, methods, list(filter(own_scored, PEOPLE)), theta_rows)
     if not lines:
         return []

@@ -123,3 +123,6 @@ def test_the_people_table_has_the_own_scored_people_apart():
     line = next(line for line in own.splitlines() if "90 % of the best" in line)
     assert "| 0.8000 ± 0.1000 | – | 0.5500 ± 0.0500 | – | 2/2 |" in line
     assert "| +0.2500 ± 0.1500 | -0.2500 ± 0.0500 |" in line  # PASTEL - RDPS; under theta - PASTEL at beta 10
+    unscored = [{k: v for k, v in r.items() if k != "score_theta"} for r in rows]  # no bounds to rescore with
+    line = next(line for line in people_table(unscored).splitlines() if "90 % of the best" in line)
+    assert line.endswith("| +0.2500 ± 0.1500 | – |")  # never its own score against a score under theta
