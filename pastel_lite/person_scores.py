@@ -58,7 +58,7 @@ def known_trees(env_id: str) -> tuple[Tree, ...]:
     Distinct, in a fixed order (by theta index, then Π0, then the corner trees). Raises
     `ValueError` if the shipped strongest bounds of `env_id` are missing or incomplete.
     """
-    entries = load_strongest(REFERENCES).get(env_id)
+    entries = load_strongest(REFERENCES).get(env_info(env_id).env_id)  # env_info: unknown ids raise
     if entries is None:
         raise ValueError(
             f"no complete strongest-bounds file for {env_id} in {REFERENCES}; "

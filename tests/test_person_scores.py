@@ -25,6 +25,8 @@ def test_known_trees_are_every_kept_tree_once_in_a_fixed_order():
         assert from_json(entry["tree_max"]) in known and from_json(entry["tree_min"]) in known
     assert set(load_population(POTHOLE).trees) <= set(known)
     assert known[0] == from_json(entries["0"]["tree_max"])
+    with pytest.raises(ValueError, match="unknown env"):
+        ps.known_trees("MountainCar-v0")
 
 
 def test_the_hidden_feature_on_potholeworld_is_the_middle_lane_share():
