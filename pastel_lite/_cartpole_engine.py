@@ -5,7 +5,8 @@ reset with one seed per row (`reset(seed=[s0, s1, ...])`), each row a `CartPoleE
 runs the same physics in one `CartPoleVectorEnv` but writes its private `state`, `steps` and
 `prev_done` (for the common-random-number starts, for compaction and for the oracle's
 look-aheads) and re-implements `CartPoleEnv.reset(seed=s)`'s draw,
-`np.random.default_rng(s).uniform(-0.05, 0.05, 4)`. Those are gymnasium internals, checked for
+`np.random.default_rng(s).uniform(-0.05, 0.05, 4)`; its envs also skip the per-step action check
+(`_CheckedActions`: the actions were checked before). Those are gymnasium internals, checked for
 gymnasium 1.x only: on another major version (or if the fields are missing) `FAST` is False and
 every caller takes the plain path. tests/test_rollout.py checks that both paths give the same
 episodes step by step.
