@@ -127,11 +127,13 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         curve_trees = [result.state.candidates[r.recommendation] for r in result.history] or [result.tree]
         cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
     F = score_features(job.env_id, curve_trees, config.score_episodes)
-    scores, raw, utilities = (*normalize(F @ theta, bounds), F @ theta)
+    scores, raw = normalize(F @ theta, bounds)
+    utility = float(F[-1] @ theta)  # one dot product: `(F @ theta)[-1]` may differ in the last bit
     if own_scored(job.regime):  # a person scored by its own utility among the known trees
         scores, raw, bounds, utilities = own_score(
             *PEOPLE[job.regime], job.env_id, theta, curve_trees, config.score_episodes
         )
+        utility = float(utilities[-1])
     return dict(
         env=job.env_id,
         method=job.method,
@@ -143,7 +145,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         score=float(scores[-1]),
         raw_score=float(raw[-1]),
         clipped=int(not 0.0 <= raw[-1] <= 1.0),
-        utility=float(utilities[-1]),
+        utility=utility,
         v_min=bounds["v_min"],
         v_max=bounds["v_max"],
         **{f"f{j}": float(x) for j, x in enumerate(F[-1])},
