@@ -26,7 +26,7 @@ from pastel_lite.vector_rows import (  # noqa: F401  (re-exported: the row loops
     Policy,
     RowPolicy,
     RowWatch,
-    checked_actions,
+    checked_binder,
     chunked_rows,
     rollout_rows,
 )
@@ -162,12 +162,9 @@ def rollout_policy(
     _check_episodes(env_id, n_episodes)
     if not callable(policy):
         raise ValueError(f"policy must be callable obs -> actions, got {type(policy).__name__}")
-    seeds, n_actions = seed + np.arange(n_episodes), env_info(env_id).n_actions
+    seeds = seed + np.arange(n_episodes)
     merged, states = chunked_rows(
-        env_id,
-        seeds,
-        lambda rows: lambda obs: checked_actions(policy(obs), len(obs), n_actions),
-        record_states,
+        env_id, seeds, checked_binder(lambda obs, rows: policy(obs), env_id), record_states
     )
     return _to_rollouts(merged, 1, n_episodes), states
 

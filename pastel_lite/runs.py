@@ -175,9 +175,10 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
         dict.fromkeys(people if command == "people" else everything if command == "all" else wanted[command])
     )
     jobs = []
+    satisficers = [i for i in config.thetas() if i in satisficer_thetas()]  # its 12 distinct people
     for env_id, (method, regime) in itertools.product(envs, pairs):
         if regime in REGIMES and regime != "beta10" and env_id != POTHOLE:
             continue  # the paper's noise regimes (Table 2) are PotholeWorld only
-        thetas = [i for i in config.thetas() if regime != "satisficer" or i in satisficer_thetas()]
+        thetas = satisficers if regime == "satisficer" else config.thetas()
         jobs += [Job(env_id, method, regime, i, s) for i in thetas for s in config.seeds]
     return jobs

@@ -28,7 +28,7 @@ from pastel_lite import _cartpole_engine
 from pastel_lite.envs import CARTPOLE, POTHOLE, env_info
 
 __all__ = [
-    "COMPACT_BELOW", "MAX_ROWS", "Binder", "Policy", "RowPolicy", "RowWatch", "checked_actions",
+    "COMPACT_BELOW", "MAX_ROWS", "Binder", "Policy", "RowPolicy", "RowWatch", "checked_binder",
     "chunked_rows", "rollout_rows",
 ]  # fmt: skip
 
@@ -200,29 +200,29 @@ def rollout_rows(
     `lane_distance`) and, when `record_states`, every observation acted on in a live episode,
     grouped by row (row 0's `lengths[0]` states in time order, then row 1's, ...).
     """
-    n_actions = env_info(env_id).n_actions
-    return _rollout_bound(
-        lambda rows: lambda obs: checked_actions(act(obs, rows), len(obs), n_actions),
-        env_id,
-        seeds,
-        record_states,
-    )
+    return _rollout_bound(checked_binder(act, env_id), env_id, seeds, record_states)
 
 
-def checked_actions(actions: object, n: int, n_actions: int) -> np.ndarray:
-    """Return a policy's `actions` as an `(n,)` int64 array; `ValueError` unless each is in 0..n_actions - 1.
+def checked_binder(act: RowPolicy, env_id: str) -> Binder:
+    """Return the `Binder` of a callable policy `act(obs, rows)`, its actions checked on every step.
 
     The envs' own per-step action check is lifted for compiled trees (checked once, when compiled;
-    `_cartpole_engine`), so a callable policy's actions are checked here.
+    `_cartpole_engine`), so a callable policy's actions are checked here: `ValueError` unless it
+    returns one int action in `0..n_actions - 1` per observation row.
     """
-    a = np.asarray(actions, dtype=np.int64)
-    if a.shape != (n,) or (n and (a.min() < 0 or a.max() >= n_actions)):
-        raise ValueError(
-            f"a policy must return one action in 0..{n_actions - 1} per observation row ({n}), "
-            f"got an array of shape {a.shape} with values in [{a.min() if a.size else '-'}, "
-            f"{a.max() if a.size else '-'}]"
-        )
-    return a
+    n_actions = env_info(env_id).n_actions
+
+    def checked(obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        a, n = np.asarray(act(obs, rows), dtype=np.int64), len(obs)
+        if a.shape != (n,) or (n and (a.min() < 0 or a.max() >= n_actions)):
+            raise ValueError(
+                f"a policy must return one action in 0..{n_actions - 1} per observation row ({n}), "
+                f"got an array of shape {a.shape} with values in [{a.min() if a.size else '-'}, "
+                f"{a.max() if a.size else '-'}]"
+            )
+        return a
+
+    return lambda rows: lambda obs: checked(obs, rows)
 
 
 def _rollout_bound(
