@@ -1,12 +1,14 @@
 """Scores of the results rows under other bounds: the strongest known, or the best any row reached.
 
 Both are exact from the rows: a run's final score is a linear function of its chosen tree's
-utility (`utility` column), so rescoring needs no rerun (the per-query curves do). Rows of a
-person scored by their own utility (`experiment_grid.own_scored`) keep their score.
+utility (`utility` column), and so is each point of its learning curve (`curve_utility`; rows
+written before that column existed keep the curve they were written with). Rows of a person
+scored by their own utility (`experiment_grid.own_scored`) keep their score.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 
 import numpy as np
@@ -21,9 +23,11 @@ def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[d
 
     A run's final score is `(utility - v_min) / (v_max - v_min)` of its chosen tree's utility, so
     it is exact from the row; the score it was written with stays as `score_sweep` (the sweep's
-    reference bounds, `v_min_sweep`/`v_max_sweep`). The per-query `curve` is left as written. A
-    row scored by its person's own utility keeps its score and gains `score_theta`: its chosen
-    tree's score under theta alone, from its features `f0..` (theta's utility is not its `utility`).
+    reference bounds, `v_min_sweep`/`v_max_sweep`). The per-query `curve` is rescored the same way
+    from `curve_utility` (the written one stays as `curve_sweep`); a row without `curve_utility`
+    keeps its curve. A row scored by its person's own utility keeps its score and curve and gains
+    `score_theta`: its chosen tree's score under theta alone, from its features `f0..` (theta's
+    utility is not its `utility`).
     """
     out = []
     for r in rows:
@@ -37,9 +41,14 @@ def rescored(rows: Sequence[dict], bounds: dict[str, dict[str, dict]]) -> list[d
             out.append(dict(r, score_theta=repr(float(np.clip(_raw(utility, b), 0.0, 1.0)))))
             continue
         raw = _raw(float(r["utility"]), b)
+        curve = {}
+        if r.get("curve_utility"):  # each query's recommendation, like the final score
+            points = [round(float(np.clip(_raw(u, b), 0.0, 1.0)), 5) for u in json.loads(r["curve_utility"])]
+            curve = dict(curve=json.dumps(points), curve_sweep=r["curve"])
         out.append(
             dict(
                 r,
+                **curve,
                 score=repr(float(np.clip(raw, 0.0, 1.0))),
                 raw_score=repr(float(raw)),
                 clipped=str(int(not 0.0 <= raw <= 1.0)),

@@ -128,12 +128,13 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         cosines = [float(np.mean(cosine_to(r.estimates, theta))) for r in result.history]
     F = score_features(job.env_id, curve_trees, config.score_episodes)
     scores, raw = normalize(F @ theta, bounds)
-    utility = float(F[-1] @ theta)  # one dot product: `(F @ theta)[-1]` may differ in the last bit
+    utilities = [float(f @ theta) for f in F]  # a dot product each: `F @ theta` may differ in the last bit
     if own_scored(job.regime):  # a person scored by its own utility among the known trees
-        scores, raw, bounds, utilities = own_score(
+        scores, raw, bounds, own = own_score(
             *PEOPLE[job.regime], job.env_id, theta, curve_trees, config.score_episodes
         )
-        utility = float(utilities[-1])
+        utilities = [float(u) for u in own]
+    utility = utilities[-1]
     return dict(
         env=job.env_id,
         method=job.method,
@@ -152,6 +153,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         queries=0 if job.method == "VIPER" else len(curve_trees),
         seconds=round(time.perf_counter() - start, 3),
         curve=json.dumps([round(float(s), 5) for s in scores]),
+        curve_utility=json.dumps(utilities),
         cosine=json.dumps([round(c, 5) for c in cosines]),
         tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")),
     )

@@ -42,10 +42,16 @@ COLUMNS = [
     "queries",
     "seconds",
     "curve",
+    "curve_utility",
     "cosine",
     "tree",
 ]
-"""The results CSV's columns; f0..f3 are the chosen tree's scoring features (`FEATURE_NAMES[env]`)."""
+"""The results CSV's columns; f0..f3 are the chosen tree's scoring features (`FEATURE_NAMES[env]`).
+
+`curve` is the score of the recommendation after each query, `curve_utility` its utility (a JSON
+list, exact), so the curve can be rescored with other bounds like the final score; it is empty in
+rows written before it was recorded.
+"""
 
 
 KEY_COLUMNS = ("env", "method", "regime", "theta_index", "seed")

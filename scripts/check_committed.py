@@ -3,7 +3,8 @@
 Reruns a few committed rows of pastel_lite/data/results/runs.csv, of the paper's grid and of the
 people's (in a scratch copy, with the committed reference bounds and VIPER trees), and compares
 every column but `seconds` (the `tree` column as a tree: CartPole rows committed before its
-observations took Gymnasium's names carry the old names, which `from_json` still reads); then
+observations took Gymnasium's names carry the old names, which `from_json` still reads; an empty
+`curve_utility`, from rows committed before it was recorded, is not compared); then
 replays every shipped session log (the example sessions and the example class), which checks that
 each logged pair and both trees shown are what the code proposes today.
 
@@ -75,7 +76,8 @@ def rerun_rows(keys: list[tuple[str, ...]]) -> list[str]:
         if new is None:
             problems.append(f"{'/'.join(key)}: not rerun")
             continue
-        differ = [c for c in old if c not in ("seconds", "tree") and old[c] != new[c]]
+        unrecorded = {"curve_utility"} if old.get("curve_utility") == "" else set()  # rows from before it
+        differ = [c for c in old if c not in {"seconds", "tree", *unrecorded} and old[c] != new[c]]
         if from_json(old["tree"]) != from_json(new["tree"]):
             differ.append("tree")
         note = ""

@@ -92,6 +92,9 @@ def test_quick_command_runs_and_reruns_skip_finished_rows(tmp_path):
     for r in rows:
         assert 0 <= float(r["score"]) <= 1 and int(r["clipped"]) == (not 0 <= float(r["raw_score"]) <= 1)
         assert len(json.loads(r["curve"])) == int(r["queries"]) == 40 and json.loads(r["tree"])
+        u, lo, hi = np.array(json.loads(r["curve_utility"])), float(r["v_min"]), float(r["v_max"])
+        assert u[-1] == float(r["utility"])  # the same dot product, so the same bits
+        assert np.allclose(json.loads(r["curve"]), np.clip((u - lo) / (hi - lo), 0, 1), atol=6e-6)
     refs = json.loads((tmp_path / "ref" / f"{POTHOLE}.json").read_text())
     entry = refs["entries"]["0"]
     assert entry["v_min"] < entry["v_max"]

@@ -1,5 +1,7 @@
 """Rescoring results rows with other bounds: exact from the utility, the sweep's score kept beside."""
 
+import json
+
 import pytest
 
 from pastel_lite.envs import CARTPOLE, POTHOLE
@@ -40,3 +42,13 @@ def test_tables_of_rescored_rows_show_the_sweeps_scores_beside():
     assert "| 0.5000 ± 0.0000 | 0.3333 ± 0.0000 |" in tables["table2.md"]
     assert "scored with the sweep's reference bounds" in tables["table3.md"]
     assert "sweep bounds" not in markdown_tables(rows)["table2.md"]  # as written: no second column
+
+
+def test_curves_are_rescored_from_their_utilities_and_rows_without_them_keep_theirs():
+    written = dict(_row(CARTPOLE, 0, 1.2), curve="[0.5, 1.0]", curve_utility="[0.5, 1.2]")
+    legacy = dict(_row(CARTPOLE, 0, 1.2), seed="1", curve="[0.5, 1.0]", curve_utility="")
+    new, old = rescored([written, legacy], {CARTPOLE: {"0": dict(v_min=0.2, v_max=1.4)}})
+    assert json.loads(new["curve"]) == [0.25, round(1.0 / 1.2, 5)]  # the sweep had clipped it to 1
+    assert new["curve_sweep"] == "[0.5, 1.0]"
+    assert json.loads(new["curve"])[-1] == round(float(new["score"]), 5)
+    assert old["curve"] == "[0.5, 1.0]" and "curve_sweep" not in old  # nothing to rescore it with
