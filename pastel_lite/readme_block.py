@@ -92,8 +92,14 @@ def _readme_facts(rows: Sequence[dict], stats: dict, episodes: int | None) -> li
         intro = (
             f"{grid} and normalised with the strongest known bounds (`make references`: a long search per "
             f"θ from every known tree, `pastel_lite/data/references/strongest-<env>.json`); {results} are "
-            f"clipped to [0, 1]. The learning curves (`curves.md`, the queries to 0.95 below) are still "
-            f"scored with the sweep's reference bounds until the next full reproduction."
+            f"clipped to [0, 1]. "
+            + (
+                "The learning curves (`curves.md`, `curves.png`, the queries to 0.95 below) are scored "
+                "with them too."
+                if all("curve_sweep" in r for r in main)
+                else "The learning curves (`curves.md`, the queries to 0.95 below) are still scored with "
+                "the sweep's reference bounds: some rows lack each query's utility (`curve_utility`)."
+            )
         )
     else:
         clipped = {e: s(e, "PASTEL")["clipped"] for e in envs}

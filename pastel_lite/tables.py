@@ -76,7 +76,10 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
     """Return `{(env, method, regime): {mean, se, n, clipped, curve (T,), cosine (T,)}}` of the rows.
 
     Each run counts once (`unique_rows`). `mean_sweep`/`se_sweep` are the same of `score_sweep`
-    (the score with the sweep's reference bounds) for `rescored` rows, else equal to mean/se.
+    (the score with the sweep's reference bounds) for `rescored` rows, else equal to mean/se;
+    `curve_sweep` likewise of `curve_sweep`, and `curve_rescored` says the curves were rescored. A
+    group whose curves are rescored in some rows only (others lack `curve_utility`) has no curve:
+    its points would mix two kinds of bounds.
     """
     groups: dict[tuple[str, str, str], list[dict]] = {}
     for row in unique_rows(rows):
@@ -85,6 +88,8 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
     for key, group in groups.items():
         scores = np.array([float(r["score"]) for r in group])
         curves = [json.loads(r["curve"]) for r in group]
+        curves_sweep = [json.loads(r.get("curve_sweep", r["curve"])) for r in group]
+        mixed = len({"curve_sweep" in r for r in group}) > 1
         cosines = [json.loads(r["cosine"]) for r in group if r["cosine"] != "[]"]
         same = lambda xs: len({len(x) for x in xs}) == 1  # noqa: E731
         sweep = np.array([float(r.get("score_sweep", r["score"])) for r in group])
@@ -95,7 +100,9 @@ def summarize(rows: Sequence[dict]) -> dict[tuple[str, str, str], dict]:
             n=len(scores),
             se=float(scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else float("nan"),
             clipped=sum(int(r["clipped"]) for r in group),
-            curve=np.mean(curves, axis=0) if same(curves) else None,
+            curve=np.mean(curves, axis=0) if same(curves) and not mixed else None,
+            curve_sweep=np.mean(curves_sweep, axis=0) if same(curves) and not mixed else None,
+            curve_rescored="curve_sweep" in group[0] and not mixed,
             cosine=np.mean(cosines, axis=0) if cosines and same(cosines) else None,
         )
     return out
@@ -221,19 +228,20 @@ def queries_to_match(
     A run's pair is the run of `other` with the same true preference and seed, and its score is
     the one `other` ends with after all its queries. Over the `n` paired runs: the median of that
     query (1-based; a run that never gets there counts as later than any, so the median is None
-    when half or more never do) and `never`, how many do not within their T queries.
+    when half or more never do) and `never`, how many do not within their T queries. Both curves
+    of a pair have the same bounds: the rescored ones if both rows are `rescored`, else the
+    curves as written.
     """
-    final = {  # the end of the other run's curve: scored with the same bounds as the curves
-        (r["theta_index"], r["seed"]): float(json.loads(r["curve"])[-1])
-        for r in rows
-        if (r["env"], r["method"], r["regime"]) == (env_id, other, regime)
-    }
-    reached = [
-        queries_to_reach(np.array(json.loads(r["curve"])), final[(r["theta_index"], r["seed"])])
-        for r in rows
-        if (r["env"], r["method"], r["regime"]) == (env_id, method, regime)
-        and (r["theta_index"], r["seed"]) in final
-    ]
+    pairs: dict[tuple[str, str], dict[str, dict]] = {}
+    for r in rows:
+        if r["env"] == env_id and r["regime"] == regime and r["method"] in (method, other):
+            pairs.setdefault((r["theta_index"], r["seed"]), {})[r["method"]] = r
+    reached = []
+    for pair in pairs.values():
+        if method in pair and other in pair:
+            column = "curve" if all("curve_sweep" in r for r in pair.values()) else "curve_sweep"
+            run, end = (np.array(json.loads(pair[m].get(column, pair[m]["curve"]))) for m in (method, other))
+            reached.append(queries_to_reach(run, float(end[-1])))
     if not reached:
         return None, 0, 0
     median = float(np.median([np.inf if q is None else q for q in reached]))
@@ -241,8 +249,14 @@ def queries_to_match(
 
 
 def curves_table(rows: Sequence[dict]) -> str:
-    """Return the Markdown of the query-efficiency table (β = 10) of `rows`."""
+    """Return the Markdown of the query-efficiency table (β = 10) of `rows`.
+
+    For `rescored` rows the curves are scored with the rows' bounds (the strongest known), and a
+    last column gives the queries to 0.95 with the sweep's reference bounds the runs were written with;
+    a method whose rows cannot be rescored (no `curve_utility`) is then named below the table instead.
+    """
     rows = unique_rows(rows)
+    strongest = any("curve_sweep" in r for r in rows)
     out = [
         "# Query efficiency (β = 10): mean score of the current recommendation, the first query from",
         "which the mean stays >= 0.95, and per run the first query from which it stays >= the score",
@@ -252,21 +266,37 @@ def curves_table(rows: Sequence[dict]) -> str:
         "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
         "|---|---|---|---|---|---|---|",
     ]
+    if strongest:
+        out[3] += (
+            ". Scored with the strongest known bounds; the last column scores the same curves with "
+            "the sweep's reference bounds"
+        )
+        out[5] += " queries to 0.95, sweep bounds |"
+        out[6] += "---|"
+    never = lambda q, c: str(q) if q is not None else f"not within {len(c)}"  # noqa: E731
+    unscored = []
     for (env_id, method, regime), s in sorted(summarize(rows).items()):
         if regime != "beta10" or s["curve"] is None or method == "VIPER":
             continue
+        if strongest and not s["curve_rescored"]:  # its curves have the sweep's bounds: not comparable
+            unscored.append(f"{env_id} {method}")
+            continue
         c = s["curve"]
-        to_95 = queries_to_reach(c)
         rdps = "–"
         if method != "RDPS":
-            median, never, n = queries_to_match(rows, env_id, method)
+            median, never_n, n = queries_to_match(rows, env_id, method)
             if n:
                 rdps = f"{median:g}" if median is not None else f"not within {len(c)}"
-                rdps += f" ({never} of {n} never)"
-        out.append(
+                rdps += f" ({never_n} of {n} never)"
+        line = (
             f"| {env_id} | {method} | {c[0]:.3f} | {c[len(c) // 2 - 1]:.3f} | {c[-1]:.3f} | "
-            f"{to_95 if to_95 is not None else f'not within {len(c)}'} | {rdps} |"
+            f"{never(queries_to_reach(c), c)} | {rdps} |"
         )
+        sweep = f" {never(queries_to_reach(s['curve_sweep']), c)} |" if strongest else ""
+        out.append(line + sweep)
+    if unscored:
+        lacking = ", ".join(unscored)
+        out += ["", f"Not shown, their rows lack each query's utility (`curve_utility`): {lacking}"]
     return "\n".join(out) + "\n"
 
 

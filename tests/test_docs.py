@@ -10,6 +10,8 @@ import pytest
 
 from pastel_lite import report
 from pastel_lite.envs import CARTPOLE, POTHOLE
+from pastel_lite.rescoring import rescored
+from pastel_lite.tables import curves_table
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "pastel_lite" / "data" / "results" / "runs.csv"
@@ -184,3 +186,32 @@ def test_the_readme_block_with_strongest_bounds_rescores_and_keeps_the_sweeps_be
     assert "normalised with the strongest known bounds" in block
     assert f"the same runs scored PASTEL {cart.mean():.4f} on CartPole" in block
     assert "0 of 24 runs are clipped" in block
+
+
+def test_learning_curves_with_each_querys_utility_are_rescored_with_the_strongest_bounds(tmp_path):
+    rows = [dict(r, curve_utility=json.dumps([r["score"] - 0.1, r["score"]])) for r in _rows(SCORES)]
+    strongest = {env: {str(i): dict(v_min=0.0, v_max=2.0) for i in (0, 1)} for env in (CARTPOLE, POTHOLE)}
+    path = _write(tmp_path / "runs.csv", rows)
+    block = report.readme_results(path, strongest).replace("\n", " ")
+    assert "The learning curves (`curves.md`, `curves.png`, the queries to 0.95 below) are scored" in block
+    assert "PotholeWorld PASTEL never within 2" in block  # halved: 0.985 would have reached 0.95 at query 2
+    with path.open(newline="") as handle:
+        table = curves_table(rescored(list(csv.DictReader(handle)), strongest))
+    pastel = next(line for line in table.splitlines() if line.startswith("| PotholeWorld-v0 | PASTEL |"))
+    cells = [c.strip() for c in pastel.strip("|").split("|")]
+    assert (cells[5], cells[-1]) == ("not within 2", "2")  # strongest bounds, then the sweep's
+    legacy = report.readme_results(_write(tmp_path / "old.csv", _rows(SCORES)), strongest)
+    assert "still scored with the sweep's reference bounds" in legacy.replace("\n", " ")
+
+
+def test_a_curves_table_of_rescored_rows_names_the_methods_it_cannot_rescore():
+    rows = [dict(r, curve_utility=json.dumps([r["score"] - 0.1, r["score"]])) for r in _rows(SCORES)]
+    rows = [dict(r, curve_utility="") if r["method"] == "RDPS" else r for r in rows]
+    rows = [{k: str(v) for k, v in r.items()} for r in rows]
+    strongest = {env: {str(i): dict(v_min=0.0, v_max=2.0) for i in (0, 1)} for env in (CARTPOLE, POTHOLE)}
+    table = curves_table(rescored(rows, strongest))
+    assert "| PotholeWorld-v0 | PASTEL |" in table and "| PotholeWorld-v0 | RDPS |" not in table
+    assert table.rstrip().endswith("(`curve_utility`): CartPole-v1 RDPS, PotholeWorld-v0 RDPS")
+    line = lambda t: next(x for x in t.splitlines() if x.startswith("| CartPole-v1 | PASTEL |"))  # noqa: E731
+    cell = lambda t: [c.strip() for c in line(t).strip("|").split("|")][6]  # noqa: E731
+    assert cell(table) == cell(curves_table(rows))  # paired with a row it cannot rescore: both as written
