@@ -261,18 +261,17 @@ def curves_table(rows: Sequence[dict]) -> str:
         "# Query efficiency (β = 10): mean score of the current recommendation, the first query from",
         "which the mean stays >= 0.95, and per run the first query from which it stays >= the score",
         "the RDPS run with the same θ and seed ends with after all T queries (median over the runs;",
-        "how many never do within T)",
+        "how many never do within T",
         "",
         "| env | method | after 1 query | after T/2 | after T | queries to 0.95 | queries to RDPS's final |",
         "|---|---|---|---|---|---|---|",
     ]
+    out[3] += ")"
     if strongest:
-        out[3] += (
-            ". Scored with the strongest known bounds; the last column scores the same curves with "
-            "the sweep's reference bounds"
-        )
-        out[5] += " queries to 0.95, sweep bounds |"
-        out[6] += "---|"
+        out[3] += ", scored with the strongest known bounds; the last column scores the same curves"
+        out.insert(4, "with the sweep's reference bounds")
+        out[6] += " queries to 0.95, sweep bounds |"
+        out[7] += "---|"
     never = lambda q, c: str(q) if q is not None else f"not within {len(c)}"  # noqa: E731
     unscored = []
     for (env_id, method, regime), s in sorted(summarize(rows).items()):
