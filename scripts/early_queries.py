@@ -1,12 +1,23 @@
 """Where a PASTEL run's learning curve loses: the recommendation against the best tree it already had.
 
-Reruns PASTEL's β = 10 runs of one env and seed (the paper grid's θ; each run as `run_job` runs it,
-so its curve equals the committed one) and, after every query, scores with the strongest known
-bounds both the recommended tree and the best candidate the run had by then. The gap between the
-two is what picking among the candidates costs; one minus the best candidate is what the EA has
-not found yet.
+Reruns PASTEL's β = 10 runs of one env and seed (the paper grid's θ; with `--variant current` each
+run as `run_job` runs it, so its curve equals the committed one) and, after every query, scores
+with the strongest known bounds both the recommended tree and the best candidate the run had by
+then. The gap between the two is what picking among the candidates costs; one minus the best
+candidate is what the EA has not found yet.
 
-Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--jobs 2] [--out F.json]
+`--variant` tries one change to the loop (docs/DECISIONS.md, "The metric", learning curves):
+- `top-K` (K = 1, 64, 4096 or "all"): recommend by the posterior mean over the K heaviest
+  particles instead of `posterior.TOP`; the runs themselves do not change.
+- `sparse-prior`: particle directions from Dirichlet(0.5) instead of Dirichlet(1).
+- `ask-top8`: ask only pairs of the 8 front trees of highest expected score.
+- `voi`, `voi+info`: ask the pair of highest expected value of information for the
+  recommendation (alone, or summed with the mutual information, each scaled to its largest pair).
+- `ask-front`: the current pair choice through the code the `ask-*` and `voi*` variants share (a
+  check of that code: its curves equal `current`'s).
+
+Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
+       [--jobs 2] [--out F.json]
 Takes about 2 minutes for CartPole's 35 θ on 2 cores.
 """
 
@@ -20,28 +31,89 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from pastel_lite import _worker_cache, seeding
+from pastel_lite._numeric import sigmoid
 from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.experiment_grid import METHODS
 from pastel_lite.experiments import true_preferences
 from pastel_lite.metric import normalize, score_features
-from pastel_lite.pastel import run_pastel
+from pastel_lite.pastel import ask, init_state, propose, recommend_tree, step, weights
+from pastel_lite.pastel_state import PastelState
+from pastel_lite.posterior import TOP, Particles, answer_information, expected_scores, recommend_expected
+from pastel_lite.selection import lowest_fresh_pair
 from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
 
+VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
+VARIANTS += ("voi+info", "ask-front")
 
-def per_query(env_id: str, theta_index: int, seed: int) -> tuple[list[float], list[float]]:
+
+def _recommend(state: PastelState, variant: str) -> int:
+    """The candidate index recommended after a query under `variant`."""
+    if not variant.startswith("top-"):
+        return recommend_tree(state)[0]
+    top = len(state.particles) if variant == "top-all" else int(variant.removeprefix("top-"))
+    return int(state.front[recommend_expected(state.particles, weights(state), state.F[state.front], top)])
+
+
+def _value_of_information(state: PastelState, diffs: np.ndarray) -> np.ndarray:
+    """Each pair's expected rise of the best front tree's posterior expected score after its answer."""
+    order = np.argsort(-weights(state), kind="stable")[:TOP]
+    thetas, w = state.particles.thetas[order], weights(state)[order] / weights(state)[order].sum()
+    V = state.F[state.front] @ thetas.T
+    span = V.max(axis=0) - V.min(axis=0)
+    U = np.divide(V - V.min(axis=0), span, out=np.zeros_like(V), where=span > 0)  # (front, P')
+    p = sigmoid(diffs @ thetas.T)  # (pairs, P'): the chance the first tree wins
+    return (U @ (w * p).T).max(axis=0) + (U @ (w * (1 - p)).T).max(axis=0) - (U @ w).max()
+
+
+def _propose(state: PastelState, variant: str) -> tuple[int, int]:
+    """The next pair under `variant` (the experiments' pair choice: the front, no `distinct`)."""
+    if variant not in ("ask-top8", "ask-front", "voi", "voi+info"):
+        return propose(state)
+    pool = np.asarray(state.front)
+    if variant == "ask-top8" and len(pool) > 8:
+        scores = expected_scores(state.particles, weights(state), state.F[pool])
+        pool = pool[np.sort(np.argsort(-scores, kind="stable")[:8])]
+    local = {int(c): j for j, c in enumerate(pool)}
+    asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
+    F = state.F[pool]
+    pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
+    diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
+    info = answer_information(state.particles, weights(state), diffs)
+    if variant in ("ask-top8", "ask-front"):
+        value = info
+    else:
+        voi = _value_of_information(state, diffs)
+        scaled = voi / max(voi.max(), 1e-12) + info / max(info.max(), 1e-12)
+        value = voi + 1e-6 * info if variant == "voi" else scaled
+    i, k = lowest_fresh_pair(pairs, -value, F, asked)
+    return int(pool[i]), int(pool[k])
+
+
+def per_query(
+    env_id: str, theta_index: int, seed: int, variant: str = "current"
+) -> tuple[list[float], list[float]]:
     """Return the (recommended, best candidate so far) scores after each query of one PASTEL run."""
     config = ExperimentConfig()
     theta = true_preferences()[theta_index]
     user = SimulatedUser(theta, 10.0, seeding.user_stream(seed, theta_index))
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
-    result = run_pastel(env_id, user, pastel, seed, _worker_cache.population(env_id), evaluator)
-    F = score_features(env_id, list(result.state.candidates), config.score_episodes)
+    state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
+    if variant == "sparse-prior":  # the same stream as init_state's draw, directions from Dirichlet(0.5)
+        rng, n, d = seeding.stream(seed, seeding.PARTICLES, 0), len(state.particles), state.F.shape[1]
+        directions = rng.dirichlet(np.full(d, 0.5), size=n)
+        scales = np.exp(rng.uniform(np.log(1.0), np.log(100.0), size=n))
+        state = dataclasses.replace(state, particles=Particles(directions, scales))
+    picks = []
+    for _ in range(pastel.queries(env_id)):
+        a, b = _propose(state, variant)
+        state = step(state, (a, b), ask(user, state.F, state.candidates, a, b))
+        picks.append(_recommend(state, variant))
+    F = score_features(env_id, list(state.candidates), config.score_episodes)
     scores, _ = normalize(F @ theta, load_strongest()[env_id][str(theta_index)])
-    recommended = [float(scores[r.recommendation]) for r in result.history]
-    best = [float(scores[: r.n_candidates].max()) for r in result.history]  # candidates only grow
-    return recommended, best
+    best = [float(scores[: r.n_candidates].max()) for r in state.history]  # candidates only grow
+    return [float(scores[i]) for i in picks], best
 
 
 def main() -> None:
@@ -49,17 +121,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--variant", choices=VARIANTS, default="current")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    runs = Parallel(n_jobs=args.jobs)(delayed(per_query)(args.env, i, args.seed) for i in thetas)
+    calls = (delayed(per_query)(args.env, i, args.seed, args.variant) for i in thetas)
+    runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
-    for t in sorted({1, 2, 3, 5, 10, recommended.shape[1] // 2, recommended.shape[1]}):
-        print(
-            f"after {t:2d} queries: recommended {recommended[:, t - 1].mean():.3f}, "
-            f"best candidate so far {best[:, t - 1].mean():.3f}"
-        )
+    mean = recommended.mean(axis=0)
+    stays = next((t + 1 for t in range(len(mean)) if (mean[t:] >= 0.95).all()), None)
+    print(f"{args.env}, seed {args.seed}, {args.variant}: the mean stays >= 0.95 from query {stays}")
+    for t in sorted({1, 2, 3, 5, 10, len(mean) // 2, len(mean)}):
+        found = best[:, t - 1].mean()
+        print(f"after {t:2d} queries: recommended {mean[t - 1]:.3f}, best candidate so far {found:.3f}")
     if args.out:
         with open(args.out, "w") as handle:
             json.dump({"recommended": recommended.tolist(), "best": best.tolist()}, handle)
