@@ -54,19 +54,27 @@ class Particles:
 
 
 def draw_particles(
-    n: int, d: int, rng: np.random.Generator, scales: tuple[float, float] = (1.0, 100.0)
+    n: int,
+    d: int,
+    rng: np.random.Generator,
+    scales: tuple[float, float] = (1.0, 100.0),
+    concentration: float = 1.0,
 ) -> Particles:
-    """Return `n` prior particles in `d` dimensions: directions Dirichlet(1), scales log-uniform on `scales`.
+    """Return `n` prior particles in `d` dims: Dirichlet(`concentration`) directions, log-uniform `scales`.
 
     With features in [0, 1], scale 1 is a user who barely prefers the better of two trees, scale
     100 one who never errs; a `SimulatedUser` with `beta = 10` and `sum(theta) = 1` has scale 10.
+    `concentration` 1 (the default) is uniform on the simplex; below 1 favours directions near its
+    faces (preferences that ignore some features).
     """
     if n < 1 or d < 1:
         raise ValueError(f"need n >= 1 particles and d >= 1 features, got n={n}, d={d}")
     lo, hi = (float(s) for s in scales)
     if not 0 < lo <= hi:
         raise ValueError(f"scales must be (low, high) with 0 < low <= high, got {scales}")
-    directions = rng.dirichlet(np.ones(d), size=n)
+    if not concentration > 0:
+        raise ValueError(f"concentration must be > 0 (1 is uniform on the simplex), got {concentration}")
+    directions = rng.dirichlet(np.full(d, float(concentration)), size=n)
     return Particles(directions, np.exp(rng.uniform(np.log(lo), np.log(hi), size=n)))
 
 
@@ -145,14 +153,23 @@ def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top:
     Per particle (the `top` heaviest) the utilities `F @ theta` are rescaled to [0, 1] between the
     worst and the best row (0 for every row when all are equal).
     """
+    _, w, U = normalised_utilities(particles, weights, F, top)
+    return U @ w
+
+
+def normalised_utilities(
+    particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return `(thetas, w, U)`: the `top` heaviest particles (P', d), their renormalised weights
+    (P',) and each row's utility under each of them rescaled to [0, 1] among the rows of `F`,
+    `U` (m, P') (0 for every row when all are equal): what `expected_scores` averages."""
     F = as_finite(F, "F", "(m, d)", ndim=2)
     if F.shape[0] == 0:
         raise ValueError("F must have at least one row, got shape (0, d)")
     thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
     V = F @ thetas.T  # (m, P')
     lo, span = V.min(axis=0), V.max(axis=0) - V.min(axis=0)
-    U = np.divide(V - lo, span, out=np.zeros_like(V), where=span > 0)
-    return U @ w
+    return thetas, w, np.divide(V - lo, span, out=np.zeros_like(V), where=span > 0)
 
 
 def recommend_expected(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> int:

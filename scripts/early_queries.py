@@ -38,7 +38,13 @@ from pastel_lite.experiments import true_preferences
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import ask, init_state, propose, recommend_tree, step, weights
 from pastel_lite.pastel_state import PastelState
-from pastel_lite.posterior import TOP, Particles, answer_information, expected_scores, recommend_expected
+from pastel_lite.posterior import (
+    answer_information,
+    draw_particles,
+    expected_scores,
+    normalised_utilities,
+    recommend_expected,
+)
 from pastel_lite.selection import lowest_fresh_pair
 from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
@@ -55,13 +61,9 @@ def _recommend(state: PastelState, variant: str) -> int:
     return int(state.front[recommend_expected(state.particles, weights(state), state.F[state.front], top)])
 
 
-def _value_of_information(state: PastelState, diffs: np.ndarray) -> np.ndarray:
+def _value_of_information(state: PastelState, posterior: np.ndarray, diffs: np.ndarray) -> np.ndarray:
     """Each pair's expected rise of the best front tree's posterior expected score after its answer."""
-    order = np.argsort(-weights(state), kind="stable")[:TOP]
-    thetas, w = state.particles.thetas[order], weights(state)[order] / weights(state)[order].sum()
-    V = state.F[state.front] @ thetas.T
-    span = V.max(axis=0) - V.min(axis=0)
-    U = np.divide(V - V.min(axis=0), span, out=np.zeros_like(V), where=span > 0)  # (front, P')
+    thetas, w, U = normalised_utilities(state.particles, posterior, state.F[state.front])  # U (front, P')
     p = sigmoid(diffs @ thetas.T)  # (pairs, P'): the chance the first tree wins
     return (U @ (w * p).T).max(axis=0) + (U @ (w * (1 - p)).T).max(axis=0) - (U @ w).max()
 
@@ -70,20 +72,20 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
     """The next pair under `variant` (the experiments' pair choice: the front, no `distinct`)."""
     if variant not in ("ask-top8", "ask-front", "voi", "voi+info"):
         return propose(state)
-    pool = np.asarray(state.front)
+    pool, posterior = np.asarray(state.front), weights(state)
     if variant == "ask-top8" and len(pool) > 8:
-        scores = expected_scores(state.particles, weights(state), state.F[pool])
+        scores = expected_scores(state.particles, posterior, state.F[pool])
         pool = pool[np.sort(np.argsort(-scores, kind="stable")[:8])]
     local = {int(c): j for j, c in enumerate(pool)}
     asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
     F = state.F[pool]
     pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
     diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
-    info = answer_information(state.particles, weights(state), diffs)
+    info = answer_information(state.particles, posterior, diffs)
     if variant in ("ask-top8", "ask-front"):
         value = info
     else:
-        voi = _value_of_information(state, diffs)
+        voi = _value_of_information(state, posterior, diffs)
         scaled = voi / max(voi.max(), 1e-12) + info / max(info.max(), 1e-12)
         value = voi + 1e-6 * info if variant == "voi" else scaled
     i, k = lowest_fresh_pair(pairs, -value, F, asked)
@@ -100,11 +102,10 @@ def per_query(
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
     state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
-    if variant == "sparse-prior":  # the same stream as init_state's draw, directions from Dirichlet(0.5)
-        rng, n, d = seeding.stream(seed, seeding.PARTICLES, 0), len(state.particles), state.F.shape[1]
-        directions = rng.dirichlet(np.full(d, 0.5), size=n)
-        scales = np.exp(rng.uniform(np.log(1.0), np.log(100.0), size=n))
-        state = dataclasses.replace(state, particles=Particles(directions, scales))
+    if variant == "sparse-prior":  # init_state's draw from the same stream, directions Dirichlet(0.5)
+        rng = seeding.stream(seed, seeding.PARTICLES, 0)
+        particles = draw_particles(len(state.particles), state.F.shape[1], rng, concentration=0.5)
+        state = dataclasses.replace(state, particles=particles)
     picks = []
     for _ in range(pastel.queries(env_id)):
         a, b = _propose(state, variant)

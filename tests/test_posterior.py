@@ -11,6 +11,7 @@ from pastel_lite.posterior import (
     expected_scores,
     log_likelihood,
     normalise,
+    normalised_utilities,
     posterior_weights,
     recommend_expected,
     recommendation_confidence,
@@ -121,6 +122,25 @@ def test_select_pair_takes_the_most_informative_fresh_pair():
     assert select_pair_information(p, w, same, asked=[(0, 1), (1, 2)]) in {(0, 1), (1, 2)}
 
 
+def test_a_concentration_below_one_draws_directions_nearer_the_faces():
+    uniform = draw_particles(4000, 4, np.random.default_rng(0))
+    assert np.array_equal(
+        uniform.thetas, draw_particles(4000, 4, np.random.default_rng(0), concentration=1.0).thetas
+    )
+    sparse = draw_particles(4000, 4, np.random.default_rng(0), concentration=0.5)
+    assert np.allclose(sparse.directions.sum(axis=1), 1.0) and (sparse.directions >= 0).all()
+    assert (sparse.directions < 0.05).mean() > 1.5 * (uniform.directions < 0.05).mean()
+
+
+def test_expected_scores_average_the_normalised_utilities():
+    p, F = particles(300), np.random.default_rng(7).uniform(size=(9, 4))
+    w = np.random.default_rng(8).uniform(size=300)
+    thetas, top_w, U = normalised_utilities(p, w, F, top=64)
+    assert thetas.shape == (64, 4) and np.isclose(top_w.sum(), 1.0) and U.shape == (9, 64)
+    assert np.allclose(U.min(axis=0), 0.0) and np.allclose(U.max(axis=0), 1.0)
+    assert np.array_equal(expected_scores(p, w, F, top=64), U @ top_w)
+
+
 def test_expected_scores_are_normalised_utilities_under_the_posterior():
     p = particles(300)
     F = np.random.default_rng(6).uniform(size=(9, 4))
@@ -146,6 +166,10 @@ def test_expected_scores_are_normalised_utilities_under_the_posterior():
         (lambda p: expected_scores(p, np.ones(len(p)) / len(p), np.zeros((0, 4))), "at least one row"),
         (lambda p: draw_particles(0, 4, np.random.default_rng(0)), "n >= 1 particles"),
         (lambda p: draw_particles(5, 4, np.random.default_rng(0), scales=(3.0, 1.0)), "0 < low <= high"),
+        (
+            lambda p: draw_particles(5, 4, np.random.default_rng(0), concentration=0.0),
+            "concentration must be > 0",
+        ),
     ],
 )
 def test_bad_input_is_explained(call, match):
