@@ -145,6 +145,8 @@ def _map_fit(
             step *= 0.5
         if new_value >= value and step < 1e-12:
             break
+        if candidate.tobytes() == theta.tobytes():  # the same state: every later iteration repeats
+            break
         theta, value = candidate, new_value
     return theta
 
