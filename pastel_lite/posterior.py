@@ -117,9 +117,24 @@ def posterior_weights(
     return normalise(log_likelihood(particles, diffs, answers, counts))
 
 
+def _heaviest(weights: np.ndarray, top: int) -> np.ndarray:
+    """Return the indices of the `top` largest `weights`, largest first, ties in index order.
+
+    The first `top` of `np.argsort(-weights, kind="stable")`, found by partitioning first: only
+    the weights at least as large as the `top`-th (ties included, so the order is the same) are
+    sorted.
+    """
+    neg = -np.asarray(weights, dtype=float)
+    if not 0 < top < len(neg) or np.isnan(neg).any():
+        return np.argsort(neg, kind="stable")[:top]
+    kth = np.partition(neg, top - 1)[top - 1]
+    candidates = np.flatnonzero(neg <= kth)  # every index the full sort puts first, ties in index order
+    return candidates[np.argsort(neg[candidates], kind="stable")][:top]
+
+
 def _top(particles: Particles, weights: np.ndarray, top: int) -> tuple[np.ndarray, np.ndarray]:
     """The `top` heaviest particles (P', d) and their renormalised weights (P',)."""
-    keep = np.argsort(-weights, kind="stable")[:top]
+    keep = _heaviest(weights, top)
     return particles.thetas[keep], weights[keep] / weights[keep].sum()
 
 

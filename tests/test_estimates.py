@@ -259,6 +259,55 @@ def test_counted_answers_fit_as_repeated_answers(seed, nonnegative):
         fit_estimates(anchors, D, O, 2.0, nonnegative, np.ones(5))
 
 
+def _map_fit_all_iterations(theta, anchor, D, O, lam):
+    """The nonnegative anchored fit as it ran before it stopped on a repeated state: `(theta,
+    iterations)`, every one of its 100 iterations run unless the gradient or the line search ends it."""
+
+    def objective(th):
+        z = D @ th
+        return float(np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((th - anchor) ** 2))
+
+    value, iterations = objective(theta), 0
+    for iterations in range(1, 101):
+        p = sigmoid(D @ theta)
+        grad = D.T @ (p - O) + lam * (theta - anchor)
+        free = ~((theta <= 0.0) & (grad > 0.0))
+        if not free.any() or np.max(np.abs(grad[free])) < 1e-10:
+            break
+        hess = (D[:, free] * (p * (1.0 - p))[:, None]).T @ D[:, free] + lam * np.eye(int(free.sum()))
+        direction = np.zeros_like(theta)
+        direction[free] = np.linalg.solve(hess, grad[free])
+        step = 1.0
+        while True:
+            candidate = np.maximum(theta - step * direction, 0.0)
+            new_value = objective(candidate)
+            if new_value <= value - 1e-4 * grad @ (theta - candidate) or step < 1e-12:
+                break
+            step *= 0.5
+        if new_value >= value and step < 1e-12:
+            break
+        theta, value = candidate, new_value
+    return theta, iterations
+
+
+def test_fit_stops_on_a_repeated_state_with_the_same_bits():
+    """A fit whose Newton step leaves theta where it was stops at once; it returns the bits the full
+    100 iterations gave (some of these problems stall so, as PotholeWorld fits did)."""
+    stalled = 0
+    for seed in range(150):
+        rng = np.random.default_rng(seed)
+        T = int(rng.integers(5, 41))
+        F = rng.random((2 * T, 4))
+        D, theta = F[:T] - F[T:], 10 * rng.dirichlet(np.ones(4))
+        O = (rng.random(T) < sigmoid(D @ theta)).astype(float)
+        anchor = rng.random(4)
+        reference, iterations = _map_fit_all_iterations(anchor.copy(), anchor, D, O, 1 / 9)
+        fitted = fit_estimates(anchor[None], D, O, 3.0, True)[0]
+        assert fitted.tobytes() == reference.tobytes(), seed
+        stalled += iterations == 100
+    assert stalled >= 1  # the stop was taken, not only the gradient test
+
+
 def test_fit_estimates_with_a_weak_prior_finds_the_users_direction():
     rng = np.random.default_rng(0)
     theta = np.array([0.6, 0.2, 0.2, 0.0])

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from pastel_lite.posterior import (
+    _heaviest,
     Particles,
     answer_information,
     draw_particles,
@@ -272,3 +273,13 @@ def test_recommendation_confidence_grows_with_answers_and_rejects_bad_input():
         recommendation_confidence(p, np.ones(len(p)), F, 30)
     with pytest.raises(ValueError, match="tol must be"):
         recommendation_confidence(p, np.ones(len(p)), F, 0, tol=-0.1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 300), st.integers(-1, 305), st.booleans())
+def test_heaviest_is_the_head_of_the_stable_sort(seed, n, top, ties):
+    """`_heaviest` (partition, then sort the head) gives the first `top` of the stable full sort,
+    ties (many equal weights, zeros) and `top` beyond the particles included."""
+    rng = np.random.default_rng(seed)
+    w = rng.choice([0.0, 1e-300, 0.25, 1.0], size=n) if ties else rng.random(n)
+    assert np.array_equal(_heaviest(w, top), np.argsort(-w, kind="stable")[:top])
