@@ -1,12 +1,14 @@
 """Benchmark: the same runs on an earlier commit and on this checkout, side by side, with their ratio.
 
 Run: `.venv/bin/python benchmarks/speedup.py [--base COMMIT] [--rounds N]`. The base commit (default
-`5219e45`, before the speed changes of the people-grid session) is checked out in a temporary git
-worktree; each round runs a fixed sample of the paper's runs (`SAMPLE`: PASTEL, PASTEL-PFF,
-PASTEL-EQ7 and PASTEL-CSS on three true preferences of each env, seed 0) once in a fresh process of
-each checkout, alternating which goes first, so both see the same machine. Each process runs the
-sample in order, as one sweep worker would (its caches warm up the same way). Prints each side's
-seconds per env, the ratio, and whether every row agrees in every column but `seconds`.
+`917a64c`, before the fit's early stop, the partitioned top particles and runs in lockstep) is
+checked out in a temporary git worktree; each round runs a fixed sample of the paper's runs
+(`SAMPLE`: PASTEL, PASTEL-PFF, PASTEL-EQ7 and PASTEL-CSS on three true preferences of each env,
+seed 0) once in a fresh process of each checkout, alternating which goes first, so both see the
+same machine. Each process runs the sample in order, as one sweep worker would (its caches warm up
+the same way; a checkout with `runs.run_jobs` plays CartPole's runs in lockstep groups, as a sweep
+does). Prints each side's seconds per env, the ratio, and whether every row agrees in every column
+but `seconds`.
 """
 
 from __future__ import annotations
@@ -31,8 +33,14 @@ import json, sys
 from pastel_lite.runs import Job, run_job
 from pastel_lite.experiment_config import ExperimentConfig
 config, bounds = ExperimentConfig(), dict(v_min=0.0, v_max=1.0)
-for env, method, theta, seed in json.loads(sys.argv[1]):
-    row = run_job(Job(env, method, "beta10", theta, seed), config, bounds)
+jobs = [Job(env, method, "beta10", theta, seed) for env, method, theta, seed in json.loads(sys.argv[1])]
+try:  # a checkout with runs in lockstep runs the sample as a sweep's worker would
+    from pastel_lite.runs import LOCKSTEP, lockstep_groups, run_jobs
+    groups = lockstep_groups(jobs, LOCKSTEP)
+    rows = [row for g in groups for row in run_jobs(g, config, [bounds] * len(g), [None] * len(g))]
+except ImportError:
+    rows = [run_job(job, config, bounds) for job in jobs]
+for row in rows:
     print(json.dumps(row))
 """
 
@@ -52,7 +60,7 @@ def run_side(checkout: Path) -> list[dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--base", default="5219e45")
+    parser.add_argument("--base", default="917a64c")
     parser.add_argument("--rounds", type=int, default=2)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:

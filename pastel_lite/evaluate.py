@@ -11,7 +11,7 @@ env-steps (`Evaluator.discarded_steps`).
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -41,12 +41,16 @@ class Evaluator:
         seed: int = 0,
         n_episodes: int = 32,
         speculate: bool = True,
+        rollouts: Callable[..., tuple[Rollouts, np.ndarray]] | None = None,
     ) -> None:
         env_info(env_id)
         if n_episodes < 1:
             raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
         self.env_id, self.adaptive, self.seed, self.n_episodes = env_id, adaptive, seed, n_episodes
         self.speculate = speculate
+        self.rollouts = rollouts
+        """What plays its rollouts, called as `rollout.rollout_trees_watched` is (None: that function;
+        a `lockstep.Lockstep` slot plays them beside other runs', with the same results)."""
         self._features: dict[Tree, np.ndarray] = {}
         self._n: dict[Tree, int] = {}
         # The labelling session evaluates speculatively on a second thread; one lock keeps the
@@ -102,7 +106,8 @@ class Evaluator:
         self, trees: list[Tree], n_episodes: int, first_episode: int, watch: EpisodeWatch | None = None
     ) -> tuple[Rollouts, np.ndarray]:
         """Roll out and count the call and its env-steps (the caller counts the episodes it uses)."""
-        out, stopped = rollout_trees_watched(
+        play = rollout_trees_watched if self.rollouts is None else self.rollouts
+        out, stopped = play(
             trees, self.env_id, n_episodes, seed=self.seed, first_episode=first_episode, watch=watch
         )
         self.rollout_calls += 1

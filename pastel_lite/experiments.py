@@ -65,7 +65,7 @@ from pastel_lite.report import (
     write_atomic,
     write_report,
 )
-from pastel_lite.runs import Job, jobs_for, run_job
+from pastel_lite.runs import LOCKSTEP, Job, jobs_for, run_job
 from pastel_lite.runs_file import (
     COLUMNS,
     LOCK_NAME,
@@ -169,6 +169,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--no-progress", action="store_true", help="no progress bars (VIPER, references, runs)"
     )
+    parser.add_argument(
+        "--lockstep",
+        type=_count_arg(1, 64),
+        default=LOCKSTEP,
+        help=f"CartPole runs played in lockstep per worker (default {LOCKSTEP}; 1: each alone; "
+        "the results are the same)",
+    )
     args = parser.parse_args(argv)
     if args.scheduler is not None and args.backend not in ("dask", "ray"):
         parser.error("--scheduler needs --backend dask or --backend ray")
@@ -188,7 +195,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.backend in ("dask", "ray"):
                 print(f"running on {where}", flush=True)
             rows = run_all(
-                args.command, envs, config, out, references, args.jobs, args.backend, not args.no_progress
+                args.command,
+                envs,
+                config,
+                out,
+                references,
+                args.jobs,
+                args.backend,
+                not args.no_progress,
+                args.lockstep,
             )
             strongest = {} if args.quick else load_strongest(references) or load_strongest()
             write_report(rows, out, config, strongest)  # under the lock: no second run starts meanwhile

@@ -32,8 +32,8 @@ from pastel_lite.vector_rows import (  # noqa: F401  (re-exported: the row loops
 )
 
 __all__ = [
-    "EpisodeWatch", "Policy", "Rollouts", "episode_returns", "rollout_policy", "rollout_rows",
-    "rollout_trees", "rollout_trees_watched",
+    "EpisodeWatch", "Policy", "RolloutRequest", "Rollouts", "episode_returns", "rollout_many",
+    "rollout_policy", "rollout_rows", "rollout_trees", "rollout_trees_watched",
 ]  # fmt: skip
 
 
@@ -115,39 +115,96 @@ def rollout_trees_watched(
     are partial, to be discarded. Every episode it did not name has the outcome `rollout_trees`
     gives: rows do not interact.
     """
-    _check_episodes(env_id, n_episodes)
-    trees = list(trees)
-    if not trees:
-        raise ValueError("rollout_trees needs at least one tree, got an empty sequence")
-    for k, tree in enumerate(trees):
-        try:
-            _validated(tree, env_id)
-        except ValueError as error:
-            raise ValueError(f"tree {k} is not a valid {env_id} policy: {error}") from None
-    table = compile_trees(trees)
+    return rollout_many([RolloutRequest(trees, env_id, n_episodes, seed, first_episode, watch)])[0]
+
+
+@dataclass(frozen=True)
+class RolloutRequest:
+    """The arguments of one `rollout_trees_watched` call, to be played beside others (`rollout_many`)."""
+
+    trees: Sequence[Tree]
+    env_id: str
+    n_episodes: int
+    seed: int = 0
+    first_episode: int = 0
+    watch: EpisodeWatch | None = None
+
+
+def rollout_many(requests: Sequence[RolloutRequest]) -> list[tuple[Rollouts, np.ndarray]]:
+    """Return `rollout_trees_watched(*request)` for each request, all played in one pass per env.
+
+    The requests' rows share one vector env and one compiled node table (deepest trees first,
+    each request's rows in the order its own call would play them), so gymnasium's fixed cost per
+    step is paid once for all of them (docs/DECISIONS.md, "Runs in lockstep"); rows do not
+    interact, so each request gets exactly what its own call gives. Each watch sees only its own
+    request's episodes. Requests of different envs are played one env after the other.
+    """
+    out: list = [None] * len(requests)
+    for env_id in dict.fromkeys(r.env_id for r in requests):
+        part = [i for i, r in enumerate(requests) if r.env_id == env_id]
+        for i, result in zip(part, _rollout_env([requests[i] for i in part], env_id)):
+            out[i] = result
+    return out
+
+
+def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Rollouts, np.ndarray]]:
+    """`rollout_many` for requests of one env."""
+    for request in requests:
+        _check_episodes(env_id, request.n_episodes)
+        if not len(request.trees):
+            raise ValueError("rollout_trees needs at least one tree, got an empty sequence")
+        for k, tree in enumerate(request.trees):
+            try:
+                _validated(tree, env_id)
+            except ValueError as error:
+                raise ValueError(f"tree {k} is not a valid {env_id} policy: {error}") from None
+    sizes = np.array([len(r.trees) for r in requests])
+    table = compile_trees([tree for r in requests for tree in r.trees])
+    owner = np.repeat(np.arange(len(requests)), sizes)  # the request of each tree of the table
+    local = np.arange(len(owner)) - np.repeat(np.cumsum(sizes) - sizes, sizes)  # its index there
+    episodes = np.array([r.n_episodes for r in requests])[owner]
     # Rows of the deepest trees first: acting then descends only their rows below shallower depths.
+    # The sort is stable, so each request's rows keep the order its own call gives them.
     order = np.argsort(-table.depths, kind="stable")
-    tree_index = np.repeat(order, n_episodes)
-    seeds = np.tile(seed + first_episode + np.arange(n_episodes), len(trees))
-    obs_dim = env_info(env_id).obs_dim
-    position = np.argsort(order)  # position[k]: where tree k's rows start, in units of n_episodes
+    tree_index = np.repeat(order, episodes[order])
+    episode = np.concatenate([np.arange(episodes[k]) for k in order])
+    first = np.array([r.seed + r.first_episode for r in requests])
+    seeds = first[owner[tree_index]] + episode
+    row_of = np.empty(len(seeds), dtype=np.int64)  # row_of[start[k] + e]: the row of table tree k's episode e
+    start = np.cumsum(episodes) - episodes
+    row_of[start[tree_index] + episode] = np.arange(len(seeds))
     cancel = np.zeros(len(seeds), dtype=bool)
     row_watch = None
-    if watch is not None:
+    if any(r.watch is not None for r in requests):
 
         def row_watch(rows: np.ndarray, returns: np.ndarray) -> bool:
-            stop = watch(tree_index[rows], rows % n_episodes, returns)
-            if stop is None or not len(stop):
-                return False
-            stop = np.asarray(stop, dtype=np.int64)
-            cancel[position[stop // n_episodes] * n_episodes + stop % n_episodes] = True
-            return True
+            changed = False
+            trees, owners = tree_index[rows], owner[tree_index[rows]]
+            for p in np.unique(owners):
+                watch, mine = requests[p].watch, owners == p
+                if watch is None:
+                    continue
+                stop = watch(local[trees[mine]], episode[rows[mine]], returns[mine])
+                if stop is None or not len(stop):
+                    continue
+                stop = np.asarray(stop, dtype=np.int64)
+                n = requests[p].n_episodes
+                k = np.flatnonzero(owner == p)[stop // n]  # the table trees the request named
+                cancel[row_of[start[k] + stop % n]] = True
+                changed = True
+            return changed
 
+    obs_dim = env_info(env_id).obs_dim
     merged, _ = chunked_rows(
         env_id, seeds, lambda rows: table.bind(tree_index[rows], obs_dim), False, row_watch, cancel
     )
-    stopped = cancel.reshape(len(trees), n_episodes)[position]
-    return _to_rollouts(merged, len(trees), n_episodes).take(position), stopped  # row k is tree k again
+    results = []
+    for p, r in enumerate(requests):
+        k = np.flatnonzero(owner == p)
+        rows = (start[k][:, None] + np.arange(r.n_episodes)).ravel()  # tree-major, as the request asked
+        picked = {name: v[row_of[rows]] for name, v in merged.items()}
+        results.append((_to_rollouts(picked, len(k), r.n_episodes), cancel[row_of[rows]].reshape(len(k), -1)))
+    return results
 
 
 def rollout_policy(

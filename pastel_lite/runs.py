@@ -10,15 +10,16 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from pastel_lite import _worker_cache, seeding
 from pastel_lite.baselines import rdps
-from pastel_lite.envs import POTHOLE
+from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.estimates import cosine_to
 from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
@@ -31,6 +32,7 @@ from pastel_lite.experiment_grid import (
     satisficer_thetas,
     true_preferences,
 )
+from pastel_lite.lockstep import Lockstep
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import User, run_pastel
 from pastel_lite.person_scores import hidden_feature, own_score, satisficer
@@ -157,6 +159,70 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
         cosine=json.dumps([round(c, 5) for c in cosines]),
         tree=json.dumps(json.loads(to_json(curve_trees[-1], job.env_id)), separators=(",", ":")),
     )
+
+
+LOCKSTEP = 4
+"""CartPole runs per lockstep group in a sweep (`run_jobs`): 1.3x on CartPole PASTEL against one run
+at a time, where 8 gained less (docs/DECISIONS.md, "Runs in lockstep"). PotholeWorld's runs go alone:
+its rollouts are a sixth of a run, and a lockstep of 4 did not pay."""
+
+
+def lockstep_groups(jobs: Sequence[Job], size: int) -> list[list[Job]]:
+    """Split `jobs`, in order, into groups of up to `size` consecutive CartPole jobs; other jobs alone."""
+    if size < 1:
+        raise ValueError(f"a lockstep group needs at least 1 run, got {size}")
+    groups: list[list[Job]] = []
+    for job in jobs:
+        last = groups[-1] if groups else None
+        if job.env_id == CARTPOLE and last and last[0].env_id == CARTPOLE and len(last) < size:
+            last.append(job)
+        else:
+            groups.append([job])
+    return groups
+
+
+def run_jobs(
+    jobs: Sequence[Job], config: ExperimentConfig, bounds: Sequence[dict], vipers: Sequence[str | None]
+) -> list[dict]:
+    """Run the jobs in lockstep, one thread each (`lockstep.Lockstep`), and return their rows in order.
+
+    Each row is the one `run_job` returns alone but for `seconds`: the group's wall time split
+    among its runs by each run's own thread time plus its rows' share of the merged rollouts, so
+    the rows' seconds add up to the group's wall time. The first error of any run is raised once
+    every run has ended.
+    """
+    if len(jobs) == 1:
+        return [run_job(jobs[0], config, bounds[0], vipers[0])]
+    lockstep = Lockstep(len(jobs))
+    rows: list = [None] * len(jobs)
+    errors: list[BaseException] = []
+    cpu = [0.0] * len(jobs)
+
+    def work(slot: int) -> None:
+        start = time.thread_time()
+        try:
+            with _worker_cache.in_lockstep(lockstep, slot):
+                rows[slot] = run_job(jobs[slot], config, bounds[slot], vipers[slot])
+        except BaseException as error:  # noqa: BLE001 (raised below, after every thread has ended)
+            errors.append(error)
+        finally:
+            cpu[slot] = time.thread_time() - start
+            lockstep.leave(slot)
+
+    start = time.perf_counter()
+    threads = [threading.Thread(target=work, args=(i,), name=f"lockstep-{i}") for i in range(len(rows))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    wall = time.perf_counter() - start
+    if errors:
+        raise errors[0]
+    own = [max(c - p + q, 0.0) for c, p, q in zip(cpu, lockstep.played, lockstep.charged)]
+    total = sum(own)
+    for row, mine in zip(rows, own):
+        row["seconds"] = round(wall * (mine / total if total > 0 else 1 / len(rows)), 3)
+    return rows
 
 
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:

@@ -15,7 +15,7 @@ from typing import Any
 from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.parallel import as_finished, delayed_call
 from pastel_lite.reference_caches import ensure_references, ensure_viper
-from pastel_lite.runs import jobs_for, run_job
+from pastel_lite.runs import LOCKSTEP, Job, jobs_for, lockstep_groups, run_jobs
 from pastel_lite.runs_file import KEY_COLUMNS, append_row, read_rows, repair_results, results_lock
 
 
@@ -28,6 +28,7 @@ def run_all(
     jobs: int | None = None,
     backend: Any = None,
     progress: bool = True,
+    lockstep: int = LOCKSTEP,
 ) -> list[dict]:
     """Run every missing job of `command` (VIPER trees, references, runs) and return all CSV rows.
 
@@ -60,16 +61,20 @@ def run_all(
             )
             for e in todo_envs
         }
-        calls = (
-            delayed_call(
-                run_job, j, config, bounds[j.env_id][str(j.theta_index)], viper[f"{j.env_id}/{j.seed}"]
-            )
-            for j in todo
-        )
+
+        def call(group: list[Job]) -> Any:
+            given = [bounds[j.env_id][str(j.theta_index)] for j in group]
+            vipers = [viper[f"{j.env_id}/{j.seed}"] for j in group]
+            return delayed_call(run_jobs, group, config, given, vipers)
+
+        calls = (call(group) for group in lockstep_groups(todo, lockstep))
         fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         try:
-            for row in tqdm(parallel(calls), total=len(todo), desc="runs", disable=not progress):
-                append_row(fd, row)
+            with tqdm(total=len(todo), desc="runs", disable=not progress) as bar:
+                for rows in parallel(calls):
+                    for row in rows:
+                        append_row(fd, row)
+                    bar.update(len(rows))
         finally:
             os.close(fd)
     return read_rows(path)

@@ -267,8 +267,8 @@ def _map_fit_all_iterations(theta, anchor, D, O, lam):
         z = D @ th
         return float(np.sum(np.logaddexp(0.0, z) - O * z) + 0.5 * lam * np.sum((th - anchor) ** 2))
 
-    value, iterations = objective(theta), 0
-    for iterations in range(1, 101):
+    value = objective(theta)
+    for iterations in range(1, 101):  # noqa: B007 (the count is returned)
         p = sigmoid(D @ theta)
         grad = D.T @ (p - O) + lam * (theta - anchor)
         free = ~((theta <= 0.0) & (grad > 0.0))

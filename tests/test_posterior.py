@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from pastel_lite.posterior import (
-    _heaviest,
     Particles,
+    _heaviest,
     answer_information,
     draw_particles,
     expected_scores,
