@@ -6,33 +6,40 @@ pay mostly fixed costs. A `Lockstep` of `n` runs, one thread each, holds every r
 run still going has asked for one (or ended), then plays them all in one `rollout.rollout_many`:
 one vector env, one node table, the fixed costs paid once (docs/DECISIONS.md, "Runs in
 lockstep"). Rows do not interact, so each run gets exactly the rollouts it would get alone, and
-its result is the same bit for bit; only who waits for whom changes. The threads take turns
-under Python's lock for everything else, so a lockstep uses about one core.
+its result is the same bit for bit; only who waits for whom changes. One run's thread runs at a
+time (`run` holds the lockstep's lock, which only waiting for a rollout gives up): left to
+Python's own lock, four threads passed it back and forth on every numpy call, and two such
+workers on two cores lost the lockstep's gain to the switching.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from typing import TypeVar
 
 from pastel_lite.rollout import RolloutRequest, Rollouts, rollout_many
 
 __all__ = ["Lockstep"]
 
+T = TypeVar("T")
+
 
 class Lockstep:
     """A rendezvous of `n` runs (slots `0..n-1`, one thread each) whose rollouts are played together.
 
-    A run's thread calls `rollout(slot, request)` for each rollout and `leave(slot)` once its run
-    has ended (also when it failed): a rollout waits until every run that has not left is waiting
-    too. Each merged rollout's thread time is charged to its runs by their rows (`charged`) and
-    counted for the thread that played it (`played`), so a run's own time can be told apart.
+    A run's thread calls `run(slot, work)`, and `work` calls `rollout(slot, request)` for each
+    rollout: a rollout waits until every run that has not ended is waiting too. Only one thread
+    runs at a time: `run` holds the lockstep's lock, and only a waiting rollout gives it up. Each
+    merged rollout's thread time is charged to its runs by their rows (`charged`) and counted for
+    the thread that played it (`played`), so a run's own time can be told apart.
     """
 
     def __init__(self, n: int) -> None:
         if n < 1:
             raise ValueError(f"a lockstep needs at least one run, got n={n}")
-        self._ready = threading.Condition()
+        self._ready = threading.Condition(threading.RLock())  # the turn to run, given up only by wait()
         self._running = n
         self._waiting: dict[int, RolloutRequest] = {}
         self._results: dict[int, tuple[Rollouts, object] | BaseException] = {}
@@ -57,11 +64,15 @@ class Lockstep:
             raise result
         return result
 
-    def leave(self, slot: int) -> None:
-        """Say that slot `slot`'s run has ended: the others no longer wait for it."""
+    def run(self, slot: int, work: Callable[[], T]) -> T:
+        """Return `work()`, run in turn with the other slots' work (one at a time); once it has ended
+        (also by an error), the others no longer wait for this slot's rollouts."""
         with self._ready:
-            self._running -= 1
-            self._play_if_all_wait(slot)
+            try:
+                return work()
+            finally:
+                self._running -= 1
+                self._play_if_all_wait(slot)
 
     def _play_if_all_wait(self, slot: int) -> None:
         """Play the waiting rollouts on this thread (`slot`'s) once every running run waits."""

@@ -198,16 +198,18 @@ def run_jobs(
     errors: list[BaseException] = []
     cpu = [0.0] * len(jobs)
 
+    def job(slot: int) -> dict:
+        with _worker_cache.in_lockstep(lockstep, slot):
+            return run_job(jobs[slot], config, bounds[slot], vipers[slot])
+
     def work(slot: int) -> None:
         start = time.thread_time()
         try:
-            with _worker_cache.in_lockstep(lockstep, slot):
-                rows[slot] = run_job(jobs[slot], config, bounds[slot], vipers[slot])
+            rows[slot] = lockstep.run(slot, lambda: job(slot))
         except BaseException as error:  # noqa: BLE001 (raised below, after every thread has ended)
             errors.append(error)
         finally:
             cpu[slot] = time.thread_time() - start
-            lockstep.leave(slot)
 
     start = time.perf_counter()
     threads = [threading.Thread(target=work, args=(i,), name=f"lockstep-{i}") for i in range(len(rows))]

@@ -15,6 +15,10 @@ candidate is what the EA has not found yet.
   recommendation (alone, or summed with the mutual information, each scaled to its largest pair).
 - `ask-front`: the current pair choice through the code the `ask-*` and `voi*` variants share (a
   check of that code: its curves equal `current`'s).
+- `scored-features`: recommend as now, but from the candidates' scoring features (many more
+  episodes, the metric's) instead of the run's estimates of them: what evaluation noise costs.
+- `true-theta`: recommend the front tree of highest true utility on the run's features: what not
+  knowing theta costs. Neither changes the runs; both are measurements, not methods.
 
 Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
        [--jobs 2] [--out F.json]
@@ -50,11 +54,18 @@ from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
 
 VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
-VARIANTS += ("voi+info", "ask-front")
+VARIANTS += ("voi+info", "ask-front", "scored-features", "true-theta")
 
 
-def _recommend(state: PastelState, variant: str) -> int:
-    """The candidate index recommended after a query under `variant`."""
+def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: int) -> int:
+    """The candidate index recommended after a query under `variant` (`theta` the user's, `episodes`
+    the metric's)."""
+    front = np.asarray(state.front)
+    if variant == "true-theta":
+        return int(front[np.argmax(state.F[front] @ theta)])
+    if variant == "scored-features":
+        scored = score_features(state.env_id, [state.candidates[i] for i in front], episodes)
+        return int(front[recommend_expected(state.particles, weights(state), scored)])
     if not variant.startswith("top-"):
         return recommend_tree(state)[0]
     top = len(state.particles) if variant == "top-all" else int(variant.removeprefix("top-"))
@@ -110,7 +121,7 @@ def per_query(
     for _ in range(pastel.queries(env_id)):
         a, b = _propose(state, variant)
         state = step(state, (a, b), ask(user, state.F, state.candidates, a, b))
-        picks.append(_recommend(state, variant))
+        picks.append(_recommend(state, variant, theta, config.score_episodes))
     F = score_features(env_id, list(state.candidates), config.score_episodes)
     scores, _ = normalize(F @ theta, load_strongest()[env_id][str(theta_index)])
     best = [float(scores[: r.n_candidates].max()) for r in state.history]  # candidates only grow

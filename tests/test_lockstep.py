@@ -77,10 +77,9 @@ def test_a_lockstep_plays_once_every_running_slot_waits():
     def work(slot):
         request = RolloutRequest(cart[slot * 4 : slot * 4 + 4], CARTPOLE, 2 + slot)
         if slot == 2:
-            lockstep.leave(slot)  # a run that ends without a rollout
+            lockstep.run(slot, lambda: None)  # a run that ends without a rollout
             return
-        out[slot] = lockstep.rollout(slot, request)
-        lockstep.leave(slot)
+        out[slot] = lockstep.run(slot, lambda: lockstep.rollout(slot, request))
 
     threads = [threading.Thread(target=work, args=(s,)) for s in range(3)]
     for t in threads:
