@@ -129,7 +129,8 @@ def test_a_failing_run_in_a_lockstep_raises_without_holding_the_others():
 
 def test_lockstep_groups_hold_consecutive_cartpole_jobs():
     jobs = [Job(CARTPOLE, "PASTEL", "beta10", i, 0) for i in range(5)]
-    jobs += [Job(POTHOLE, "PASTEL", "beta10", i, 0) for i in range(2)] + [Job(CARTPOLE, "RDPS", "beta10", 0, 0)]
+    jobs += [Job(POTHOLE, "PASTEL", "beta10", i, 0) for i in range(2)]
+    jobs += [Job(CARTPOLE, "RDPS", "beta10", 0, 0)]
     groups = lockstep_groups(jobs, 2)
     assert [len(g) for g in groups] == [2, 2, 1, 1, 1, 1]
     assert [j for g in groups for j in g] == jobs
