@@ -8,8 +8,8 @@ one vector env, one node table, the fixed costs paid once (docs/DECISIONS.md, "R
 lockstep"). Rows do not interact, so each run gets exactly the rollouts it would get alone, and
 its result is the same bit for bit; only who waits for whom changes. One run's thread runs at a
 time (`run` holds the lockstep's lock, which only waiting for a rollout gives up): left to
-Python's own lock, four threads passed it back and forth on every numpy call, and two such
-workers on two cores lost the lockstep's gain to the switching.
+Python's own lock, the threads passed it back and forth around numpy calls (a sweep of two such
+workers spent 28% of its CPU time in the system).
 """
 
 from __future__ import annotations
