@@ -162,9 +162,9 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
 
 
 LOCKSTEP = 4
-"""CartPole runs per lockstep group in a sweep (`run_jobs`): 1.3x on CartPole PASTEL against one run
-at a time, where 8 gained less (docs/DECISIONS.md, "Runs in lockstep"). PotholeWorld's runs go alone:
-its rollouts are a sixth of a run, and a lockstep of 4 did not pay."""
+"""CartPole runs per lockstep group in a sweep (`run_jobs`): CartPole PASTEL's runs 1.25x faster in
+the reproduction, 8 gained less (docs/DECISIONS.md, "Runs in lockstep"). PotholeWorld's runs go
+alone: its rollouts are a sixth of a run, and a lockstep of 4 did not pay."""
 
 
 def lockstep_groups(jobs: Sequence[Job], size: int) -> list[list[Job]]:

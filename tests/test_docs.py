@@ -215,3 +215,27 @@ def test_a_curves_table_of_rescored_rows_names_the_methods_it_cannot_rescore():
     line = lambda t: next(x for x in t.splitlines() if x.startswith("| CartPole-v1 | PASTEL |"))  # noqa: E731
     cell = lambda t: [c.strip() for c in line(t).strip("|").split("|")][6]  # noqa: E731
     assert cell(table) == cell(curves_table(rows))  # paired with a row it cannot rescore: both as written
+
+
+def test_the_readme_states_what_the_committed_paper_grid_rows_add_up_to():
+    """The README's "its 2,520 rows adding up to N s" for the committed rows is their seconds' sum."""
+    import re
+
+    from pastel_lite.experiment_config import ExperimentConfig
+    from pastel_lite.runs import jobs_for
+
+    keys = {j.key for j in jobs_for("all", (CARTPOLE, POTHOLE), ExperimentConfig())}
+    with open(RUNS, newline="") as f:
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if (r["env"], r["method"], r["regime"], r["theta_index"], r["seed"]) in keys
+        ]
+    total = sum(float(r["seconds"]) for r in rows)
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    claim = re.search(
+        r"committed rows of the paper's grid come from .*? its ([\d,]+) rows adding up to ([\d,]+) s", readme
+    )
+    assert claim, "README.md no longer says what the committed paper grid's rows add up to"
+    assert int(claim[1].replace(",", "")) == len(rows) == len(keys)
+    assert int(claim[2].replace(",", "")) == round(total)
