@@ -115,7 +115,7 @@ def rollout_trees_watched(
     are partial, to be discarded. Every episode it did not name has the outcome `rollout_trees`
     gives: rows do not interact.
     """
-    return rollout_many([RolloutRequest(trees, env_id, n_episodes, seed, first_episode, watch)])[0]
+    return rollout_many([RolloutRequest(list(trees), env_id, n_episodes, seed, first_episode, watch)])[0]
 
 
 @dataclass(frozen=True)
@@ -166,8 +166,9 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
     # Rows of the deepest trees first: acting then descends only their rows below shallower depths.
     # The sort is stable, so each request's rows keep the order its own call gives them.
     order = np.argsort(-table.depths, kind="stable")
-    tree_index = np.repeat(order, episodes[order])
-    episode = np.concatenate([np.arange(episodes[k]) for k in order])
+    counts = episodes[order]
+    tree_index = np.repeat(order, counts)
+    episode = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)  # within its tree
     first = np.array([r.seed + r.first_episode for r in requests])
     seeds = first[owner[tree_index]] + episode
     row_of = np.empty(len(seeds), dtype=np.int64)  # row_of[start[k] + e]: the row of table tree k's episode e
