@@ -36,10 +36,11 @@ config, bounds = ExperimentConfig(), dict(v_min=0.0, v_max=1.0)
 jobs = [Job(env, method, "beta10", theta, seed) for env, method, theta, seed in json.loads(sys.argv[1])]
 try:  # a checkout with runs in lockstep runs the sample as a sweep's worker would
     from pastel_lite.runs import LOCKSTEP, lockstep_groups, run_jobs
-    groups = lockstep_groups(jobs, LOCKSTEP)
-    rows = [row for g in groups for row in run_jobs(g, config, [bounds] * len(g), [None] * len(g))]
 except ImportError:
     rows = [run_job(job, config, bounds) for job in jobs]
+else:
+    groups = lockstep_groups(jobs, LOCKSTEP)
+    rows = [row for g in groups for row in run_jobs(g, config, [bounds] * len(g), [None] * len(g))]
 for row in rows:
     print(json.dumps(row))
 """

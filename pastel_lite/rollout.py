@@ -160,8 +160,10 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
                 raise ValueError(f"tree {k} is not a valid {env_id} policy: {error}") from None
     sizes = np.array([len(r.trees) for r in requests])
     table = compile_trees([tree for r in requests for tree in r.trees])
+    # Request p's trees are the table's trees offset[p] .. offset[p] + sizes[p] - 1.
+    offset = np.cumsum(sizes) - sizes
     owner = np.repeat(np.arange(len(requests)), sizes)  # the request of each tree of the table
-    local = np.arange(len(owner)) - np.repeat(np.cumsum(sizes) - sizes, sizes)  # its index there
+    local = np.arange(len(owner)) - offset[owner]  # its index there
     episodes = np.array([r.n_episodes for r in requests])[owner]
     # Rows of the deepest trees first: acting then descends only their rows below shallower depths.
     # The sort is stable, so each request's rows keep the order its own call gives them.
@@ -190,7 +192,7 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
                     continue
                 stop = np.asarray(stop, dtype=np.int64)
                 n = requests[p].n_episodes
-                k = np.flatnonzero(owner == p)[stop // n]  # the table trees the request named
+                k = offset[p] + stop // n  # the table trees the request named
                 cancel[row_of[start[k] + stop % n]] = True
                 changed = True
             return changed
@@ -201,7 +203,7 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
     )
     results = []
     for p, r in enumerate(requests):
-        k = np.flatnonzero(owner == p)
+        k = offset[p] + np.arange(sizes[p])
         rows = (start[k][:, None] + np.arange(r.n_episodes)).ravel()  # tree-major, as the request asked
         picked = {name: v[row_of[rows]] for name, v in merged.items()}
         results.append((_to_rollouts(picked, len(k), r.n_episodes), cancel[row_of[rows]].reshape(len(k), -1)))

@@ -223,14 +223,11 @@ def test_the_readme_states_what_the_committed_paper_grid_rows_add_up_to():
 
     from pastel_lite.experiment_config import ExperimentConfig
     from pastel_lite.runs import jobs_for
+    from pastel_lite.runs_file import KEY_COLUMNS
 
     keys = {j.key for j in jobs_for("all", (CARTPOLE, POTHOLE), ExperimentConfig())}
     with open(RUNS, newline="") as f:
-        rows = [
-            r
-            for r in csv.DictReader(f)
-            if (r["env"], r["method"], r["regime"], r["theta_index"], r["seed"]) in keys
-        ]
+        rows = [r for r in csv.DictReader(f) if tuple(r[c] for c in KEY_COLUMNS) in keys]
     total = sum(float(r["seconds"]) for r in rows)
     readme = " ".join((ROOT / "README.md").read_text().split())
     claim = re.search(
