@@ -19,9 +19,13 @@ candidate is what the EA has not found yet.
   episodes, the metric's) instead of the run's estimates of them: what evaluation noise costs.
 - `true-theta`: recommend the front tree of highest true utility on the run's features: what not
   knowing theta costs. Neither changes the runs; both are measurements, not methods.
+- `oracle-ea`: no answers at all; every one of the run's EAs is driven by the true theta from the
+  start, for as many generations as a run gets (`--generations G` per query; default the run's),
+  and the front tree of highest true utility on the run's features is recommended: what PASTEL's
+  EA can find at this budget if theta were known. A ceiling for the method, not a method.
 
 Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
-       [--jobs 2] [--out F.json]
+       [--generations G] [--jobs 2] [--out F.json]
 Takes about 2 minutes for CartPole's 35 θ on 2 cores.
 """
 
@@ -36,11 +40,13 @@ from joblib import Parallel, delayed
 
 from pastel_lite import _worker_cache, seeding
 from pastel_lite._numeric import sigmoid
+from pastel_lite.evolve import init_populations
 from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.experiment_grid import METHODS
 from pastel_lite.experiments import true_preferences
 from pastel_lite.metric import normalize, score_features
-from pastel_lite.pastel import ask, init_state, propose, recommend_tree, step, weights
+from pastel_lite.pareto import pareto_front
+from pastel_lite.pastel import _evolve, _with_trees, ask, init_state, propose, recommend_tree, step, weights
 from pastel_lite.pastel_state import PastelState
 from pastel_lite.posterior import (
     answer_information,
@@ -54,7 +60,7 @@ from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
 
 VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
-VARIANTS += ("voi+info", "ask-front", "scored-features", "true-theta")
+VARIANTS += ("voi+info", "ask-front", "scored-features", "true-theta", "oracle-ea")
 
 
 def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: int) -> int:
@@ -103,16 +109,49 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
     return int(pool[i]), int(pool[k])
 
 
+def _oracle_ea(
+    state: PastelState, theta: np.ndarray, queries: int
+) -> tuple[PastelState, list[int], list[int]]:
+    """Run `queries` queries' worth of the state's EAs on the true `theta` alone (no answers);
+    return the final state, the true-theta pick after each query and the candidates by then."""
+    thetas = np.tile(theta, (len(state.estimates), 1))
+    populations = init_populations(
+        thetas, state.candidates, state.F, state.config.ea(state.env_id).population
+    )
+    state = dataclasses.replace(state, estimates=thetas, populations=tuple(populations))
+    picks, counts = [], []
+    for t in range(1, queries + 1):
+        populations, best = _evolve(state, thetas, seeding.stream(state.seed, seeding.EVOLVE, t))
+        candidates, F, _ = _with_trees(state, best)
+        state = dataclasses.replace(
+            state, t=t, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
+        )
+        front = np.asarray(state.front)
+        picks.append(int(front[np.argmax(state.F[front] @ theta)]))
+        counts.append(len(state.candidates))
+    return state, picks, counts
+
+
 def per_query(
-    env_id: str, theta_index: int, seed: int, variant: str = "current"
+    env_id: str, theta_index: int, seed: int, variant: str = "current", generations: int | None = None
 ) -> tuple[list[float], list[float]]:
-    """Return the (recommended, best candidate so far) scores after each query of one PASTEL run."""
+    """Return the (recommended, best candidate so far) scores after each query of one PASTEL run
+    (`generations`: the EA generations per query, default the run's)."""
     config = ExperimentConfig()
     theta = true_preferences()[theta_index]
     user = SimulatedUser(theta, 10.0, seeding.user_stream(seed, theta_index))
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
+    if generations is not None:
+        pastel = dataclasses.replace(
+            pastel, evolve=dataclasses.replace(pastel.ea(env_id), generations=generations)
+        )
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
     state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
+    if variant == "oracle-ea":
+        state, picks, counts = _oracle_ea(state, theta, pastel.queries(env_id))
+        F = score_features(env_id, list(state.candidates), config.score_episodes)
+        scores, _ = normalize(F @ theta, load_strongest()[env_id][str(theta_index)])
+        return [float(scores[i]) for i in picks], [float(scores[:n].max()) for n in counts]
     if variant == "sparse-prior":  # init_state's draw from the same stream, directions Dirichlet(0.5)
         rng = seeding.stream(seed, seeding.PARTICLES, 0)
         particles = draw_particles(len(state.particles), state.F.shape[1], rng, concentration=0.5)
@@ -134,11 +173,12 @@ def main() -> None:
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variant", choices=VARIANTS, default="current")
+    parser.add_argument("--generations", type=int, help="EA generations per query (default the run's)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    calls = (delayed(per_query)(args.env, i, args.seed, args.variant) for i in thetas)
+    calls = (delayed(per_query)(args.env, i, args.seed, args.variant, args.generations) for i in thetas)
     runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
     mean = recommended.mean(axis=0)
