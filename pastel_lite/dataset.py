@@ -79,7 +79,8 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     # sees the same float32 data and the same RandomState state). Data whose float32 sum is not
     # finite (NaN, inf, overflow) and unusual arguments take sklearn's checked path.
     # sklearn's label check (`check_classification_targets`, about a third of a small fit) is
-    # skipped too for labels it surely accepts (`_plain_labels`, `_trusted_labels`).
+    # skipped too for labels it surely accepts (`_plain_labels`, `_trusted_labels`), and so is its
+    # sample-weight check for weights it surely returns unchanged (`_plain_weights`, `_trusted_weights`).
     X = np.asarray(dataset.obs, dtype=np.float32)
     plain = (
         isinstance(max_depth, numbers.Integral)
@@ -95,18 +96,20 @@ def fit_tree(dataset: Dataset, max_depth: int, random_state: int) -> Tree:
     state.seed(random_state)  # the state `np.random.RandomState(random_state)` starts in
     actions = np.asarray(dataset.actions)
     _TRUSTED.on = _plain_labels(actions)
+    _TRUSTED.weights = weights if _plain_weights(weights) else None
     try:
         with sklearn.config_context(skip_parameter_validation=True):
             clf = DecisionTreeClassifier(max_depth=int(max_depth), random_state=state)
             return from_sklearn(clf.fit(X, actions, sample_weight=weights, check_input=False))
     finally:
-        _TRUSTED.on = False
+        _TRUSTED.on, _TRUSTED.weights = False, None
 
 
 _RANDOM = threading.local()
 """Each thread's RandomState for `fit_tree` (re-seeded for every fit)."""
 _TRUSTED = threading.local()
-"""Whether this thread's current `fit_tree` skips sklearn's label check (`_trusted_labels`)."""
+"""Whether this thread's current `fit_tree` skips sklearn's label check (`_trusted_labels`), and
+the weights whose check it skips (`_trusted_weights`; None: none)."""
 _MAX_LABEL = 16
 """Labels a fast fit passes unchecked lie in 0.._MAX_LABEL - 1 (every env here has 2 or 3 actions)."""
 
@@ -120,6 +123,44 @@ def _plain_labels(actions: np.ndarray) -> bool:
         and 0 <= actions.min()
         and actions.max() < _MAX_LABEL
     )
+
+
+def _plain_weights(weights: np.ndarray) -> bool:
+    """Whether sklearn's `_check_sample_weight(weights, X, dtype=np.float64)` surely returns `weights`
+    itself: a C-contiguous float64 vector of finite, non-negative weights, not all zero."""
+    return (
+        type(weights) is np.ndarray
+        and weights.dtype == np.float64
+        and weights.ndim == 1
+        and weights.flags.c_contiguous
+        and len(weights) > 0
+        and weights.min() >= 0
+        and 0 < weights.sum() < np.inf
+    )
+
+
+def _trusted_weights(check: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
+    """Wrap sklearn's `_check_sample_weight` to return the weights of this thread's fast fit as they are.
+
+    Those weights pass `_plain_weights`, for which the check returns the same array (it only
+    converts, and raises on wrong shapes, non-finite or all-zero weights); the call must be the one
+    `DecisionTreeClassifier.fit` makes, on the very array `fit_tree` passed, with one weight per row
+    of `X`. Every other call, in any thread, runs the check as before.
+    """
+
+    def checked(sample_weight: object, X: object, **kwargs: object) -> np.ndarray:
+        trusted = getattr(_TRUSTED, "weights", None)
+        if (
+            trusted is not None
+            and sample_weight is trusted
+            and kwargs == {"dtype": np.float64}
+            and len(trusted) == np.shape(X)[0]
+        ):
+            return trusted
+        return check(sample_weight, X, **kwargs)
+
+    checked.__wrapped__ = check  # type: ignore[attr-defined]
+    return checked
 
 
 def _trusted_labels(check: Callable[[object], None]) -> Callable[[object], None]:
@@ -144,3 +185,7 @@ if callable(getattr(_sklearn_classes, "check_classification_targets", None)) and
     _sklearn_classes.check_classification_targets = _trusted_labels(
         _sklearn_classes.check_classification_targets
     )
+if callable(getattr(_sklearn_classes, "_check_sample_weight", None)) and not hasattr(
+    _sklearn_classes._check_sample_weight, "__wrapped__"
+):
+    _sklearn_classes._check_sample_weight = _trusted_weights(_sklearn_classes._check_sample_weight)

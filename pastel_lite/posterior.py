@@ -26,7 +26,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pastel_lite._numeric import as_finite, sigmoid
+from pastel_lite._numeric import as_finite
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512
@@ -156,10 +156,45 @@ def answer_information(
     thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
     out = np.empty(len(D))
     step = max(1, _CHUNK // len(w))
+    rows = min(step, len(D))
+    p, h = np.empty((rows, len(w))), np.empty((rows, len(w)))  # reused by every chunk
     for lo in range(0, len(D), step):
-        p = sigmoid(D[lo : lo + step] @ thetas.T)  # (chunk, P')
-        out[lo : lo + step] = _entropy(p @ w) - _entropy(p) @ w
+        m = min(step, len(D) - lo)
+        np.matmul(D[lo : lo + m], thetas.T, out=p[:m])  # (chunk, P')
+        _sigmoid_and_entropy(p[:m].reshape(-1), h[:m].reshape(-1))
+        out[lo : lo + m] = _entropy(p[:m] @ w) - h[:m] @ w
     return out
+
+
+_BLOCK = 1 << 14
+"""Entries `_sigmoid_and_entropy` works on at a time: its scratch arrays stay in the CPU's cache."""
+
+
+def _sigmoid_and_entropy(z: np.ndarray, h: np.ndarray) -> None:
+    """Overwrite `z` (n,) with `sigmoid(z)` and fill `h` with `_entropy(sigmoid(z))`, block by block.
+
+    The same ufuncs on the same values as `sigmoid` and `_entropy`, so the same bits (tested),
+    written into preallocated blocks instead of new chunk-sized arrays: `answer_information`'s
+    elementwise work then runs in cache and allocates nothing per chunk.
+    """
+    n = len(z)
+    q, t = np.empty(min(_BLOCK, n)), np.empty(min(_BLOCK, n))
+    for lo in range(0, n, _BLOCK):
+        x, hx = z[lo : lo + _BLOCK], h[lo : lo + _BLOCK]
+        qx, tx = q[: len(x)], t[: len(x)]
+        np.negative(x, out=x)  # sigmoid(x) = exp(-logaddexp(0, -x))
+        np.logaddexp(0.0, x, out=x)
+        np.negative(x, out=x)
+        np.exp(x, out=x)
+        np.clip(x, 1e-12, 1.0 - 1e-12, out=qx)  # _entropy: -(q log q + (1 - q) log1p(-q))
+        np.log(qx, out=tx)
+        np.multiply(qx, tx, out=tx)
+        np.negative(qx, out=hx)
+        np.log1p(hx, out=hx)
+        np.subtract(1.0, qx, out=qx)
+        np.multiply(qx, hx, out=hx)
+        np.add(tx, hx, out=hx)
+        np.negative(hx, out=hx)
 
 
 def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> np.ndarray:

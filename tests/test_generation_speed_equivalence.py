@@ -279,3 +279,42 @@ def _fit_error(X, y):
     except ValueError as e:
         return str(e).split(":")[0]
     return None
+
+
+def test_sklearns_weight_check_is_skipped_only_for_the_fast_fits_own_plain_weights():
+    calls = []
+
+    def check(sample_weight, X, **kwargs):
+        calls.append(sample_weight)
+        return np.asarray(sample_weight, dtype=np.float64)
+
+    checked = dataset_module._trusted_weights(check)
+    X, w = np.zeros((4, 2), dtype=np.float32), np.array([0.0, 1.0, 2.0, 0.5])
+    assert dataset_module._plain_weights(w)
+    assert not dataset_module._plain_weights(np.zeros(4))  # all zero: sklearn raises
+    assert not dataset_module._plain_weights(np.array([1.0, -1.0, 2.0, 0.0]))
+    assert not dataset_module._plain_weights(np.array([1.0, np.nan, 2.0, 0.0]))
+    assert not dataset_module._plain_weights(np.ones(4, dtype=np.float32))
+    assert not dataset_module._plain_weights(np.ones(8)[::2])  # not contiguous
+    dataset_module._TRUSTED.weights = w
+    try:
+        assert checked(w, X, dtype=np.float64) is w and calls == []  # the fast fit's own weights
+        checked(w.copy(), X, dtype=np.float64)  # another array,
+        checked(w, X[:3], dtype=np.float64)  # a different number of rows,
+        checked(w, X)  # or another call than the one `fit` makes: checked
+        assert len(calls) == 3
+        worker = threading.Thread(target=lambda: checked(w, X, dtype=np.float64))
+        worker.start()
+        worker.join()
+        assert len(calls) == 4  # another thread's fit is checked
+    finally:
+        dataset_module._TRUSTED.weights = None
+    assert checked(w, X, dtype=np.float64) is not None and len(calls) == 5  # no fast fit: checked
+
+
+def test_fit_tree_still_rejects_weights_spoiled_after_the_dataset_was_made():
+    rng = np.random.default_rng(1)
+    ds = Dataset(rng.normal(size=(40, 2)), rng.integers(0, 2, size=40), rng.uniform(size=40))
+    ds.weights[3] = np.nan  # the arrays stay mutable: sklearn's check must still see this
+    with pytest.raises(ValueError, match="NaN"):
+        fit_tree(ds, 3, 0)

@@ -96,6 +96,36 @@ def test_answer_information_matches_its_definition(seed):
     assert np.allclose(answer_information(p, w, np.zeros((2, 3)), top=40), 0.0)  # a tie tells nothing
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 10_000),
+    st.integers(1, 300),
+    st.integers(1, 90),
+    st.sampled_from([1, 7, 64, 1 << 22]),
+    st.sampled_from([1, 5, 256, 1 << 14]),
+)
+def test_answer_information_has_the_bits_of_the_plain_formula(seed, n_pairs, top, chunk, block):
+    """The blocked, in-place computation gives every pair the bits of the chunk-sized arrays it
+    replaced (`sigmoid`, then `_entropy`), whatever the chunk and block boundaries."""
+    import pastel_lite.posterior as posterior
+    from pastel_lite._numeric import sigmoid
+
+    rng = np.random.default_rng(seed)
+    p = Particles(rng.dirichlet(np.ones(4), size=100), rng.uniform(0.1, 300, size=100))
+    w = rng.dirichlet(np.ones(100))
+    diffs = rng.uniform(-1, 1, size=(n_pairs, 4)) * rng.choice([1e-3, 1.0, 30.0], size=(n_pairs, 1))
+    thetas, wt = posterior._top(p, w, top)
+    step = max(1, chunk // len(wt))
+    expected = np.empty(n_pairs)
+    for lo in range(0, n_pairs, step):
+        q = sigmoid(diffs[lo : lo + step] @ thetas.T)
+        expected[lo : lo + step] = posterior._entropy(q @ wt) - posterior._entropy(q) @ wt
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(posterior, "_CHUNK", chunk)
+        patch.setattr(posterior, "_BLOCK", block)
+        assert answer_information(p, w, diffs, top=top).tobytes() == expected.tobytes()
+
+
 def test_answer_information_uses_the_heaviest_particles():
     p = particles(100)
     w = np.zeros(100)
