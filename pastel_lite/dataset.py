@@ -144,20 +144,23 @@ def _trusted_weights(check: Callable[..., np.ndarray]) -> Callable[..., np.ndarr
 
     Those weights pass `_plain_weights`, for which the check returns the same array (it only
     converts, and raises on wrong shapes, non-finite or all-zero weights); the call must be the one
-    `DecisionTreeClassifier.fit` makes, on the very array `fit_tree` passed, with one weight per row
-    of `X`. Every other call, in any thread, runs the check as before.
+    `DecisionTreeClassifier.fit` makes (sklearn 1.9 passes `dtype=np.float64` by keyword), on the
+    very array `fit_tree` passed, with one weight per row of `X`. Every other call, in any thread,
+    runs the check as before, and so does every call of sklearn 1.4, which passes the dtype by
+    position.
     """
 
-    def checked(sample_weight: object, X: object, **kwargs: object) -> np.ndarray:
+    def checked(sample_weight: object, X: object, *args: object, **kwargs: object) -> np.ndarray:
         trusted = getattr(_TRUSTED, "weights", None)
         if (
             trusted is not None
             and sample_weight is trusted
+            and not args
             and kwargs == {"dtype": np.float64}
             and len(trusted) == np.shape(X)[0]
         ):
             return trusted
-        return check(sample_weight, X, **kwargs)
+        return check(sample_weight, X, *args, **kwargs)  # e.g. older sklearn: (w, X, DOUBLE)
 
     checked.__wrapped__ = check  # type: ignore[attr-defined]
     return checked

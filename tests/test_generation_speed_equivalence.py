@@ -284,7 +284,7 @@ def _fit_error(X, y):
 def test_sklearns_weight_check_is_skipped_only_for_the_fast_fits_own_plain_weights():
     calls = []
 
-    def check(sample_weight, X, **kwargs):
+    def check(sample_weight, X, *args, **kwargs):
         calls.append(sample_weight)
         return np.asarray(sample_weight, dtype=np.float64)
 
@@ -302,14 +302,15 @@ def test_sklearns_weight_check_is_skipped_only_for_the_fast_fits_own_plain_weigh
         checked(w.copy(), X, dtype=np.float64)  # another array,
         checked(w, X[:3], dtype=np.float64)  # a different number of rows,
         checked(w, X)  # or another call than the one `fit` makes: checked
-        assert len(calls) == 3
+        checked(w, X, np.float64)  # as sklearn 1.4 calls it (dtype by position): checked too
+        assert len(calls) == 4
         worker = threading.Thread(target=lambda: checked(w, X, dtype=np.float64))
         worker.start()
         worker.join()
-        assert len(calls) == 4  # another thread's fit is checked
+        assert len(calls) == 5  # another thread's fit is checked
     finally:
         dataset_module._TRUSTED.weights = None
-    assert checked(w, X, dtype=np.float64) is not None and len(calls) == 5  # no fast fit: checked
+    assert checked(w, X, dtype=np.float64) is not None and len(calls) == 6  # no fast fit: checked
 
 
 def test_fit_tree_still_rejects_weights_spoiled_after_the_dataset_was_made():
