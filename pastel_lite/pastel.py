@@ -26,7 +26,7 @@ from pastel_lite.distinct import Behaviour, person_states
 from pastel_lite.envs import env_info
 from pastel_lite.estimates import fit_estimates, init_estimates, recommend, update
 from pastel_lite.evaluate import Evaluator
-from pastel_lite.evolve import EAPopulation, generation, init_populations
+from pastel_lite.evolve import generation, init_populations
 from pastel_lite.pareto import pareto_front
 from pastel_lite.pastel_config import (  # the settings, re-exported for existing imports
     GENERATIONS_PER_QUERY as GENERATIONS_PER_QUERY,
@@ -71,13 +71,17 @@ def _updated_estimates(state: PastelState, a: int, b: int, o: float) -> np.ndarr
     return fit_estimates(anchors, diffs, answers, config.prior_scale, config.nonnegative, counts)
 
 
-def _evolve(
-    state: PastelState, thetas: np.ndarray, rng: np.random.Generator
-) -> tuple[list[EAPopulation], list[Tree]]:
+def _evolved(state: PastelState, thetas: np.ndarray, rng: np.random.Generator) -> tuple[PastelState, int]:
+    """The state after one query's worth of EA generations on `thetas` (N, d), each EA's best tree
+    joining the candidates if it is new; and how many joined."""
     populations, best, ea = list(state.populations), [], state.config.ea(state.env_id)
     for _ in range(ea.generations):
         populations, best = generation(thetas, populations, state.evaluator, state.dataset, rng, ea)
-    return populations, best
+    candidates, F, added = _with_trees(state, best)
+    state = dataclasses.replace(
+        state, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
+    )
+    return state, added
 
 
 def _with_trees(state: PastelState, trees: Sequence[Tree]) -> tuple[tuple[Tree, ...], np.ndarray, int]:
@@ -149,11 +153,7 @@ def init_state(
         behaviour,
     )
     if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
-        populations, best = _evolve(state, estimates, seeding.stream(seed, seeding.ITER_PASS, 0))
-        candidates, F, _ = _with_trees(state, best)
-        state = dataclasses.replace(
-            state, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
-        )
+        state, _ = _evolved(state, estimates, seeding.stream(seed, seeding.ITER_PASS, 0))
     return state
 
 
@@ -211,11 +211,7 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
     )
     added = 0
     if state.config.use_ea and state.config.iterative:
-        populations, best = _evolve(state, estimates, seeding.stream(state.seed, seeding.EVOLVE, state.t))
-        candidates, F, added = _with_trees(state, best)
-        state = dataclasses.replace(
-            state, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
-        )
+        state, added = _evolved(state, estimates, seeding.stream(state.seed, seeding.EVOLVE, state.t))
     index, _ = recommend_tree(state)
     record = QueryRecord(
         state.t,

@@ -45,8 +45,7 @@ from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.experiment_grid import METHODS
 from pastel_lite.experiments import true_preferences
 from pastel_lite.metric import normalize, score_features
-from pastel_lite.pareto import pareto_front
-from pastel_lite.pastel import _evolve, _with_trees, ask, init_state, propose, recommend_tree, step, weights
+from pastel_lite.pastel import _evolved, ask, init_state, propose, recommend_tree, step, weights
 from pastel_lite.pastel_state import PastelState
 from pastel_lite.posterior import (
     answer_information,
@@ -121,13 +120,10 @@ def _oracle_ea(
     state = dataclasses.replace(state, estimates=thetas, populations=tuple(populations))
     picks, counts = [], []
     for t in range(1, queries + 1):
-        populations, best = _evolve(state, thetas, seeding.stream(state.seed, seeding.EVOLVE, t))
-        candidates, F, _ = _with_trees(state, best)
-        state = dataclasses.replace(
-            state, t=t, candidates=candidates, F=F, front=pareto_front(F), populations=tuple(populations)
+        state, _ = _evolved(
+            dataclasses.replace(state, t=t), thetas, seeding.stream(state.seed, seeding.EVOLVE, t)
         )
-        front = np.asarray(state.front)
-        picks.append(int(front[np.argmax(state.F[front] @ theta)]))
+        picks.append(_recommend(state, "true-theta", theta, 0))  # reads the run's features: no episodes
         counts.append(len(state.candidates))
     return state, picks, counts
 
@@ -149,9 +145,7 @@ def per_query(
     state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
     if variant == "oracle-ea":
         state, picks, counts = _oracle_ea(state, theta, pastel.queries(env_id))
-        F = score_features(env_id, list(state.candidates), config.score_episodes)
-        scores, _ = normalize(F @ theta, load_strongest()[env_id][str(theta_index)])
-        return [float(scores[i]) for i in picks], [float(scores[:n].max()) for n in counts]
+        return _scored(state, theta_index, picks, counts)
     if variant == "sparse-prior":  # init_state's draw from the same stream, directions Dirichlet(0.5)
         rng = seeding.stream(seed, seeding.PARTICLES, 0)
         particles = draw_particles(len(state.particles), state.F.shape[1], rng, concentration=0.5)
@@ -161,10 +155,18 @@ def per_query(
         a, b = _propose(state, variant)
         state = step(state, (a, b), ask(user, state.F, state.candidates, a, b))
         picks.append(_recommend(state, variant, theta, config.score_episodes))
-    F = score_features(env_id, list(state.candidates), config.score_episodes)
-    scores, _ = normalize(F @ theta, load_strongest()[env_id][str(theta_index)])
-    best = [float(scores[: r.n_candidates].max()) for r in state.history]  # candidates only grow
-    return [float(scores[i]) for i in picks], best
+    return _scored(state, theta_index, picks, [r.n_candidates for r in state.history])
+
+
+def _scored(
+    state: PastelState, theta_index: int, picks: list[int], counts: list[int]
+) -> tuple[list[float], list[float]]:
+    """The scores of the picked candidates and of the best of the first `counts[t]` after each query
+    (candidates only grow), scored like the runs, with the strongest bounds."""
+    theta = true_preferences()[theta_index]
+    F = score_features(state.env_id, list(state.candidates), ExperimentConfig().score_episodes)
+    scores, _ = normalize(F @ theta, load_strongest()[state.env_id][str(theta_index)])
+    return [float(scores[i]) for i in picks], [float(scores[:n].max()) for n in counts]
 
 
 def main() -> None:
