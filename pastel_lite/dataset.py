@@ -182,13 +182,12 @@ def _trusted_labels(check: Callable[[object], None]) -> Callable[[object], None]
     return checked
 
 
-if callable(getattr(_sklearn_classes, "check_classification_targets", None)) and not hasattr(
-    _sklearn_classes.check_classification_targets, "__wrapped__"
-):
-    _sklearn_classes.check_classification_targets = _trusted_labels(
-        _sklearn_classes.check_classification_targets
-    )
-if callable(getattr(_sklearn_classes, "_check_sample_weight", None)) and not hasattr(
-    _sklearn_classes._check_sample_weight, "__wrapped__"
-):
-    _sklearn_classes._check_sample_weight = _trusted_weights(_sklearn_classes._check_sample_weight)
+def _wrap_sklearn_check(name: str, wrap: Callable[[Callable], Callable]) -> None:
+    """Replace sklearn's tree module's check `name` by `wrap(check)`, once (if sklearn has it)."""
+    check = getattr(_sklearn_classes, name, None)
+    if callable(check) and not hasattr(check, "__wrapped__"):
+        setattr(_sklearn_classes, name, wrap(check))
+
+
+_wrap_sklearn_check("check_classification_targets", _trusted_labels)
+_wrap_sklearn_check("_check_sample_weight", _trusted_weights)
