@@ -120,14 +120,16 @@ def main() -> None:
                 lambda obs, tree=parent: act(tree, obs), args.env, n, seed=evaluator.seed, record_states=True
             )
         seen = states[parent]
-        reach = [reaches(parent, path, seen) for path in changed_paths(parent, child)]
-        unreached += not any(mask.any() for mask in reach)
-        found_steps["unreached"] += 0 if any(mask.any() for mask in reach) else steps[child]
+        paths = changed_paths(parent, child)
+        reach = [reaches(parent, path, seen) for path in paths]
+        untouched = not any(mask.any() for mask in reach)
+        unreached += untouched
+        found_steps["unreached"] += steps[child] if untouched else 0
         agrees = all(
             np.array_equal(
                 act(subtree_at(parent, path), seen[mask]), act(subtree_at(child, path), seen[mask])
             )
-            for path, mask in zip(changed_paths(parent, child), reach)
+            for path, mask in zip(paths, reach)
         )
         replayed += agrees
         found_steps["replayed"] += steps[child] if agrees else 0
