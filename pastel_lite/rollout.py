@@ -147,6 +147,11 @@ def rollout_many(requests: Sequence[RolloutRequest]) -> list[tuple[Rollouts, np.
     return out
 
 
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Where each of consecutive blocks of `counts` entries starts: `[0, c0, c0 + c1, ...]` (k,)."""
+    return np.cumsum(counts) - counts
+
+
 def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Rollouts, np.ndarray]]:
     """`rollout_many` for requests of one env."""
     for request in requests:
@@ -161,7 +166,7 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
     sizes = np.array([len(r.trees) for r in requests])
     table = compile_trees([tree for r in requests for tree in r.trees])
     # Request p's trees are the table's trees offset[p] .. offset[p] + sizes[p] - 1.
-    offset = np.cumsum(sizes) - sizes
+    offset = _starts(sizes)
     owner = np.repeat(np.arange(len(requests)), sizes)  # the request of each tree of the table
     local = np.arange(len(owner)) - offset[owner]  # its index there
     episodes = np.array([r.n_episodes for r in requests])[owner]
@@ -170,11 +175,11 @@ def _rollout_env(requests: list[RolloutRequest], env_id: str) -> list[tuple[Roll
     order = np.argsort(-table.depths, kind="stable")
     counts = episodes[order]
     tree_index = np.repeat(order, counts)
-    episode = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)  # within its tree
+    episode = np.arange(counts.sum()) - np.repeat(_starts(counts), counts)  # within its tree
     first = np.array([r.seed + r.first_episode for r in requests])
     seeds = first[owner[tree_index]] + episode
     row_of = np.empty(len(seeds), dtype=np.int64)  # row_of[start[k] + e]: the row of table tree k's episode e
-    start = np.cumsum(episodes) - episodes
+    start = _starts(episodes)
     row_of[start[tree_index] + episode] = np.arange(len(seeds))
     cancel = np.zeros(len(seeds), dtype=bool)
     row_watch = None
