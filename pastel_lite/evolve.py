@@ -19,6 +19,7 @@ from pastel_lite.envs import MAX_DEPTH, env_info
 from pastel_lite.tree_operators import (
     MUTATIONS,
     crossover,
+    mutate_fringe,
     mutate_random,
     mutate_rebuild,
     mutate_rebuild_group,
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MUTATIONS", "EAPopulation", "EvolveConfig", "crossover", "evolve", "generation", "init_populations",
-    "mutate_random", "mutate_rebuild", "mutate_rebuild_group", "mutate_remove",
+    "mutate_fringe", "mutate_random", "mutate_rebuild", "mutate_rebuild_group", "mutate_remove",
 ]  # fmt: skip
 
 
@@ -55,6 +56,9 @@ class EvolveConfig:
     """Relative weight (beside `mutation_weights`) of a subtree rebuild within one group of
     observation variables (`mutate_rebuild_group`); the default EA gives it 0.2 on CartPole
     (`pastel_config.MUTATION_WEIGHTS`, docs/DECISIONS.md, "Rebuilding within a group of variables")."""
+    fringe: float = 0.0
+    """Relative weight (beside the others) of a fringe split (`mutate_fringe`): a leaf's rarest states
+    go to the other action (docs/DECISIONS.md, "Fringe splits")."""
     generations: int = 5
     """G, generations per `evolve` call."""
     max_depth: int | None = None
@@ -74,21 +78,25 @@ class EvolveConfig:
             raise ValueError(f"mutation_weights must be 3 non-negative numbers, got {w}")
         if not self.group_rebuild >= 0:
             raise ValueError(f"group_rebuild must be a non-negative weight, got {self.group_rebuild}")
+        if not self.fringe >= 0:
+            raise ValueError(f"fringe must be a non-negative weight, got {self.fringe}")
         if self.max_depth is not None and self.max_depth < 1:
             raise ValueError(f"max_depth must be at least 1, got {self.max_depth}")
 
     def settings(self) -> dict:
-        """`dataclasses.asdict`, without `group_rebuild` while it is 0: the cache keys and results
-        configs written before the field existed stay the same."""
+        """`dataclasses.asdict`, without `group_rebuild` and `fringe` while they are 0: the cache keys
+        and results configs written before the fields existed stay the same."""
         out = dataclasses.asdict(self)
-        if not self.group_rebuild:
-            del out["group_rebuild"]
+        for late in ("group_rebuild", "fringe"):
+            if not out[late]:
+                del out[late]
         return out
 
     @property
     def mutation_probabilities(self) -> np.ndarray:
-        """The (4,) chances of each of `MUTATIONS`: `mutation_weights` and `group_rebuild`, normalised."""
-        w = np.array([*self.mutation_weights, self.group_rebuild], dtype=float)
+        """The (5,) chances of each of `MUTATIONS`: `mutation_weights`, `group_rebuild` and `fringe`,
+        normalised."""
+        w = np.array([*self.mutation_weights, self.group_rebuild, self.fringe], dtype=float)
         return w / w.sum()
 
     @classmethod

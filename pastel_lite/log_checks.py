@@ -136,7 +136,7 @@ ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
         "forget": 1.0,
     },
     "AdaptiveConfig": {"first": None},
-    "EvolveConfig": {"group_rebuild": 0.0},
+    "EvolveConfig": {"group_rebuild": 0.0, "fringe": 0.0},
 }
 """Config fields added after logs of schema version 1 were first written, with the value that
 reproduces such a log (the behaviour before the field existed), by config class name."""

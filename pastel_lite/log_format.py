@@ -49,8 +49,9 @@ def new_header(env_id: str, seed: int, config: typing.Any) -> dict:
     """Return the header line of a new log for `env_id`, `seed` and a config dataclass."""
     record = dataclasses.asdict(config)
     evolve = record.get("evolve")  # fields added later are written only when used: logs read as before
-    if isinstance(evolve, dict) and evolve.get("group_rebuild") == 0.0:
-        del evolve["group_rebuild"]
+    for late in ("group_rebuild", "fringe"):
+        if isinstance(evolve, dict) and evolve.get(late) == 0.0:
+            del evolve[late]
     if record.get("forget") == 1.0:
         del record["forget"]
     return {

@@ -23,9 +23,10 @@ PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
 GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
 """EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
-MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2)}
-"""The default EA's mutation weights per env: random split, subtree rebuild, subtree removal, and
-rebuild within a group of variables (`EvolveConfig.group_rebuild`). On CartPole half the rebuilds
+MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2, 0.0)}
+"""The default EA's mutation weights per env: random split, subtree rebuild, subtree removal,
+rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe split
+(`EvolveConfig.fringe`). On CartPole half the rebuilds
 stay within the cart's or the pole's variables (docs/DECISIONS.md, "Rebuilding within a group of
 variables"); PotholeWorld has one variable, so no groups."""
 
@@ -139,9 +140,12 @@ class PastelConfig:
         env_info(env_id)
         if self.evolve is not None:
             return self.evolve
-        *weights, group = MUTATION_WEIGHTS[env_id]
+        *weights, group, fringe = MUTATION_WEIGHTS[env_id]
         return EvolveConfig(
-            generations=GENERATIONS_PER_QUERY[env_id], mutation_weights=tuple(weights), group_rebuild=group
+            generations=GENERATIONS_PER_QUERY[env_id],
+            mutation_weights=tuple(weights),
+            group_rebuild=group,
+            fringe=fringe,
         )
 
     def answer_counts(self, asked_at: Sequence[int], now: int) -> np.ndarray | None:

@@ -1,4 +1,4 @@
-"""The EA's tree operators (paper §4.3): subtree crossover and four mutations.
+"""The EA's tree operators (paper §4.3): subtree crossover and five mutations.
 
 Operators take and return immutable trees and keep the depth cap; they share one signature,
 `op(tree, rng, *, dataset, max_depth, env_id)` (`crossover` takes two trees). Each draws from
@@ -23,6 +23,7 @@ __all__ = [
     "MUTATIONS",
     "crossover",
     "mutate_random",
+    "mutate_fringe",
     "mutate_rebuild",
     "mutate_rebuild_group",
     "mutate_remove",
@@ -238,6 +239,49 @@ def mutate_rebuild_group(
     return mutate_rebuild(tree, rng, dataset=dataset, max_depth=max_depth, env_id=env_id, variables=group)
 
 
-MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove, mutate_rebuild_group)
+FRINGE_TAIL = 0.1
+"""The largest share of a leaf's oracle states that `mutate_fringe` hands to the new leaf."""
+FRINGE_LEAVES = 0.5
+"""The chance that `mutate_fringe` splits each leaf (one leaf always is)."""
+
+
+def mutate_fringe(
+    tree: Tree, rng: np.random.Generator, *, dataset: Dataset, max_depth: int, env_id: str
+) -> Tree:
+    """Split a fringe off leaves: a test on one group's variable sends a leaf's rarest states (a
+    share of at most `FRINGE_TAIL` of the oracle states reaching it) to another action.
+
+    One group is drawn uniformly among `EnvInfo.obs_groups` (any variable without groups); each
+    leaf above the depth cap is split with probability `FRINGE_LEAVES` (at least one is), on a
+    variable of the group drawn uniformly, with the share uniform in [0, FRINGE_TAIL] and the side
+    (low or high values) at random. The policy changes only where the leaves' states are rare, so
+    the child plays nearly as its parent with more splits (docs/DECISIONS.md, "Fringe splits"). A
+    tree whose leaves all sit at the depth cap comes back unchanged.
+    """
+    _check_cap(max_depth, tree)
+    info = env_info(env_id)
+    leaves = [path for path, node, _ in _heights(tree) if isinstance(node, Leaf) and len(path) < max_depth]
+    if not leaves:
+        return tree
+    groups = info.obs_groups or (tuple(range(info.obs_dim)),)
+    group = groups[int(rng.integers(len(groups)))]
+    chosen = rng.random(len(leaves)) < FRINGE_LEAVES
+    chosen[rng.integers(len(leaves))] = True
+    obs = _obs64(dataset)
+    out = tree
+    for path in (p for p, keep in zip(leaves, chosen) if keep):
+        feature = int(group[rng.integers(len(group))])
+        here = _reaching(tree, path, dataset)
+        values = obs[here if here.any() else slice(None), feature]
+        share, high = rng.uniform(0.0, FRINGE_TAIL), bool(rng.random() < 0.5)
+        threshold = float(np.quantile(values, 1.0 - share if high else share))
+        action = subtree_at(tree, path).action
+        other = int(rng.choice([a for a in range(info.n_actions) if a != action]))
+        left, right = (Leaf(action), Leaf(other)) if high else (Leaf(other), Leaf(action))
+        out = replace_at(out, path, Split(feature, threshold, left, right))
+    return simplify(out)
+
+
+MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove, mutate_rebuild_group, mutate_fringe)
 """The mutations, in the order of `EvolveConfig.mutation_weights`; each is called
 `mutate(tree, rng, *, dataset=..., max_depth=..., env_id=...)`."""

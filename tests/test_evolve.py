@@ -15,6 +15,7 @@ from pastel_lite.evolve import (
     evolve,
     generation,
     init_populations,
+    mutate_fringe,
     mutate_random,
     mutate_rebuild,
     mutate_rebuild_group,
@@ -150,30 +151,77 @@ def test_group_rebuild_refits_within_one_cartpole_group_and_is_the_plain_refit_w
         assert grouped == plain
 
 
-def test_group_rebuild_weight_zero_draws_the_mutations_as_before_the_field():
+def test_group_rebuild_and_fringe_weights_zero_draw_the_mutations_as_before_the_fields():
     config = EvolveConfig()
-    assert config.mutation_probabilities.tolist() == pytest.approx([0.4, 0.4, 0.2, 0.0])
-    a, b = np.random.default_rng(3), np.random.default_rng(3)
-    three = np.array(config.mutation_weights) / sum(config.mutation_weights)
-    assert [a.choice(3, p=three) for _ in range(2000)] == [
-        b.choice(4, p=config.mutation_probabilities) for _ in range(2000)
-    ]
-    assert "group_rebuild" not in config.settings()  # cache keys written before the field still match
+    assert config.mutation_probabilities.tolist() == pytest.approx([0.4, 0.4, 0.2, 0.0, 0.0])
+    grouped = EvolveConfig(mutation_weights=(0.4, 0.2, 0.2), group_rebuild=0.2)
+    for before, now in ((config, config), (grouped, grouped)):
+        a, b = np.random.default_rng(3), np.random.default_rng(3)
+        w = np.array([*before.mutation_weights, before.group_rebuild])
+        assert [a.choice(4, p=w / w.sum()) for _ in range(2000)] == [
+            b.choice(5, p=now.mutation_probabilities) for _ in range(2000)
+        ]
+    assert not {"group_rebuild", "fringe"} & set(config.settings())  # older cache keys still match
     assert EvolveConfig(group_rebuild=0.2).settings()["group_rebuild"] == 0.2
+    assert EvolveConfig(fringe=0.1).settings()["fringe"] == 0.1
     with pytest.raises(ValueError, match="group_rebuild"):
         EvolveConfig(group_rebuild=-1.0)
+    with pytest.raises(ValueError, match="fringe"):
+        EvolveConfig(fringe=-1.0)
 
 
-def test_logs_record_group_rebuild_only_when_used_and_read_back_either_way():
+def _actions(tree, obs: np.ndarray) -> np.ndarray:
+    from pastel_lite.trees import act
+
+    return np.asarray(act(tree, obs))
+
+
+@pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
+def test_fringe_splits_hand_at_most_the_tail_of_each_leafs_states_to_another_action(env_id):
+    from pastel_lite.tree_operators import FRINGE_TAIL
+    from pastel_lite.trees import reaches
+
+    ds = _cartpole_oracle() if env_id == CARTPOLE else DATA[POTHOLE]
+    groups = env_info(env_id).obs_groups or ((0,),)
+    mid = float(np.median(ds.obs[:, 0]))
+    parent = Split(0, mid, Leaf(0), Split(0, mid + (0.5 if env_id == CARTPOLE else 10.0), Leaf(1), Leaf(0)))
+    leaves = [path for path, node in nodes(parent) if isinstance(node, Leaf)]
+    at_leaf = {path: reaches(parent, path, ds.obs) for path in leaves}
+    before = _actions(parent, ds.obs)
+    groups_seen, moved, grown = set(), [], set()
+    for s in range(60):
+        child = mutate_fringe(parent, np.random.default_rng(s), dataset=ds, max_depth=4, env_id=env_id)
+        validate(child, env_id, 4)
+        changed = _actions(child, ds.obs) != before
+        for path in leaves:  # each split leaf gives the other action to a tail of its states only
+            assert changed[at_leaf[path]].sum() <= FRINGE_TAIL * at_leaf[path].sum() + 1
+        was = dict(nodes(parent))
+        new = {n.feature for p, n in nodes(child) if isinstance(n, Split) and isinstance(was.get(p), Leaf)}
+        assert new and any(new <= set(g) for g in groups)  # at least one leaf split, all on one group
+        groups_seen |= new
+        grown.add(n_leaves(child) - n_leaves(parent))
+        moved.append(changed.sum())
+    if env_id == CARTPOLE:
+        assert groups_seen & {0, 1} and groups_seen & {2, 3}  # both groups drawn
+    assert grown == {1, 2, 3}  # one leaf always, each other with probability 1/2
+    assert np.mean(np.array(moved) > 0) > 0.5  # the new leaves usually take some of the states
+
+
+def test_fringe_split_of_a_tree_whose_leaves_sit_at_the_cap_is_the_tree():
+    full = Split(2, 0.0, Leaf(0), Leaf(1))
+    ds = _cartpole_oracle()
+    assert mutate_fringe(full, np.random.default_rng(0), dataset=ds, max_depth=1, env_id=CARTPOLE) is full
+
+
+def test_logs_record_group_rebuild_and_fringe_only_when_used_and_read_back_either_way():
     quick = PastelConfig.quick()
     header = json.loads(json.dumps(new_header(CARTPOLE, 0, quick)["config"]))  # as a log line holds it
-    assert "group_rebuild" not in header["evolve"]  # a log reads as one written before the field
+    assert not {"group_rebuild", "fringe"} & set(header["evolve"])  # reads as a log from before them
     assert config_from_dict(PastelConfig, header) == quick
-    grouped = PastelConfig(evolve=EvolveConfig(group_rebuild=0.2))
-    assert (
-        config_from_dict(PastelConfig, json.loads(json.dumps(new_header(CARTPOLE, 0, grouped)["config"])))
-        == grouped
-    )
+    for late in (EvolveConfig(group_rebuild=0.2), EvolveConfig(fringe=0.2)):
+        config = PastelConfig(evolve=late)
+        written = json.loads(json.dumps(new_header(CARTPOLE, 0, config)["config"]))
+        assert config_from_dict(PastelConfig, written) == config
 
 
 def test_rebuild_without_data_or_budget_gives_a_majority_leaf():
