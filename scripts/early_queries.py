@@ -24,8 +24,11 @@ candidate is what the EA has not found yet.
   and the front tree of highest true utility on the run's features is recommended: what PASTEL's
   EA can find at this budget if theta were known. A ceiling for the method, not a method.
 
+`--fringe W` gives the EA's fringe splits the weight W beside the other mutations (docs/DECISIONS.md,
+"Fringe splits"; the default EA gives them 0).
+
 Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
-       [--generations G] [--jobs 2] [--out F.json]
+       [--generations G] [--fringe W] [--jobs 2] [--out F.json]
 Takes about 2 minutes for CartPole's 35 θ on 2 cores.
 """
 
@@ -129,18 +132,27 @@ def _oracle_ea(
 
 
 def per_query(
-    env_id: str, theta_index: int, seed: int, variant: str = "current", generations: int | None = None
+    env_id: str,
+    theta_index: int,
+    seed: int,
+    variant: str = "current",
+    generations: int | None = None,
+    fringe: float | None = None,
 ) -> tuple[list[float], list[float]]:
     """Return the (recommended, best candidate so far) scores after each query of one PASTEL run
-    (`generations`: the EA generations per query, default the run's)."""
+    (`generations`: the EA generations per query, `fringe`: the EA's fringe-split weight; default
+    the run's)."""
     config = ExperimentConfig()
     theta = true_preferences()[theta_index]
     user = SimulatedUser(theta, 10.0, seeding.user_stream(seed, theta_index))
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
+    ea = pastel.ea(env_id)
     if generations is not None:
-        pastel = dataclasses.replace(
-            pastel, evolve=dataclasses.replace(pastel.ea(env_id), generations=generations)
-        )
+        ea = dataclasses.replace(ea, generations=generations)
+    if fringe is not None:
+        ea = dataclasses.replace(ea, fringe=fringe)
+    if ea != pastel.ea(env_id):
+        pastel = dataclasses.replace(pastel, evolve=ea)
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
     state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
     if variant == "oracle-ea":
@@ -176,11 +188,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variant", choices=VARIANTS, default="current")
     parser.add_argument("--generations", type=int, help="EA generations per query (default the run's)")
+    parser.add_argument("--fringe", type=float, help="the EA's fringe-split weight (default the run's, 0)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    calls = (delayed(per_query)(args.env, i, args.seed, args.variant, args.generations) for i in thetas)
+    ea = (args.generations, args.fringe)
+    calls = (delayed(per_query)(args.env, i, args.seed, args.variant, *ea) for i in thetas)
     runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
     mean = recommended.mean(axis=0)
