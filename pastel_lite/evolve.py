@@ -57,8 +57,8 @@ class EvolveConfig:
     observation variables (`mutate_rebuild_group`); the default EA gives it 0.2 on CartPole
     (`pastel_config.MUTATION_WEIGHTS`, docs/DECISIONS.md, "Rebuilding within a group of variables")."""
     fringe: float = 0.0
-    """Relative weight (beside the others) of a fringe split (`mutate_fringe`): a leaf's rarest states
-    go to the other action (docs/DECISIONS.md, "Fringe splits")."""
+    """Relative weight (beside the others) of fringe splits (`mutate_fringe`: leaves' rarest states go
+    to another action); 0 in the default EA (measured, not adopted: docs/DECISIONS.md, "Fringe splits")."""
     generations: int = 5
     """G, generations per `evolve` call."""
     max_depth: int | None = None

@@ -25,8 +25,8 @@ GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
 """EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
 MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2, 0.0)}
 """The default EA's mutation weights per env: random split, subtree rebuild, subtree removal,
-rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe split
-(`EvolveConfig.fringe`). On CartPole half the rebuilds
+rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe splits
+(`EvolveConfig.fringe`, off: docs/DECISIONS.md, "Fringe splits"). On CartPole half the rebuilds
 stay within the cart's or the pole's variables (docs/DECISIONS.md, "Rebuilding within a group of
 variables"); PotholeWorld has one variable, so no groups."""
 

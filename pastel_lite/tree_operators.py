@@ -22,8 +22,8 @@ from pastel_lite.trees import Leaf, Path, Split, Tree, depth, reaches, replace_a
 __all__ = [
     "MUTATIONS",
     "crossover",
-    "mutate_random",
     "mutate_fringe",
+    "mutate_random",
     "mutate_rebuild",
     "mutate_rebuild_group",
     "mutate_remove",
@@ -248,15 +248,17 @@ FRINGE_LEAVES = 0.5
 def mutate_fringe(
     tree: Tree, rng: np.random.Generator, *, dataset: Dataset, max_depth: int, env_id: str
 ) -> Tree:
-    """Split a fringe off leaves: a test on one group's variable sends a leaf's rarest states (a
-    share of at most `FRINGE_TAIL` of the oracle states reaching it) to another action.
+    """Split fringes off leaves: a test on a variable sends a leaf's rarest states to another action.
 
-    One group is drawn uniformly among `EnvInfo.obs_groups` (any variable without groups); each
-    leaf above the depth cap is split with probability `FRINGE_LEAVES` (at least one is), on a
-    variable of the group drawn uniformly, with the share uniform in [0, FRINGE_TAIL] and the side
-    (low or high values) at random. The policy changes only where the leaves' states are rare, so
-    the child plays nearly as its parent with more splits (docs/DECISIONS.md, "Fringe splits"). A
-    tree whose leaves all sit at the depth cap comes back unchanged.
+    A fringe is a share of at most `FRINGE_TAIL` of the oracle states reaching the leaf.
+
+    One group is drawn uniformly among `EnvInfo.obs_groups` (any variable without groups). Each
+    leaf shallower than the depth cap is split with probability `FRINGE_LEAVES` (one drawn
+    uniformly always is), on a variable of the group drawn uniformly, with the share uniform in
+    [0, FRINGE_TAIL] and the side (low or high values) at random. The policy changes only where the
+    leaves' states are rare, so the child plays nearly as its parent with more splits
+    (docs/DECISIONS.md, "Fringe splits"). A tree whose leaves all sit at the depth cap comes back
+    unchanged.
     """
     _check_cap(max_depth, tree)
     info = env_info(env_id)
@@ -283,5 +285,5 @@ def mutate_fringe(
 
 
 MUTATIONS = (mutate_random, mutate_rebuild, mutate_remove, mutate_rebuild_group, mutate_fringe)
-"""The mutations, in the order of `EvolveConfig.mutation_weights`; each is called
+"""The mutations, in the order of `EvolveConfig.mutation_probabilities`; each is called
 `mutate(tree, rng, *, dataset=..., max_depth=..., env_id=...)`."""
