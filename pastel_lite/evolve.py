@@ -84,8 +84,8 @@ class EvolveConfig:
             raise ValueError(f"max_depth must be at least 1, got {self.max_depth}")
 
     def settings(self) -> dict:
-        """`dataclasses.asdict`, without `group_rebuild` and `fringe` while they are 0: the cache keys
-        and results configs written before the fields existed stay the same."""
+        """`dataclasses.asdict`, without `group_rebuild` and `fringe` while they are 0: the cache keys,
+        results configs and session-log headers written before the fields existed stay the same."""
         out = dataclasses.asdict(self)
         for late in ("group_rebuild", "fringe"):
             if not out[late]:

@@ -48,10 +48,9 @@ def check_seed(seed: typing.Any) -> int:
 def new_header(env_id: str, seed: int, config: typing.Any) -> dict:
     """Return the header line of a new log for `env_id`, `seed` and a config dataclass."""
     record = dataclasses.asdict(config)
-    evolve = record.get("evolve")  # fields added later are written only when used: logs read as before
-    for late in ("group_rebuild", "fringe"):
-        if isinstance(evolve, dict) and evolve.get(late) == 0.0:
-            del evolve[late]
+    evolve = getattr(config, "evolve", None)  # its fields added later are written only when used
+    if evolve is not None and hasattr(evolve, "settings"):  # (`EvolveConfig.settings`): logs read as before
+        record["evolve"] = evolve.settings()
     if record.get("forget") == 1.0:
         del record["forget"]
     return {

@@ -25,7 +25,19 @@ from pastel_lite.log_checks import config_from_dict
 from pastel_lite.log_format import new_header
 from pastel_lite.pastel import PastelConfig
 from pastel_lite.tree_formats import from_sklearn
-from pastel_lite.trees import Leaf, Split, depth, features_used, n_leaves, nodes, replace_at, validate
+from pastel_lite.tree_operators import FRINGE_TAIL
+from pastel_lite.trees import (
+    Leaf,
+    Split,
+    act,
+    depth,
+    features_used,
+    n_leaves,
+    nodes,
+    reaches,
+    replace_at,
+    validate,
+)
 from tests.strategies import random_trees
 
 
@@ -170,29 +182,20 @@ def test_group_rebuild_and_fringe_weights_zero_draw_the_mutations_as_before_the_
         EvolveConfig(fringe=-1.0)
 
 
-def _actions(tree, obs: np.ndarray) -> np.ndarray:
-    from pastel_lite.trees import act
-
-    return np.asarray(act(tree, obs))
-
-
 @pytest.mark.parametrize("env_id", [CARTPOLE, POTHOLE])
 def test_fringe_splits_hand_at_most_the_tail_of_each_leafs_states_to_another_action(env_id):
-    from pastel_lite.tree_operators import FRINGE_TAIL
-    from pastel_lite.trees import reaches
-
     ds = _cartpole_oracle() if env_id == CARTPOLE else DATA[POTHOLE]
     groups = env_info(env_id).obs_groups or ((0,),)
     mid = float(np.median(ds.obs[:, 0]))
     parent = Split(0, mid, Leaf(0), Split(0, mid + (0.5 if env_id == CARTPOLE else 10.0), Leaf(1), Leaf(0)))
     leaves = [path for path, node in nodes(parent) if isinstance(node, Leaf)]
     at_leaf = {path: reaches(parent, path, ds.obs) for path in leaves}
-    before = _actions(parent, ds.obs)
+    before = act(parent, ds.obs)
     groups_seen, moved, grown = set(), [], set()
     for s in range(60):
         child = mutate_fringe(parent, np.random.default_rng(s), dataset=ds, max_depth=4, env_id=env_id)
         validate(child, env_id, 4)
-        changed = _actions(child, ds.obs) != before
+        changed = act(child, ds.obs) != before
         for path in leaves:  # each split leaf gives the other action to a tail of its states only
             assert changed[at_leaf[path]].sum() <= FRINGE_TAIL * at_leaf[path].sum() + 1
         was = dict(nodes(parent))
