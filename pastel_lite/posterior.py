@@ -171,30 +171,33 @@ _BLOCK = 1 << 14
 
 
 def _sigmoid_and_entropy(z: np.ndarray, h: np.ndarray) -> None:
-    """Overwrite `z` (n,) with `sigmoid(z)` and fill `h` with `_entropy(sigmoid(z))`, block by block.
+    """Overwrite `z` (n,) with `sigmoid(z)` and fill `h` with the entropy (nats) of `sigmoid(z)`, blockwise.
 
-    The same ufuncs on the same values as `sigmoid` and `_entropy`, so the same bits (tested),
-    written into preallocated blocks instead of new chunk-sized arrays: `answer_information`'s
-    elementwise work then runs in cache and allocates nothing per chunk.
+    With `a = |z|` and `e = exp(-a)`, the entropy of `sigmoid(z)` is `log1p(e) + a e / (1 + e)` and
+    `sigmoid(z)` is `1 - e / (1 + e)` for `z >= 0`, `e / (1 + e)` below: two transcendental calls
+    per entry instead of the five of `sigmoid` then `_entropy`, the same values to rounding (tested),
+    and no clipping (the formula is exact where `_entropy` would have clipped `p` at 1e-12). Every
+    ufunc writes into a preallocated block, so `answer_information`'s elementwise work runs in cache
+    and allocates nothing per chunk (docs/DECISIONS.md, "Pair information with two transcendentals").
     """
     n = len(z)
-    q, t = np.empty(min(_BLOCK, n)), np.empty(min(_BLOCK, n))
+    e, t, u = (np.empty(min(_BLOCK, n)) for _ in range(3))
+    upper = np.empty(min(_BLOCK, n), dtype=bool)
     for lo in range(0, n, _BLOCK):
         x, hx = z[lo : lo + _BLOCK], h[lo : lo + _BLOCK]
-        qx, tx = q[: len(x)], t[: len(x)]
-        np.negative(x, out=x)  # sigmoid(x) = exp(-logaddexp(0, -x))
-        np.logaddexp(0.0, x, out=x)
-        np.negative(x, out=x)
-        np.exp(x, out=x)
-        np.clip(x, 1e-12, 1.0 - 1e-12, out=qx)  # _entropy: -(q log q + (1 - q) log1p(-q))
-        np.log(qx, out=tx)
-        np.multiply(qx, tx, out=tx)
-        np.negative(qx, out=hx)
-        np.log1p(hx, out=hx)
-        np.subtract(1.0, qx, out=qx)
-        np.multiply(qx, hx, out=hx)
-        np.add(tx, hx, out=hx)
-        np.negative(hx, out=hx)
+        ex, tx, ux, up = e[: len(x)], t[: len(x)], u[: len(x)], upper[: len(x)]
+        np.greater_equal(x, 0.0, out=up)
+        np.abs(x, out=tx)  # a
+        np.negative(tx, out=ex)
+        np.exp(ex, out=ex)  # e = exp(-a)
+        np.log1p(ex, out=hx)
+        np.add(ex, 1.0, out=ux)
+        np.divide(ex, ux, out=ex)  # r = e / (1 + e) = sigmoid(-a)
+        np.multiply(tx, ex, out=tx)
+        np.add(hx, tx, out=hx)  # entropy = log1p(e) + a r
+        np.subtract(1.0, ex, out=ux)
+        np.copyto(x, ex)
+        np.copyto(x, ux, where=up)  # sigmoid(z) = 1 - r for z >= 0, r below
 
 
 def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> np.ndarray:

@@ -104,9 +104,10 @@ def test_answer_information_matches_its_definition(seed):
     st.sampled_from([1, 7, 64, 1 << 22]),
     st.sampled_from([1, 5, 256, 1 << 14]),
 )
-def test_answer_information_has_the_bits_of_the_plain_formula(seed, n_pairs, top, chunk, block):
-    """The blocked, in-place computation gives every pair the bits of the chunk-sized arrays it
-    replaced (`sigmoid`, then `_entropy`), whatever the chunk and block boundaries."""
+def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, n_pairs, top, chunk, block):
+    """The two-transcendental, in-place computation gives every pair the plain formula's value
+    (`sigmoid`, then the entropy of the unclipped probabilities) to rounding, and the same bits
+    whatever the block boundaries (its ufuncs work entry by entry)."""
     import pastel_lite.posterior as posterior
     from pastel_lite._numeric import sigmoid
 
@@ -115,15 +116,24 @@ def test_answer_information_has_the_bits_of_the_plain_formula(seed, n_pairs, top
     w = rng.dirichlet(np.ones(100))
     diffs = rng.uniform(-1, 1, size=(n_pairs, 4)) * rng.choice([1e-3, 1.0, 30.0], size=(n_pairs, 1))
     thetas, wt = posterior._top(p, w, top)
-    step = max(1, chunk // len(wt))
-    expected = np.empty(n_pairs)
-    for lo in range(0, n_pairs, step):
-        q = sigmoid(diffs[lo : lo + step] @ thetas.T)
-        expected[lo : lo + step] = posterior._entropy(q @ wt) - posterior._entropy(q) @ wt
+    z = diffs @ thetas.T
+    q = sigmoid(z)
+    entropy = np.logaddexp(0.0, -np.abs(z)) + np.abs(z) * sigmoid(-np.abs(z))  # of sigmoid(z), exact
+    expected = posterior._entropy(q @ wt) - entropy @ wt
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(posterior, "_CHUNK", chunk)
-        patch.setattr(posterior, "_BLOCK", block)
-        assert answer_information(p, w, diffs, top=top).tobytes() == expected.tobytes()
+        got = {}
+        for size in (block, 1 << 14):
+            patch.setattr(posterior, "_BLOCK", size)
+            got[size] = answer_information(p, w, diffs, top=top)
+    assert got[block].tobytes() == got[1 << 14].tobytes()
+    assert np.allclose(got[block], expected, rtol=1e-12, atol=1e-14)
+    h = np.empty(z.size)
+    s = z.copy().reshape(-1)
+    posterior._sigmoid_and_entropy(s, h)
+    assert np.allclose(s, q.reshape(-1), rtol=1e-13, atol=0.0)
+    clipped = posterior._entropy(q).reshape(-1)  # the clipped entropy differs only where p < 1e-12
+    assert np.allclose(h, clipped, rtol=1e-12, atol=1e-10)
 
 
 def test_answer_information_uses_the_heaviest_particles():
