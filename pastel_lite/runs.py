@@ -64,7 +64,8 @@ class Job:
         return (self.env_id, self.method, self.regime, str(self.theta_index), str(self.seed))
 
 
-def _user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
+def user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
+    """Return the Bradley–Terry beta of the simulated user of `regime` (`REGIMES`) with preference `theta`."""
     kind, value = REGIMES[regime]
     if kind == "beta":
         return value
@@ -98,7 +99,7 @@ def run_job(job: Job, config: ExperimentConfig, bounds: dict, viper_json: str | 
     """Run one job and return its CSV row (score of the chosen tree, curve of scores per query)."""
     start = time.perf_counter()
     theta = true_preferences()[job.theta_index]
-    beta = 10.0 if job.regime in PEOPLE else _user_beta(job.env_id, theta, job.regime)
+    beta = 10.0 if job.regime in PEOPLE else user_beta(job.env_id, theta, job.regime)
     user = SimulatedUser(theta, beta, seeding.user_stream(job.seed, job.theta_index))
     if job.regime in PEOPLE:
         user = _person(job, user, config.pastel.queries(job.env_id), config.score_episodes)

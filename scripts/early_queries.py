@@ -1,9 +1,9 @@
 """Where a PASTEL run's learning curve loses: the recommendation against the best tree it already had.
 
-Reruns PASTEL's β = 10 runs of one env and seed (the paper grid's θ; with `--variant current` each
-run as `run_job` runs it, so its curve equals the committed one) and, after every query, scores
-with the strongest known bounds both the recommended tree and the best candidate the run had by
-then. The gap between the two is what picking among the candidates costs; one minus the best
+Reruns PASTEL's runs of one env, seed and user noise (β = 10 unless `--regime`; the paper grid's θ;
+with `--variant current` each run as `run_job` runs it, so its curve equals the committed one) and,
+after every query, scores with the strongest known bounds both the recommended tree and the best
+candidate the run had by then. The gap between the two is what picking among the candidates costs; one minus the best
 candidate is what the EA has not found yet.
 
 `--variant` tries one change to the loop (docs/DECISIONS.md, "The metric", learning curves):
@@ -24,11 +24,12 @@ candidate is what the EA has not found yet.
   and the front tree of highest true utility on the run's features is recommended: what PASTEL's
   EA can find at this budget if theta were known. A ceiling for the method, not a method.
 
+`--regime R` sets the user's noise as the grid's regimes do (default `beta10`; `eps0.05`, `eps0.25`).
 `--fringe W` gives the EA's fringe splits the weight W beside the other mutations (docs/DECISIONS.md,
 "Fringe splits"; the default EA gives them 0).
 
 Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
-       [--generations G] [--fringe W] [--jobs 2] [--out F.json]
+       [--generations G] [--fringe W] [--regime beta10] [--jobs 2] [--out F.json]
 Takes about 2 minutes for CartPole's 35 θ on 2 cores.
 """
 
@@ -45,7 +46,7 @@ from pastel_lite import _worker_cache, seeding
 from pastel_lite._numeric import sigmoid
 from pastel_lite.evolve import init_populations
 from pastel_lite.experiment_config import ExperimentConfig
-from pastel_lite.experiment_grid import METHODS
+from pastel_lite.experiment_grid import METHODS, REGIMES
 from pastel_lite.experiments import true_preferences
 from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import _evolved, ask, init_state, propose, recommend_tree, step, weights
@@ -57,6 +58,7 @@ from pastel_lite.posterior import (
     normalised_utilities,
     recommend_expected,
 )
+from pastel_lite.runs import user_beta
 from pastel_lite.selection import lowest_fresh_pair
 from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
@@ -138,13 +140,14 @@ def per_query(
     variant: str = "current",
     generations: int | None = None,
     fringe: float | None = None,
+    regime: str = "beta10",
 ) -> tuple[list[float], list[float]]:
     """Return the (recommended, best candidate so far) scores after each query of one PASTEL run
     (`generations`: the EA generations per query, `fringe`: the EA's fringe-split weight; default
-    the run's)."""
+    the run's; `regime`: the user's noise, one of `REGIMES`)."""
     config = ExperimentConfig()
     theta = true_preferences()[theta_index]
-    user = SimulatedUser(theta, 10.0, seeding.user_stream(seed, theta_index))
+    user = SimulatedUser(theta, user_beta(env_id, theta, regime), seeding.user_stream(seed, theta_index))
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
     ea = pastel.ea(env_id)
     if generations is not None:
@@ -189,17 +192,21 @@ def main() -> None:
     parser.add_argument("--variant", choices=VARIANTS, default="current")
     parser.add_argument("--generations", type=int, help="EA generations per query (default the run's)")
     parser.add_argument("--fringe", type=float, help="the EA's fringe-split weight (default the run's, 0)")
+    parser.add_argument(
+        "--regime", choices=REGIMES, default="beta10", help="the user's noise (default beta10)"
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    ea = (args.generations, args.fringe)
+    ea = (args.generations, args.fringe, args.regime)
     calls = (delayed(per_query)(args.env, i, args.seed, args.variant, *ea) for i in thetas)
     runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
     mean = recommended.mean(axis=0)
     stays = next((t + 1 for t in range(len(mean)) if (mean[t:] >= 0.95).all()), None)
-    print(f"{args.env}, seed {args.seed}, {args.variant}: the mean stays >= 0.95 from query {stays}")
+    label = f"{args.env}, {args.regime}, seed {args.seed}, {args.variant}"
+    print(f"{label}: the mean stays >= 0.95 from query {stays}")
     for t in sorted({1, 2, 3, 5, 10, len(mean) // 2, len(mean)}):
         found = best[:, t - 1].mean()
         print(f"after {t:2d} queries: recommended {mean[t - 1]:.3f}, best candidate so far {found:.3f}")
