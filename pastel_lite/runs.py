@@ -65,7 +65,7 @@ class Job:
 
 
 def user_beta(env_id: str, theta: np.ndarray, regime: str) -> float:
-    """Return the Bradley–Terry beta of the simulated user of `regime` (`REGIMES`) with preference `theta`."""
+    """Return the Bradley–Terry beta of the simulated user of noise `regime` (`REGIMES`) for `theta`."""
     kind, value = REGIMES[regime]
     if kind == "beta":
         return value

@@ -3,8 +3,8 @@
 Reruns PASTEL's runs of one env, seed and user noise (β = 10 unless `--regime`; the paper grid's θ;
 with `--variant current` each run as `run_job` runs it, so its curve equals the committed one) and,
 after every query, scores with the strongest known bounds both the recommended tree and the best
-candidate the run had by then. The gap between the two is what picking among the candidates costs; one minus the best
-candidate is what the EA has not found yet.
+candidate the run had by then. The gap between the two is what picking among the candidates
+costs; one minus the best candidate is what the EA has not found yet.
 
 `--variant` tries one change to the loop (docs/DECISIONS.md, "The metric", learning curves):
 - `top-K` (K = 1, 64, 4096 or "all"): recommend by the posterior mean over the K heaviest
