@@ -13,6 +13,10 @@ costs; one minus the best candidate is what the EA has not found yet.
 - `ask-top8`: ask only pairs of the 8 front trees of highest expected score.
 - `voi`, `voi+info`: ask the pair of highest expected value of information for the
   recommendation (alone, or summed with the mutual information, each scaled to its largest pair).
+- `ask-again`: the pair choice without its tier for pairs already asked, so the information alone
+  decides whether asking a pair again is worth it (a noisy person's answers can be checked).
+- `ask-direction`: ask the pair whose answer tells most about theta's direction alone, its scale
+  (the person's consistency, which ranks no tree) averaged over `DIRECTION_SCALES` values.
 - `ask-front`: the current pair choice through the code the `ask-*` and `voi*` variants share (a
   check of that code: its curves equal `current`'s).
 - `scored-features`: recommend as now, but from the candidates' scoring features (many more
@@ -52,6 +56,9 @@ from pastel_lite.metric import normalize, score_features
 from pastel_lite.pastel import _evolved, ask, init_state, propose, recommend_tree, step, weights
 from pastel_lite.pastel_state import PastelState
 from pastel_lite.posterior import (
+    TOP,
+    _entropy,
+    _top,
     answer_information,
     draw_particles,
     expected_scores,
@@ -64,7 +71,12 @@ from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
 
 VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
-VARIANTS += ("voi+info", "ask-front", "scored-features", "true-theta", "oracle-ea")
+VARIANTS += ("voi+info", "ask-front", "ask-again", "ask-direction", "scored-features", "true-theta")
+VARIANTS += ("oracle-ea",)
+ASKING = ("ask-top8", "ask-front", "ask-again", "ask-direction", "voi", "voi+info")
+"""The variants that change the pair choice (through `_propose`)."""
+DIRECTION_SCALES = 8
+"""`ask-direction`: the scales the answer's chance is averaged over (weighted quantiles)."""
 
 
 def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: int) -> int:
@@ -89,9 +101,24 @@ def _value_of_information(state: PastelState, posterior: np.ndarray, diffs: np.n
     return (U @ (w * p).T).max(axis=0) + (U @ (w * (1 - p)).T).max(axis=0) - (U @ w).max()
 
 
+def _direction_information(state: PastelState, posterior: np.ndarray, diffs: np.ndarray) -> np.ndarray:
+    """Each pair's mutual information between its answer and theta's direction alone: the answer's
+    chance under a direction is averaged over `DIRECTION_SCALES` scales, the weighted quantiles
+    of the heaviest particles' scales (the scale, the person's consistency, does not rank trees)."""
+    thetas, w = _top(state.particles, posterior, TOP)
+    scales = thetas.sum(axis=1)  # directions lie on the simplex
+    order = np.argsort(scales, kind="stable")
+    cum = np.cumsum(w[order])
+    levels = (np.arange(DIRECTION_SCALES) + 0.5) / DIRECTION_SCALES
+    atoms = scales[order[np.minimum(np.searchsorted(cum, levels * cum[-1]), len(w) - 1)]]
+    z = diffs @ (thetas / scales[:, None]).T  # (pairs, P')
+    p = sum(sigmoid(s * z) for s in atoms) / DIRECTION_SCALES
+    return _entropy(p @ w) - _entropy(p) @ w
+
+
 def _propose(state: PastelState, variant: str) -> tuple[int, int]:
     """The next pair under `variant` (the experiments' pair choice: the front, no `distinct`)."""
-    if variant not in ("ask-top8", "ask-front", "voi", "voi+info"):
+    if variant not in ASKING:
         return propose(state)
     pool, posterior = np.asarray(state.front), weights(state)
     if variant == "ask-top8" and len(pool) > 8:
@@ -102,8 +129,13 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
     F = state.F[pool]
     pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
     diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
-    info = answer_information(state.particles, posterior, diffs)
-    if variant in ("ask-top8", "ask-front"):
+    if variant == "ask-again":  # no tier for asked pairs: the information alone decides
+        asked = []
+    if variant == "ask-direction":
+        info = _direction_information(state, posterior, diffs)
+    else:
+        info = answer_information(state.particles, posterior, diffs)
+    if variant in ("ask-top8", "ask-front", "ask-again", "ask-direction"):
         value = info
     else:
         voi = _value_of_information(state, posterior, diffs)
