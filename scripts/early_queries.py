@@ -64,6 +64,7 @@ from pastel_lite.posterior import (
     expected_scores,
     normalised_utilities,
     recommend_expected,
+    weighted_quantiles,
 )
 from pastel_lite.runs import user_beta
 from pastel_lite.selection import lowest_fresh_pair
@@ -107,10 +108,8 @@ def _direction_information(state: PastelState, posterior: np.ndarray, diffs: np.
     of the heaviest particles' scales (the scale, the person's consistency, does not rank trees)."""
     thetas, w = _top(state.particles, posterior, TOP)
     scales = thetas.sum(axis=1)  # directions lie on the simplex
-    order = np.argsort(scales, kind="stable")
-    cum = np.cumsum(w[order])
     levels = (np.arange(DIRECTION_SCALES) + 0.5) / DIRECTION_SCALES
-    atoms = scales[order[np.minimum(np.searchsorted(cum, levels * cum[-1]), len(w) - 1)]]
+    atoms = weighted_quantiles(scales[:, None], w, levels)[:, 0]
     z = diffs @ (thetas / scales[:, None]).T  # (pairs, P')
     p = sum(sigmoid(s * z) for s in atoms) / DIRECTION_SCALES
     return _entropy(p @ w) - _entropy(p) @ w
@@ -126,11 +125,10 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
         pool = pool[np.sort(np.argsort(-scores, kind="stable")[:8])]
     local = {int(c): j for j, c in enumerate(pool)}
     asked = [tuple(local[c] for c in pair) for pair in state.asked if all(c in local for c in pair)]
+    asked = [] if variant == "ask-again" else asked  # no tier for asked pairs: the information decides
     F = state.F[pool]
     pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
     diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
-    if variant == "ask-again":  # no tier for asked pairs: the information alone decides
-        asked = []
     if variant == "ask-direction":
         info = _direction_information(state, posterior, diffs)
     else:
@@ -181,12 +179,12 @@ def per_query(
     theta = true_preferences()[theta_index]
     user = SimulatedUser(theta, user_beta(env_id, theta, regime), seeding.user_stream(seed, theta_index))
     pastel = dataclasses.replace(config.pastel, **METHODS["PASTEL"])
-    ea = pastel.ea(env_id)
+    ea = default = pastel.ea(env_id)
     if generations is not None:
         ea = dataclasses.replace(ea, generations=generations)
     if fringe is not None:
         ea = dataclasses.replace(ea, fringe=fringe)
-    if ea != pastel.ea(env_id):
+    if ea != default:
         pastel = dataclasses.replace(pastel, evolve=ea)
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
     state = init_state(env_id, pastel, seed, _worker_cache.population(env_id), evaluator)
@@ -231,8 +229,8 @@ def main() -> None:
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    ea = (args.generations, args.fringe, args.regime)
-    calls = (delayed(per_query)(args.env, i, args.seed, args.variant, *ea) for i in thetas)
+    options = (args.generations, args.fringe, args.regime)
+    calls = (delayed(per_query)(args.env, i, args.seed, args.variant, *options) for i in thetas)
     runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
     mean = recommended.mean(axis=0)
