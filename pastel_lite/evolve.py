@@ -16,6 +16,7 @@ import numpy as np
 
 from pastel_lite.dataset import Dataset
 from pastel_lite.envs import MAX_DEPTH, env_info
+from pastel_lite.oracles import preferred_actions
 from pastel_lite.tree_operators import (
     MUTATIONS,
     crossover,
@@ -59,6 +60,11 @@ class EvolveConfig:
     fringe: float = 0.0
     """Relative weight (beside the others) of fringe splits (`mutate_fringe`: leaves' rarest states go
     to another action); 0 in the default EA (measured, not adopted: docs/DECISIONS.md, "Fringe splits")."""
+    theta_labels: float = 0.0
+    """The share of the mutations that read the oracle's labels (rebuilds and removals) that read,
+    instead, the best action for the EA's own theta (`oracles.preferred_actions`; PotholeWorld only);
+    the default EA gives 0.5 on PotholeWorld (`pastel_config.THETA_LABELS`, docs/DECISIONS.md,
+    "Rebuilding toward the estimate's lanes")."""
     generations: int = 5
     """G, generations per `evolve` call."""
     max_depth: int | None = None
@@ -80,14 +86,17 @@ class EvolveConfig:
             raise ValueError(f"group_rebuild must be a non-negative weight, got {self.group_rebuild}")
         if not self.fringe >= 0:
             raise ValueError(f"fringe must be a non-negative weight, got {self.fringe}")
+        if not 0 <= self.theta_labels <= 1:
+            raise ValueError(f"theta_labels is a share in [0, 1], got {self.theta_labels}")
         if self.max_depth is not None and self.max_depth < 1:
             raise ValueError(f"max_depth must be at least 1, got {self.max_depth}")
 
     def settings(self) -> dict:
-        """`dataclasses.asdict`, without `group_rebuild` and `fringe` while they are 0: the cache keys,
-        results configs and session-log headers written before the fields existed stay the same."""
+        """`dataclasses.asdict`, without `group_rebuild`, `fringe` and `theta_labels` while they are 0:
+        the cache keys, results configs and session-log headers written before the fields existed
+        stay the same."""
         out = dataclasses.asdict(self)
-        for late in ("group_rebuild", "fringe"):
+        for late in ("group_rebuild", "fringe", "theta_labels"):
             if not out[late]:
                 del out[late]
         return out
@@ -106,6 +115,10 @@ class EvolveConfig:
 
 
 EAPopulation = tuple[Tree, ...]
+
+LABEL_READERS = (mutate_rebuild, mutate_remove, mutate_rebuild_group)
+"""The mutations that read the oracle's labels (`dataset.actions`), which `EvolveConfig.theta_labels`
+can point at the EA's own theta's best actions."""
 
 
 def _check_thetas(thetas: np.ndarray, d: int) -> np.ndarray:
@@ -141,7 +154,11 @@ def _offspring(
     dataset: Dataset,
     config: EvolveConfig,
     cap: int,
+    own: Dataset | None = None,
 ) -> list[Tree]:
+    """`n` children of `parents`; a label-reading mutation reads `own` (the states labelled for this
+    EA's theta) with probability `config.theta_labels`, else `dataset`."""
+
     def tournament() -> Tree:
         drawn = rng.integers(len(parents), size=config.tournament)
         return parents[drawn[np.argmax(fitness[drawn])]]
@@ -155,9 +172,18 @@ def _offspring(
         for child in (a, b):
             if rng.random() < config.p_mutation:
                 mutate = MUTATIONS[rng.choice(len(MUTATIONS), p=p)]
-                child = mutate(child, rng, dataset=dataset, max_depth=cap, env_id=env_id)
+                data = dataset
+                if own is not None and mutate in LABEL_READERS and rng.random() < config.theta_labels:
+                    data = own
+                child = mutate(child, rng, dataset=data, max_depth=cap, env_id=env_id)
             children.append(child)
     return children[:n]
+
+
+def _labelled(thetas: np.ndarray, dataset: Dataset, env_id: str) -> list[Dataset]:
+    """One dataset per row of `thetas`: `dataset`'s states labelled and weighted for that theta."""
+    actions, weights = preferred_actions(env_id, thetas, dataset.obs)
+    return [Dataset(dataset.obs, a, w) for a, w in zip(actions, weights)]
 
 
 def generation(
@@ -171,7 +197,9 @@ def generation(
     """Run one generation of N EAs at once; return the new populations and each EA's best tree.
 
     `thetas` (N, d). Every EA draws from its own stream spawned from `rng`. All N EAs' children
-    are evaluated in ONE `evaluator.features` call; known trees come from its cache.
+    are evaluated in ONE `evaluator.features` call; known trees come from its cache. With
+    `config.theta_labels`, that share of each EA's rebuilds and removals read `dataset`'s states
+    labelled for its own theta.
     """
     config = config or EvolveConfig()
     thetas = _check_thetas(thetas, env_info(evaluator.env_id).n_features)
@@ -185,13 +213,14 @@ def generation(
     known = list(dict.fromkeys(t for pop in populations for t in pop))
     row = {tree: i for i, tree in enumerate(known)}
     F = evaluator.features(known)
+    owns = _labelled(thetas, dataset, env_id) if config.theta_labels else [None] * len(thetas)
     elites, children = [], []
-    for theta, pop, stream in zip(thetas, populations, rng.spawn(len(thetas))):
+    for theta, pop, stream, own in zip(thetas, populations, rng.spawn(len(thetas)), owns):
         fitness = F[[row[t] for t in pop]] @ theta
         top = np.argsort(-fitness, kind="stable")[: config.elitism]
         elites.append(tuple(pop[i] for i in top))
         n_children = config.population - len(top)
-        children.append(_offspring(pop, fitness, n_children, stream, env_id, dataset, config, cap))
+        children.append(_offspring(pop, fitness, n_children, stream, env_id, dataset, config, cap, own))
     new = list(dict.fromkeys(t for kids in children for t in kids if t not in row))
     F_new = evaluator.features(new) if new else np.zeros((0, F.shape[1]))
     F_all = np.vstack([F, F_new])

@@ -10,6 +10,9 @@ in [0, 1]. Without that margin every state the controller visits has max_a Q = m
 survive: 0 of 10,000 visited states differed at horizon 100), so VIPER's first fit would have
 all-zero weights.
 PotholeWorld-v0: Q from `pothole_solver.value_iteration()` on a grid of positions.
+
+`preferred_actions` is the oracle of a preference instead of the return: the best action for a
+theta where an env can solve for one (PotholeWorld), the labels of the EA's rebuilds toward it.
 """
 
 from __future__ import annotations
@@ -142,3 +145,21 @@ def get_oracle(env_id: str) -> Oracle:
     from pastel_lite.pothole_solver import value_iteration
 
     return PotholeOracle(solution=value_iteration())
+
+
+def preferred_actions(env_id: str, thetas: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return `(actions (N, n), weights (N, n))`: the best action at `obs` `(n, obs_dim)` for each row of
+    `thetas` `(N, d)`, and how much it matters there; PotholeWorld only (`pothole_solver.preferred_lanes`).
+
+    Raises `ValueError` for an env with no solver for a preference (CartPole's cart focus and
+    coverage are properties of a tree's splits, not sums over steps).
+    """
+    env_info(env_id)
+    if env_id != POTHOLE:
+        raise ValueError(
+            f"{env_id} has no solver for a preference's best actions (only {POTHOLE} has one); "
+            "keep EvolveConfig.theta_labels at 0 for it"
+        )
+    from pastel_lite.pothole_solver import preferred_lanes
+
+    return preferred_lanes(thetas, obs)

@@ -29,6 +29,11 @@ rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe sp
 (`EvolveConfig.fringe`, off: docs/DECISIONS.md, "Fringe splits"). On CartPole half the rebuilds
 stay within the cart's or the pole's variables (docs/DECISIONS.md, "Rebuilding within a group of
 variables"); PotholeWorld has one variable, so no groups."""
+THETA_LABELS = {POTHOLE: 0.5, CARTPOLE: 0.0}
+"""The share of the default EA's rebuilds and removals that follow each estimate's own best actions
+instead of the return oracle's (`EvolveConfig.theta_labels`): half on PotholeWorld, whose return and
+slow-lane share are sums over steps that `pothole_solver` solves for; CartPole has no such solver
+(docs/DECISIONS.md, "Rebuilding toward the estimate's lanes")."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +151,7 @@ class PastelConfig:
             mutation_weights=tuple(weights),
             group_rebuild=group,
             fringe=fringe,
+            theta_labels=THETA_LABELS[env_id],
         )
 
     def answer_counts(self, asked_at: Sequence[int], now: int) -> np.ndarray | None:

@@ -6,7 +6,8 @@ third of CartPole's preferences, so this search spends far more on each `theta` 
 
 1. **Seeds**: Π0, the structural corner trees, the committed VIPER trees, every tree any method's
    committed run chose (`results/runs.csv`), the bounds' trees of the committed references, and
-   on PotholeWorld the exact solver's optimal tree (`pothole_solver.oracle_tree`).
+   on PotholeWorld the exact solver's optimal tree (`pothole_solver.oracle_tree`) and its lanes
+   for every preference and its opposite (`solver_trees`).
 2. **Search**: `restarts` EAs for `theta` and as many for `-theta`, each from the top trees of the
    seeds under its sign, with its own stream (`seeding.strongest_stream`), run together so each
    generation is one batched evaluation. The EAs select on the adaptive evaluation, as every EA
@@ -18,9 +19,12 @@ third of CartPole's preferences, so this search spends far more on each `theta` 
 Each `theta`'s entry is saved (atomically, with its `v_max`/`v_min`, their trees, where each came
 from and the seconds it took) as soon as it is found, and a rerun skips the entries it has, so
 the search can be spread over several runs (`--hours` stops starting new ones after a budget).
+`--offer-runs RESULTS` searches nothing: it raises a complete file's bounds with every tree the
+runs in `RESULTS` chose and the solver's trees (`offer_runs`), for after a rerun of the grid.
 `make references` runs it into the package's references folder; `make reproduce` only reads it.
 
     python -m pastel_lite.strongest_bounds --env CartPole-v1 --jobs 2 --hours 2 --out DIR
+    python -m pastel_lite.strongest_bounds --env PotholeWorld-v0 --offer-runs RESULTS --out DIR
 """
 
 from __future__ import annotations
@@ -52,7 +56,10 @@ __all__ = [
     "ensure_strongest",
     "search_theta",
     "seed_trees",
+    "offer_runs",
+    "offer_trees",
     "share_trees",
+    "solver_trees",
     "strongest_path",
 ]
 
@@ -123,6 +130,8 @@ def seed_trees(
         from pastel_lite.pothole_solver import oracle_tree
 
         add([oracle_tree()], "exact solver's optimum")
+    for tree, label in zip(*solver_trees(env_id)):
+        add([tree], label)
     return list(labelled), list(labelled.values())
 
 
@@ -183,26 +192,80 @@ def share_trees(env_id: str, entries: dict, settings: SearchSettings) -> dict:
     for key, e in sorted(entries.items(), key=lambda kv: int(kv[0])):
         for t in e["shared"]:
             owner.setdefault(from_json(t), key)
+    return offer_trees(env_id, entries, trees, [f"theta {owner[t]}'s search" for t in trees], settings)[0]
+
+
+def offer_trees(
+    env_id: str, entries: dict, trees: Sequence[Tree], labels: Sequence[str], settings: SearchSettings
+) -> tuple[dict, int]:
+    """Return `entries` with every bound that one of `trees` beats raised (or lowered) to it, with its
+    label as where it was found, and how many bounds moved."""
+    trees = list(trees)
+    if not trees:
+        return entries, 0
     F = score_features(env_id, trees, settings.score_episodes)
-    out = {}
+    out, moved = {}, 0
     for key, e in entries.items():
         v = F @ np.asarray(e["theta"])
         hi, lo = int(np.argmax(v)), int(np.argmin(v))
         e = dict(e)
         if v[hi] > e["v_max"]:
-            e.update(
-                v_max=float(v[hi]),
-                tree_max=to_json(trees[hi], env_id),
-                found_max=f"theta {owner[trees[hi]]}'s search",
-            )
+            e.update(v_max=float(v[hi]), tree_max=to_json(trees[hi], env_id), found_max=labels[hi])
+            moved += 1
         if v[lo] < e["v_min"]:
-            e.update(
-                v_min=float(v[lo]),
-                tree_min=to_json(trees[lo], env_id),
-                found_min=f"theta {owner[trees[lo]]}'s search",
-            )
+            e.update(v_min=float(v[lo]), tree_min=to_json(trees[lo], env_id), found_min=labels[lo])
+            moved += 1
         out[key] = e
-    return out
+    return out, moved
+
+
+def solver_trees(env_id: str) -> tuple[list[Tree], list[str]]:
+    """Return the exact solver's trees for every true preference and its opposite, and their labels.
+
+    PotholeWorld: the lanes of `pothole_solver.preferred_lanes` for `theta` and `-theta` (solved
+    exactly, not from the shared table) as trees; other envs have none.
+    """
+    if env_id != POTHOLE:
+        return [], []
+    from pastel_lite.pothole_road import LENGTH
+    from pastel_lite.pothole_solver import PREFERENCE_DX, lanes_tree, preferred_lanes
+
+    x = np.linspace(0.0, LENGTH, round(LENGTH / PREFERENCE_DX) + 1)[:-1]  # the road, not its end
+    thetas = true_preferences()
+    trees, labels = [], []
+    for sign, name in ((1.0, "+"), (-1.0, "-")):
+        lanes, _ = preferred_lanes(sign * thetas, x[:, None], ratios=None)
+        trees += [lanes_tree(x, row) for row in lanes]
+        labels += [f"exact solver's lanes for {name}theta {i}" for i in range(len(thetas))]
+    return trees, labels
+
+
+def offer_runs(
+    env_id: str, out: Path, results: Path = RESULTS, settings: SearchSettings | None = None
+) -> tuple[dict, int]:
+    """Raise `env_id`'s complete bounds in `out` with every tree the runs in `results` chose and the
+    exact solver's trees (`solver_trees`); save them if any moved. Return the entries and the count.
+
+    Minutes, not hours: after a rerun of the grid, the runs' trees (which the search took as seeds
+    when it ran) may beat a bound, and the metric's bound must be a value no method beats.
+    """
+    settings = settings or SearchSettings()
+    path, key = strongest_path(out, env_id), settings.settings()
+    doc = load_json(path, key)
+    entries = dict(doc.get("thetas", {}))
+    if not doc.get("shared") or len(entries) != len(true_preferences()):
+        raise ValueError(
+            f"{path} is not a complete search of {env_id}; run the search first (make references)"
+        )
+    labelled: dict[Tree, str] = dict(zip(*solver_trees(env_id)))
+    for row in read_rows(Path(results) / "runs.csv"):
+        if row["env"] == env_id:
+            label = f"{row['method']} run ({row['regime']}, theta {row['theta_index']}, seed {row['seed']})"
+            labelled.setdefault(from_json(row["tree"]), label)
+    entries, moved = offer_trees(env_id, entries, list(labelled), list(labelled.values()), settings)
+    if moved:
+        save_json(path, key, dict(thetas=entries, shared=True))
+    return entries, moved
 
 
 def ensure_strongest(
@@ -255,8 +318,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the references folder to write")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--hours", type=float, default=None, help="start no new theta after this")
+    parser.add_argument(
+        "--offer-runs",
+        type=Path,
+        metavar="RESULTS",
+        help="no search: raise the complete bounds in --out with every tree the runs in RESULTS/runs.csv "
+        "chose and the exact solver's trees (after a rerun of the grid; minutes)",
+    )
     args = parser.parse_args(argv)
     start = time.monotonic()
+    if args.offer_runs is not None:
+        for env_id in args.env or list(ENV_IDS):
+            try:
+                _, moved = offer_runs(env_id, args.out, args.offer_runs)
+            except ValueError as e:
+                parser.exit(1, f"{parser.prog}: error: {e}\n")
+            print(f"{env_id}: {moved} bounds moved in {strongest_path(args.out, env_id)}")
+        print(f"this command took {time.monotonic() - start:.0f} s")
+        return 0
     for env_id in args.env or list(ENV_IDS):
         left = None if args.hours is None else args.hours - (time.monotonic() - start) / 3600
         entries = ensure_strongest(env_id, args.out, jobs=args.jobs, hours=left)

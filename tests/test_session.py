@@ -74,7 +74,9 @@ def test_answer_is_on_disk_before_the_next_pair(session: LabelingSession) -> Non
     header = lines(session.log_path)[0]
     assert (header["env_id"], header["seed"], header["version"]) == (POTHOLE, 3, SCHEMA_VERSION)
     written = json.loads(json.dumps(dataclasses.asdict(CONFIG)))
-    del written["forget"], written["evolve"]["group_rebuild"], written["evolve"]["fringe"]  # legacy: left out
+    for late in ("group_rebuild", "fringe", "theta_labels"):  # 0: left out, as before the fields existed
+        del written["evolve"][late]
+    del written["forget"]
     assert header["config"] == written
     left, right = session.pair
     index = session.pair_index
