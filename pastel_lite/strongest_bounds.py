@@ -54,10 +54,10 @@ from pastel_lite.trees import Tree
 __all__ = [
     "SearchSettings",
     "ensure_strongest",
-    "search_theta",
-    "seed_trees",
     "offer_runs",
     "offer_trees",
+    "search_theta",
+    "seed_trees",
     "share_trees",
     "solver_trees",
     "strongest_path",
