@@ -77,7 +77,9 @@ def test_sharing_lets_one_thetas_tree_set_anothers_bound(seeds):
 def test_the_search_starts_from_the_exact_solvers_lanes_for_every_preference(seeds):
     trees, labels = seeds
     solved, names = sb.solver_trees(POTHOLE)
-    assert len(solved) == 2 * len(true_preferences())
+    assert len(solved) == len(names) == len(set(names)) == 2 * len(true_preferences())
+    assert names[25] == "exact solver's lanes for +theta 25"
+    assert names[35 + 25] == "exact solver's lanes for -theta 25"
     assert set(solved) <= set(trees)
     assert sum(label.startswith("exact solver's lanes for") for label in labels) >= 1
     assert sb.solver_trees("CartPole-v1") == ([], [])
