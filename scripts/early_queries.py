@@ -30,10 +30,12 @@ costs; one minus the best candidate is what the EA has not found yet.
 
 `--regime R` sets the user's noise as the grid's regimes do (default `beta10`; `eps0.05`, `eps0.25`).
 `--fringe W` gives the EA's fringe splits the weight W beside the other mutations (docs/DECISIONS.md,
-"Fringe splits"; the default EA gives them 0).
+"Fringe splits"; the default EA gives them 0). `--theta-labels S` sets the share of rebuilds and
+removals that read the estimate's own best lanes (docs/DECISIONS.md, "Rebuilding toward the
+estimate's lanes"; the default EA gives 0.5 on PotholeWorld; 0 reruns the EA before it).
 
 Usage: .venv/bin/python scripts/early_queries.py [--env CartPole-v1] [--seed 0] [--variant current]
-       [--generations G] [--fringe W] [--regime beta10] [--jobs 2] [--out F.json]
+       [--generations G] [--fringe W] [--theta-labels S] [--regime beta10] [--jobs 2] [--out F.json]
 Takes about 2 minutes for CartPole's 35 θ on 2 cores.
 """
 
@@ -171,10 +173,12 @@ def per_query(
     generations: int | None = None,
     fringe: float | None = None,
     regime: str = "beta10",
+    theta_labels: float | None = None,
 ) -> tuple[list[float], list[float]]:
     """Return the (recommended, best candidate so far) scores after each query of one PASTEL run
-    (`generations`: the EA generations per query, `fringe`: the EA's fringe-split weight; default
-    the run's; `regime`: the user's noise, one of `REGIMES`)."""
+    (`generations`: the EA generations per query, `fringe`: the EA's fringe-split weight,
+    `theta_labels`: its share of rebuilds toward the estimate's lanes; default the run's; `regime`:
+    the user's noise, one of `REGIMES`)."""
     config = ExperimentConfig()
     theta = true_preferences()[theta_index]
     user = SimulatedUser(theta, user_beta(env_id, theta, regime), seeding.user_stream(seed, theta_index))
@@ -184,6 +188,8 @@ def per_query(
         ea = dataclasses.replace(ea, generations=generations)
     if fringe is not None:
         ea = dataclasses.replace(ea, fringe=fringe)
+    if theta_labels is not None:
+        ea = dataclasses.replace(ea, theta_labels=theta_labels)
     if ea != default:
         pastel = dataclasses.replace(pastel, evolve=ea)
     evaluator = _worker_cache.run_evaluator(env_id, pastel.adaptive)
@@ -223,13 +229,18 @@ def main() -> None:
     parser.add_argument("--generations", type=int, help="EA generations per query (default the run's)")
     parser.add_argument("--fringe", type=float, help="the EA's fringe-split weight (default the run's, 0)")
     parser.add_argument(
+        "--theta-labels",
+        type=float,
+        help="the EA's share of rebuilds toward the estimate's lanes (default: the run's)",
+    )
+    parser.add_argument(
         "--regime", choices=REGIMES, default="beta10", help="the user's noise (default beta10)"
     )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", help="also write every run's two curves to this JSON file")
     args = parser.parse_args()
     thetas = range(len(true_preferences()))
-    options = (args.generations, args.fringe, args.regime)
+    options = (args.generations, args.fringe, args.regime, args.theta_labels)
     calls = (delayed(per_query)(args.env, i, args.seed, args.variant, *options) for i in thetas)
     runs = Parallel(n_jobs=args.jobs)(calls)
     recommended, best = (np.array([run[j] for run in runs]) for j in (0, 1))
