@@ -130,6 +130,11 @@ PREFERENCE_RATIOS = 200
 in the two weights it uses, and reads each theta's lanes from the nearest."""
 
 
+def preference_grid(dx: float = PREFERENCE_DX) -> np.ndarray:
+    """Return the positions `preferred_lanes` solves on: 0 to `LENGTH` in steps of `dx`, the end included."""
+    return np.linspace(0.0, LENGTH, round(LENGTH / dx) + 1)
+
+
 def _step_rewards(thetas: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Return the `(N, G, 3)` expected one-step reward, at grid points `x`, of the per-step part of each
     row of `thetas` `(N, 4)` (see `preferred_lanes`)."""
@@ -140,7 +145,7 @@ def _step_rewards(thetas: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def _solve_lanes(thetas: np.ndarray, dx: float) -> tuple[np.ndarray, np.ndarray]:
     """Return `(lanes (N, G), gaps (N, G))` on the grid of step `dx` for each row of `thetas` `(N, 4)`."""
-    x = np.linspace(0.0, LENGTH, round(LENGTH / dx) + 1)
+    x = preference_grid(dx)
     q, _ = _backward(_step_rewards(thetas, x), dx, lambda q, _: q.max(axis=-1), batch=len(thetas))
     return q.argmax(axis=-1), q.max(axis=-1) - q.min(axis=-1)
 
@@ -174,9 +179,8 @@ def preferred_lanes(
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     if thetas.ndim != 2 or thetas.shape[1] != 4:
         raise ValueError(f"thetas must be (N, 4), one weight per PotholeWorld feature, got {thetas.shape}")
-    size = round(LENGTH / dx) + 1
     x = np.asarray(obs, float).reshape(len(obs), -1)[:, 0]
-    at = np.clip(np.rint(x / dx).astype(np.int64), 0, size - 1)
+    at = np.clip(np.rint(x / dx).astype(np.int64), 0, len(preference_grid(dx)) - 1)
     pair = thetas[:, [0, 3]]
     if ratios is None or (pair < 0).any():
         lanes, gaps = _solve_lanes(thetas, dx)

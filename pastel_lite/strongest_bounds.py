@@ -100,9 +100,24 @@ def load_strongest(references: Path = REFERENCES, settings: SearchSettings | Non
     key, out = (settings or SearchSettings()).settings(), {}
     for env_id in ENV_IDS:
         doc = load_json(strongest_path(references, env_id), key)
-        if doc.get("shared") and len(doc.get("thetas", {})) == len(true_preferences()):
+        if _complete(doc):
             out[env_id] = doc["thetas"]
     return out
+
+
+def _complete(doc: dict) -> bool:
+    """Whether a strongest-bounds file's contents have every true preference, their trees shared."""
+    return bool(doc.get("shared")) and len(doc.get("thetas", {})) == len(true_preferences())
+
+
+def _run_trees(env_id: str, results: Path) -> dict[Tree, str]:
+    """Every tree the runs in `results/runs.csv` chose for `env_id`, labelled by the first run that did."""
+    labelled: dict[Tree, str] = {}
+    for row in read_rows(Path(results) / "runs.csv"):
+        if row["env"] == env_id:
+            label = f"{row['method']} run ({row['regime']}, theta {row['theta_index']}, seed {row['seed']})"
+            labelled.setdefault(from_json(row["tree"]), label)
+    return labelled
 
 
 def seed_trees(
@@ -119,10 +134,8 @@ def seed_trees(
     add(extreme_trees(env_id), "corner tree")
     viper = load_json(Path(references) / "viper.json", _settings_of(Path(references) / "viper.json"))
     add([from_json(t) for k, t in sorted(viper.items()) if k.startswith(f"{env_id}/")], "VIPER")
-    for row in read_rows(Path(results) / "runs.csv"):
-        if row["env"] == env_id:
-            label = f"{row['method']} run ({row['regime']}, theta {row['theta_index']}, seed {row['seed']})"
-            add([from_json(row["tree"])], label)
+    for tree, label in _run_trees(env_id, results).items():
+        add([tree], label)
     old = Path(references) / f"{env_id}.json"
     for key, entry in sorted(load_json(old, _settings_of(old)).items(), key=lambda kv: int(kv[0])):
         add([from_json(entry["tree_max"]), from_json(entry["tree_min"])], f"sweep reference, theta {key}")
@@ -227,10 +240,9 @@ def solver_trees(env_id: str) -> tuple[list[Tree], list[str]]:
     """
     if env_id != POTHOLE:
         return [], []
-    from pastel_lite.pothole_road import LENGTH
-    from pastel_lite.pothole_solver import PREFERENCE_DX, lanes_tree, preferred_lanes
+    from pastel_lite.pothole_solver import lanes_tree, preference_grid, preferred_lanes
 
-    x = np.linspace(0.0, LENGTH, round(LENGTH / PREFERENCE_DX) + 1)[:-1]  # the road, not its end
+    x = preference_grid()[:-1]  # the road, not its end
     thetas = true_preferences()
     trees, labels = [], []
     for sign, name in ((1.0, "+"), (-1.0, "-")):
@@ -252,17 +264,14 @@ def offer_runs(
     settings = settings or SearchSettings()
     path, key = strongest_path(out, env_id), settings.settings()
     doc = load_json(path, key)
-    entries = dict(doc.get("thetas", {}))
-    if not doc.get("shared") or len(entries) != len(true_preferences()):
+    if not _complete(doc):
         raise ValueError(
             f"{path} is not a complete search of {env_id}; run the search first (make references)"
         )
     labelled: dict[Tree, str] = dict(zip(*solver_trees(env_id)))
-    for row in read_rows(Path(results) / "runs.csv"):
-        if row["env"] == env_id:
-            label = f"{row['method']} run ({row['regime']}, theta {row['theta_index']}, seed {row['seed']})"
-            labelled.setdefault(from_json(row["tree"]), label)
-    entries, moved = offer_trees(env_id, entries, list(labelled), list(labelled.values()), settings)
+    for tree, label in _run_trees(env_id, results).items():
+        labelled.setdefault(tree, label)
+    entries, moved = offer_trees(env_id, doc["thetas"], list(labelled), list(labelled.values()), settings)
     if moved:
         save_json(path, key, dict(thetas=entries, shared=True))
     return entries, moved
