@@ -134,6 +134,7 @@ ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
         "recommendation": "vote",
         "distinct": False,
         "forget": 1.0,
+        "satisficers": 0.0,
     },
     "AdaptiveConfig": {"first": None},
     "EvolveConfig": {"group_rebuild": 0.0, "fringe": 0.0},

@@ -43,6 +43,12 @@ from pastel_lite.pastel_state import (  # the state and records, re-exported for
     weights,
 )
 from pastel_lite.posterior import draw_particles, log_likelihood, recommend_expected
+from pastel_lite.satisficing import (
+    log_likelihood as rule_log_likelihood,
+    log_odds,
+    recommend_satisficing,
+    rules,
+)
 from pastel_lite.selection import PairRule, next_pair, pair_pool
 from pastel_lite.trees import Tree
 
@@ -151,6 +157,7 @@ def init_state(
         particles,
         None if particles is None else np.zeros(len(particles)),
         behaviour,
+        np.zeros(len(rules(F.shape[1]))) if config.uses_satisficers else None,
     )
     if config.use_ea and not config.iterative:  # PASTEL-ITER: the only EA pass, before any query
         state, _ = _evolved(state, estimates, seeding.stream(seed, seeding.ITER_PASS, 0))
@@ -160,10 +167,18 @@ def init_state(
 def propose(state: PastelState) -> tuple[int, int]:
     """Return the candidate indices `(a, b)` of the next query, by `config.selection`.
 
+    Except when the satisficer model explains the answers better (`satisficer_odds` > 0) and its
+    pick differs from the weighers' (`model_picks`) in a pair not asked yet: then that pair, so
+    the person's own answer decides between the two recommendations.
+
     The rules and the tiers they share (Pareto front, pairs a person can tell apart with
     `config.distinct`, fresh pairs first) are `pastel_lite.selection`'s `next_pair`.
     """
     config = state.config
+    if state.rule_log_weights is not None and satisficer_odds(state) > 0.0:
+        weigher, satisficer = model_picks(state)
+        if weigher != satisficer and frozenset((weigher, satisficer)) not in state.asked:
+            return weigher, satisficer  # which of the two picks the person prefers
     rule = PairRule(
         config.selection,
         state.estimates,
@@ -194,7 +209,7 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
     if a == b or not (0 <= a < m and 0 <= b < m):
         raise ValueError(f"pair must hold two different candidate indices in 0..{m - 1}, got {pair}")
     start = time.perf_counter()
-    estimates, log_weights = state.estimates, state.log_weights
+    estimates, log_weights, rule_weights = state.estimates, state.log_weights, state.rule_log_weights
     if o is not None:
         estimates = _updated_estimates(state, a, b, o)
     if state.particles is not None:
@@ -202,11 +217,19 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
             log_weights = state.config.forget * log_weights  # every earlier answer counts gamma times less
         if o is not None:
             log_weights = log_weights + log_likelihood(state.particles, (state.F[a] - state.F[b])[None], [o])
+    if rule_weights is not None:
+        if state.config.forget < 1.0:
+            rule_weights = state.config.forget * rule_weights
+        if o is not None:
+            rule_weights = rule_weights + rule_log_likelihood(
+                rules(state.F.shape[1]), state.F[a], state.F[b], o
+            )
     state = dataclasses.replace(
         state,
         estimates=estimates,
         t=state.t + 1,
         log_weights=log_weights,
+        rule_log_weights=rule_weights,
         asked=state.asked | {frozenset((a, b))},
     )
     added = 0
@@ -227,24 +250,82 @@ def step(state: PastelState, pair: tuple[int, int], o: float | None) -> PastelSt
     return dataclasses.replace(state, history=state.history + (record,))
 
 
+def satisficer_odds(state: PastelState) -> float:
+    """Return the posterior log odds that the person is a satisficer, not a weigher (`satisficing.log_odds`).
+
+    Raises `ValueError` when the run keeps no satisficer model (`config.satisficers` = 0 or the
+    "vote" recommendation).
+    """
+    if state.rule_log_weights is None or state.log_weights is None:
+        raise ValueError(
+            "this run keeps no satisficer model: its config has satisficers=0 or recommends by vote"
+        )
+    return log_odds(state.rule_log_weights, state.log_weights, state.config.satisficers)
+
+
 def recommend_tree(state: PastelState) -> tuple[int, Tree]:
     """Return `(index, tree)`: the front tree of highest expected score, or most votes.
 
     `recommendation="expected"`: the highest posterior mean of the normalised utility among the
-    front. `"vote"`: the tree most estimates rank first (ties: the run's vote stream). Both run over
+    front; but when the run keeps a satisficer model and it explains the answers better than the
+    weighers' posterior (`satisficer_odds` > 0), the front tree of highest expected share of the
+    front its rule ranks below it (`satisficing.expected_shares`), unless the person was asked
+    about it against the weighers' pick and did not prefer it. `"vote"`: the tree most
+    estimates rank first (ties: the run's vote stream). All run over
     the Pareto front (all candidates if `pareto=False`): a dominated tree is worse under every
     non-negative preference, but an estimate with a negative weight can rank it first
     (docs/DECISIONS.md, "The PASTEL loop"). `config.distinct` does not change it: trees that act
     alike can still differ in their structural features (docs/DECISIONS.md, "Pairs a person can
     tell apart").
     """
-    pool = state.front if state.config.pareto else np.arange(len(state.candidates))
-    if state.config.recommendation == "expected":
-        j = recommend_expected(state.particles, weights(state), state.F[pool])
+    if state.config.recommendation == "vote":
+        pool = _pool(state)
+        index = int(
+            pool[recommend(state.estimates, state.F[pool], seeding.stream(state.seed, seeding.VOTE, state.t))]
+        )
+    elif state.rule_log_weights is not None and satisficer_odds(state) > 0.0:
+        weigher, satisficer = model_picks(state)
+        said = _answer_on(state, satisficer, weigher)
+        index = satisficer if said is None or said > 0.5 else weigher  # the person's own word first
     else:
-        j = recommend(state.estimates, state.F[pool], seeding.stream(state.seed, seeding.VOTE, state.t))
-    index = int(pool[j])
+        index = _weigher_pick(state)
     return index, state.candidates[index]
+
+
+def _answer_on(state: PastelState, a: int, b: int) -> float | None:
+    """The person's last answer on candidates `a` against `b` (1: a preferred), None if never asked."""
+    for record in reversed(state.history):
+        if record.pair == (a, b) and record.answer == record.answer:  # NaN: skipped
+            return record.answer
+        if record.pair == (b, a) and record.answer == record.answer:
+            return 1.0 - record.answer
+    return None
+
+
+def _pool(state: PastelState) -> np.ndarray:
+    """The candidates a recommendation ranges over: the Pareto front, or all with `pareto=False`."""
+    return state.front if state.config.pareto else np.arange(len(state.candidates))
+
+
+def model_picks(state: PastelState) -> tuple[int, int]:
+    """Return the candidate indices `(weigher, satisficer)` each model of the person would recommend.
+
+    The weighers' pick has the highest posterior expected score (`posterior.recommend_expected`),
+    the satisficers' the highest expected share of the pool its rule ranks below it
+    (`satisficing.recommend_satisficing`; the weighers' pick again if the run keeps no rules).
+    """
+    weigher = _weigher_pick(state)
+    return weigher, weigher if state.rule_log_weights is None else _satisficer_pick(state)
+
+
+def _weigher_pick(state: PastelState) -> int:
+    pool = _pool(state)
+    return int(pool[recommend_expected(state.particles, weights(state), state.F[pool])])
+
+
+def _satisficer_pick(state: PastelState) -> int:
+    pool = _pool(state)
+    return int(pool[recommend_satisficing(rules(state.F.shape[1]), state.rule_log_weights, state.F[pool])])
 
 
 def run_pastel(

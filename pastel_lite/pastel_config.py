@@ -98,9 +98,22 @@ class PastelConfig:
     full weight (the paper). The "sgd" estimator's steps do not use it (the posterior, if the run
     keeps one, still forgets); docs/DECISIONS.md, "People who are not Bradley–Terry"."""
 
+    satisficers: float = 0.1
+    """Prior probability that the person is a satisficer ("enough of one feature, then the most of
+    another"; `pastel_lite.satisficing`) rather than a weigher. With the "expected" recommendation
+    the run keeps a posterior over such rules beside the particles, and recommends by it whenever
+    it explains the answers better (`satisficing.log_odds` > 0); while its pick then differs
+    from the weighers' in a pair not asked yet, that pair is the next question. 0 keeps no rules: the runs and
+    recommendations of logs written before the field (they replay with 0). The EAs never use it."""
+
     def __post_init__(self) -> None:
         if not 0.0 < self.forget <= 1.0:
             raise ValueError(f"forget must be in (0, 1] (1 forgets nothing), got {self.forget}")
+        if not 0.0 <= self.satisficers < 1.0:
+            raise ValueError(
+                f"satisficers must be in [0, 1) (a prior probability; 0 keeps no satisficer model), "
+                f"got {self.satisficers}"
+            )
         if self.selection not in RULES:
             raise ValueError(
                 f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
@@ -130,6 +143,11 @@ class PastelConfig:
     def uses_posterior(self) -> bool:
         """Whether pair choice or recommendation needs the particle posterior."""
         return self.selection == "information" or self.recommendation == "expected"
+
+    @property
+    def uses_satisficers(self) -> bool:
+        """Whether the recommendation weighs the satisficer model (`satisficers` > 0 and "expected")."""
+        return self.satisficers > 0.0 and self.recommendation == "expected"
 
     @classmethod
     def quick(cls) -> PastelConfig:

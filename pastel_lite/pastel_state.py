@@ -108,6 +108,9 @@ class PastelState:
     behaviour: Behaviour | None = field(default=None, repr=False)
     """Each candidate's actions on the states a person would see (None unless `config.distinct`);
     a cache shared between states, like the evaluator's."""
+    rule_log_weights: np.ndarray | None = field(default=None, repr=False)
+    """(R,) log-likelihood of every answer so far under each satisficer of `satisficing.rules(d)`
+    (None unless `config.uses_satisficers`)."""
 
     def __repr__(self) -> str:
         return (
