@@ -2,7 +2,8 @@
 
 `Belief` holds the particle posterior's mean share of weight per feature with its 10-90 % band,
 the recommended tree's expected score and the probability that it is within `TOL` of the best
-front tree, and the current question's expected information; `belief_html` draws it.
+front tree, the current question's expected information, and, when the run keeps one, how the
+satisficer model compares; `belief_html` draws it.
 """
 
 from __future__ import annotations
@@ -14,13 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pastel_lite.pastel import PastelState, recommend_tree, weights
+from pastel_lite.pastel import PastelState, recommend_tree, satisficer_odds, weights
 from pastel_lite.posterior import (
     answer_information,
     expected_scores,
     recommendation_confidence,
     share_quantiles,
 )
+from pastel_lite.satisficing import LikeliestRule, likeliest_rule, rules
 from pastel_lite.tree_panels import _BAR, _GREY, _OK
 
 SURE_CONFIDENCE = 0.95
@@ -54,6 +56,10 @@ class Belief:
     """Posterior probability that the recommended tree is within `TOL` of the best front tree."""
     bits: float | None
     """Expected information of the current question's answer in bits (None: no question)."""
+    satisficer_odds: float | None = None
+    """Posterior log odds that the person is a satisficer (`pastel.satisficer_odds`; None: no such model)."""
+    rule: LikeliestRule | None = None
+    """The likeliest satisficer's rule (None without the model)."""
 
     @property
     def sure(self) -> bool:
@@ -94,6 +100,7 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     if pair is not None:
         diff = (state.F[pair[0]] - state.F[pair[1]])[None]
         bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
+    keeps_rules = state.rule_log_weights is not None
     return Belief(
         w @ state.particles.directions,
         share_quantiles(state.particles, w, (0.1, 0.9)),
@@ -101,6 +108,8 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
         float(expected_scores(state.particles, w, F)[index]),
         recommendation_confidence(state.particles, w, F, index, TOL),
         bits,
+        satisficer_odds(state) if keeps_rules else None,
+        likeliest_rule(rules(state.F.shape[1]), state.rule_log_weights) if keeps_rules else None,
     )
 
 
@@ -163,6 +172,16 @@ def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
         f"</b> sure the recommended tree is within {TOL} of the best tree it knows (normalised score: "
         f"1 = best, 0 = worst tree of the current front).{question}</div>",
     ]
+    if b.satisficer_odds is not None and b.satisficer_odds > 0.0 and b.rule is not None:
+        r, odds = b.rule, np.exp(min(b.satisficer_odds, 50.0))
+        bar = f"{r.low:.2f}" if r.high - r.low < 0.005 else f"{r.low:.2f}-{r.high:.2f}"
+        lines.append(
+            f'<div style="font-size:13px;margin-top:6px;max-width:440px">Your answers fit a rule better '
+            f"than weights (odds {odds:.0f} : 1): <b>{html.escape(names[r.first].replace('_', ' '))} at "
+            f"least {bar}, then the most {html.escape(names[r.last].replace('_', ' '))}</b>. The "
+            "recommendation follows the rule, unless you preferred the weights' pick when asked; the "
+            "chart and the sureness above are the weights' view.</div>"
+        )
     if b.sure:
         lines.append(
             f'<div style="color:{_OK};font-weight:bold;font-size:13px;margin-top:4px">Sure enough: '

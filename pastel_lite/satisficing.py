@@ -21,6 +21,8 @@ rate `lapse`. The prior is uniform over every `first`, every `last != first`, 10
 - `expected_shares` is each tree's posterior mean share of the candidates its rule ranks below it
   (ties half), the satisficer's counterpart of `posterior.expected_scores`;
   `recommend_satisficing` takes its argmax.
+- `likeliest_rule` is what the labelling view says: the likeliest (first, last) and the range of
+  its bar.
 """
 
 from __future__ import annotations
@@ -167,3 +169,32 @@ def expected_shares(
 def recommend_satisficing(rule_set: Rules, log_weights: ArrayLike, F: ArrayLike, top: int = TOP_RULES) -> int:
     """Return the row of `F` (m, d) with the highest `expected_shares` (ties: the first)."""
     return int(np.argmax(expected_shares(rule_set, log_weights, F, top)))
+
+
+@dataclass(frozen=True)
+class LikeliestRule:
+    """The likeliest satisficer: feature `first` at a bar in `[low, high]` (10-90 % of the posterior
+    given that pair of features), then the most of `last`; `share` is that pair's posterior weight."""
+
+    first: int
+    last: int
+    low: float
+    high: float
+    share: float
+
+
+def likeliest_rule(rule_set: Rules, log_weights: ArrayLike) -> LikeliestRule:
+    """Return the (first, last) of most posterior weight and the 10-90 % range of its bar."""
+    lw = as_finite(log_weights, "log_weights", "(R,)", ndim=1)
+    if lw.shape != (len(rule_set),):
+        raise ValueError(f"need one log-weight per rule ({len(rule_set)}), got {lw.shape}")
+    w = np.exp(lw - lw.max())
+    w /= w.sum()
+    d = int(rule_set.first.max()) + 1
+    pairs = rule_set.first * d + rule_set.last
+    best = int(np.argmax(np.bincount(pairs, weights=w, minlength=d * d)))
+    mine = pairs == best
+    order = np.argsort(rule_set.threshold[mine], kind="stable")
+    bars, cumulative = rule_set.threshold[mine][order], np.cumsum(w[mine][order]) / w[mine].sum()
+    low, high = (float(bars[min(np.searchsorted(cumulative, q), len(bars) - 1)]) for q in (0.1, 0.9))
+    return LikeliestRule(best // d, best % d, low, high, float(w[mine].sum()))

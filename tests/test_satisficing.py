@@ -31,7 +31,9 @@ from pastel_lite.posterior import (
 from pastel_lite.satisficing import (
     LAPSES,
     THRESHOLDS,
+    LikeliestRule,
     expected_shares,
+    likeliest_rule,
     log_evidence,
     log_likelihood,
     log_odds,
@@ -224,3 +226,36 @@ def test_the_prior_is_checked_and_old_logs_keep_no_model():
     assert PastelConfig().uses_satisficers
     legacy = {k: v for k, v in dataclasses.asdict(PastelConfig()).items() if k != "satisficers"}
     assert config_from_dict(PastelConfig, legacy).satisficers == 0.0
+
+
+def test_the_likeliest_rule_names_the_satisficers_features_and_brackets_its_bar():
+    rng = np.random.default_rng(1)
+    F = rng.random((60, 4))
+    pairs, answers = _answers(LexicographicUser([(1, 0.62)], last=3), F, 40, rng)
+    rule = likeliest_rule(RULES, _rule_log_weights(F, pairs, answers))
+    assert (rule.first, rule.last) == (1, 3) and 0.5 < rule.share <= 1.0
+    asked = np.unique([F[i, 1] for pair in pairs for i in pair])
+    below, above = asked[asked < 0.62].max(), asked[asked >= 0.62].min()
+    assert below - 0.01 <= rule.low <= rule.high <= above + 0.01  # between the asked values around the bar
+    with pytest.raises(ValueError, match="one log-weight per rule"):
+        likeliest_rule(RULES, np.zeros(3))
+
+
+def test_the_view_says_which_rule_the_answers_fit_once_it_leads():
+    from pastel_lite.belief_view import Belief, belief_html
+
+    names = ("return", "simplicity", "steadiness", "slow_lane_share")
+    base = dict(
+        mean=np.full(4, 0.25),
+        band=np.zeros((2, 4)),
+        estimates=np.zeros((2, 4)),
+        score=0.9,
+        confidence=0.5,
+        bits=0.3,
+    )
+    rule = LikeliestRule(first=1, last=0, low=0.88, high=0.9, share=0.7)
+    leading = belief_html(Belief(**base, satisficer_odds=3.0, rule=rule), names, False)
+    assert "fit a rule better than weights (odds 20 : 1)" in leading
+    assert "simplicity at least 0.88-0.90, then the most return" in leading
+    for odds in (None, -1.0):
+        assert "fit a rule" not in belief_html(Belief(**base, satisficer_odds=odds, rule=rule), names, False)
