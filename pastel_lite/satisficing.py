@@ -4,7 +4,7 @@ The particle posterior (`posterior.py`) assumes a weigher: a person who adds the
 weights and answers by the Bradley–Terry chance of the difference. Many people decide otherwise:
 "the return must be high enough; then the simplest". No weights describe that, and a weigher's
 posterior fitted to such answers recommends a tree that over- or under-shoots the bar
-(docs/DECISIONS.md, "People who are not Bradley–Terry").
+(docs/DECISIONS.md, "People who are not Bradley–Terry" and "Weigher or satisficer?").
 
 This module keeps a posterior over satisficers next to the weighers' one. A **rule** is a
 feature `first`, a bar `threshold` on it and a feature `last`: of two trees, the one that alone
@@ -23,6 +23,10 @@ rate `lapse`. The prior is uniform over every `first`, every `last != first`, 10
   `recommend_satisficing` takes its argmax.
 - `likeliest_rule` is what the labelling view says: the likeliest (first, last) and the range of
   its bar.
+
+The loop (`pastel.propose`, `pastel.recommend_tree`, `PastelConfig.satisficers`) uses the rules
+only while they explain the answers better: it then asks the two models' picks against each
+other and recommends the one the person prefers.
 """
 
 from __future__ import annotations

@@ -7,8 +7,6 @@ import numpy as np
 import pytest
 
 from pastel_lite.envs import POTHOLE
-from pastel_lite.evaluate import AdaptiveConfig
-from pastel_lite.evolve import EvolveConfig
 from pastel_lite.log_checks import config_from_dict
 from pastel_lite.pastel import (
     PastelConfig,
@@ -42,6 +40,7 @@ from pastel_lite.satisficing import (
     rules,
 )
 from pastel_lite.users import LexicographicUser, SimulatedUser
+from tests.test_pastel import CONFIG as LOOP_CONFIG
 
 RULES = rules(4)
 
@@ -138,13 +137,7 @@ def test_evidence_odds_and_answers_are_checked():
 
 # --- in the PASTEL loop --------------------------------------------------------------------------
 
-CONFIG = PastelConfig(
-    n_estimates=4,
-    n_queries=20,
-    evolve=EvolveConfig(population=6, elitism=2, generations=1),
-    adaptive=AdaptiveConfig(n_min=4, rho=8),
-    particles=2048,
-)
+CONFIG = dataclasses.replace(LOOP_CONFIG, n_queries=20)  # test_pastel's small loop, 20 answers
 
 
 @pytest.fixture(scope="module")
