@@ -22,7 +22,7 @@ from pastel_lite.posterior import (
     recommendation_confidence,
     share_quantiles,
 )
-from pastel_lite.satisficing import LikeliestRule, likeliest_rule, rules
+from pastel_lite.satisficing import LikeliestRule, expected_shares, likeliest_rule, rules
 from pastel_lite.tree_panels import _BAR, _GREY, _OK
 
 SURE_CONFIDENCE = 0.95
@@ -60,6 +60,9 @@ class Belief:
     """Posterior log odds that the person is a satisficer (`pastel.satisficer_odds`; None: no such model)."""
     rule: LikeliestRule | None = None
     """The likeliest satisficer's rule (None without the model)."""
+    rule_share: float | None = None
+    """While the satisficers lead: the recommended tree's expected share of the front their rules
+    rank below it (`satisficing.expected_shares`); else None."""
 
     @property
     def sure(self) -> bool:
@@ -101,6 +104,10 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
         diff = (state.F[pair[0]] - state.F[pair[1]])[None]
         bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
     keeps_rules = state.rule_log_weights is not None
+    odds = satisficer_odds(state) if keeps_rules else None
+    share = None
+    if odds is not None and odds > 0.0:
+        share = float(expected_shares(rules(state.F.shape[1]), state.rule_log_weights, F)[index])
     return Belief(
         w @ state.particles.directions,
         share_quantiles(state.particles, w, (0.1, 0.9)),
@@ -108,8 +115,9 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
         float(expected_scores(state.particles, w, F)[index]),
         recommendation_confidence(state.particles, w, F, index, TOL),
         bits,
-        satisficer_odds(state) if keeps_rules else None,
+        odds,
         likeliest_rule(rules(state.F.shape[1]), state.rule_log_weights) if keeps_rules else None,
+        share,
     )
 
 

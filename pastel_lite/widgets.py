@@ -240,7 +240,10 @@ class ComparisonWidget(widgets.VBox):
             ""
             if self.belief is None
             else (
-                f'<div style="font-size:13px">expected normalised score {self.belief.score:.2f} '
+                f'<div style="font-size:13px">by the rule your answers fit, better than '
+                f"{100 * self.belief.rule_share:.0f} % of the current front</div>"
+                if self.belief.rule_share is not None
+                else f'<div style="font-size:13px">expected normalised score {self.belief.score:.2f} '
                 "(1 = the best tree of the current front for what you value)</div>"
             )
         )

@@ -252,3 +252,25 @@ def test_the_view_says_which_rule_the_answers_fit_once_it_leads():
     assert "simplicity at least 0.88-0.90, then the most return" in leading
     for odds in (None, -1.0):
         assert "fit a rule" not in belief_html(Belief(**base, satisficer_odds=odds, rule=rule), names, False)
+
+
+def test_the_labelling_view_shows_the_rule_and_its_pick_once_the_satisficers_lead(tmp_path):
+    from pastel_lite.session import LabelingSession
+    from pastel_lite.widgets import comparison_widget
+
+    person = LexicographicUser([(1, 0.9)], last=0)
+    config = dataclasses.replace(PastelConfig.quick(), n_queries=30)
+    session = LabelingSession(POTHOLE, tmp_path / "satisficer.jsonl", seed=0, config=config)
+    for _ in range(19):
+        f_left, f_right = session.pair_features
+        session.answer("left" if person.answer(f_left, f_right) == 1.0 else "right")
+    assert satisficer_odds(session.state) > 0.0
+    view = comparison_widget(session)
+    assert "simplicity at least" in view.plot.value and "then the most return" in view.plot.value
+    assert "by the rule your answers fit, better than" in view.recommended.value
+    assert view.belief.rule_share == pytest.approx(
+        expected_shares(rules(4), session.state.rule_log_weights, session.state.F[session.state.front])[
+            int(np.flatnonzero(session.state.front == recommend_tree(session.state)[0])[0])
+        ]
+    )
+    session.close()
