@@ -102,9 +102,10 @@ class PastelConfig:
     """Prior probability that the person is a satisficer ("enough of one feature, then the most of
     another"; `pastel_lite.satisficing`) rather than a weigher. With the "expected" recommendation
     the run keeps a posterior over such rules beside the particles, and recommends by it whenever
-    it explains the answers better (`satisficing.log_odds` > 0); while its pick then differs
-    from the weighers' in a pair not asked yet, that pair is the next question. 0 keeps no rules: the runs and
-    recommendations of logs written before the field (they replay with 0). The EAs never use it."""
+    it explains the answers better (`satisficing.log_odds` > 0); while its pick then differs from
+    the weighers' in a pair not asked yet, that pair is the next question. 0 keeps no rules: the
+    runs and recommendations of logs written before the field (they replay with 0). The EAs never
+    use it; docs/DECISIONS.md, "Weigher or satisficer?"."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forget <= 1.0:

@@ -73,8 +73,9 @@ class QueryRecord:
     """Trees the EAs added to the candidates at this query."""
     recommendation: int
     """Candidate index `pastel.recommend_tree` gives after this query, by `config.recommendation`:
-    "expected" (the default) the front tree of highest posterior expected score, "vote" the front
-    tree most estimates rank first."""
+    "expected" (the default) the front tree of highest posterior expected score (or, while the
+    satisficer model explains the answers better, its pick), "vote" the front tree most estimates
+    rank first."""
     seconds: float
     """Time of `step` (update + EA), without the user's thinking time."""
 
