@@ -163,9 +163,8 @@ def expected_shares(
     for k in range(0, len(rows), step):
         p, v = passes[k : k + step], last[k : k + step]
         by_last = 0.5 + 0.5 * np.sign(v[:, :, None] - v[:, None, :])
-        beats = np.where(
-            p[:, :, None] != p[:, None, :], p[:, :, None], by_last
-        )  # (k, m, m): row beats column
+        # (k, m, m): whether the row beats the column, under each of k rules
+        beats = np.where(p[:, :, None] != p[:, None, :], p[:, :, None], by_last)
         shares += w[k : k + step] @ beats.mean(axis=2)
     return shares
 
