@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pastel_lite.pastel import PastelState, recommend_tree, satisficer_odds, weights
+from pastel_lite.pastel import PastelState, recommend_tree, recommendation_pool, satisficer_odds, weights
 from pastel_lite.posterior import (
     answer_information,
     expected_scores,
@@ -96,7 +96,7 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     if state.particles is None:
         return None
     w = weights(state)
-    pool = state.front if state.config.pareto else np.arange(len(state.candidates))
+    pool = recommendation_pool(state)
     index = int(np.flatnonzero(pool == recommend_tree(state)[0])[0])
     F = state.F[pool]
     bits = None

@@ -279,7 +279,7 @@ def recommend_tree(state: PastelState) -> tuple[int, Tree]:
     tell apart").
     """
     if state.config.recommendation == "vote":
-        pool = _pool(state)
+        pool = recommendation_pool(state)
         index = int(
             pool[recommend(state.estimates, state.F[pool], seeding.stream(state.seed, seeding.VOTE, state.t))]
         )
@@ -302,8 +302,8 @@ def _answer_on(state: PastelState, a: int, b: int) -> float | None:
     return None
 
 
-def _pool(state: PastelState) -> np.ndarray:
-    """The candidates a recommendation ranges over: the Pareto front, or all with `pareto=False`."""
+def recommendation_pool(state: PastelState) -> np.ndarray:
+    """Return the candidates a recommendation ranges over: the Pareto front, or all with `pareto=False`."""
     return state.front if state.config.pareto else np.arange(len(state.candidates))
 
 
@@ -319,12 +319,12 @@ def model_picks(state: PastelState) -> tuple[int, int]:
 
 
 def _weigher_pick(state: PastelState) -> int:
-    pool = _pool(state)
+    pool = recommendation_pool(state)
     return int(pool[recommend_expected(state.particles, weights(state), state.F[pool])])
 
 
 def _satisficer_pick(state: PastelState) -> int:
-    pool = _pool(state)
+    pool = recommendation_pool(state)
     return int(pool[recommend_satisficing(rules(state.F.shape[1]), state.rule_log_weights, state.F[pool])])
 
 
