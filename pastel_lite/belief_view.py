@@ -4,6 +4,12 @@
 the recommended tree's expected score and the probability that it is within `TOL` of the best
 front tree, the current question's expected information, and, when the run keeps one, how the
 satisficer model compares; `belief_html` draws it.
+
+When the run keeps the satisficer model, how sure PASTEL is and what the question tells are the
+two models' together, each weighed by its posterior probability (`sigmoid` of
+`pastel.satisficer_odds`): the confidence is `(1 - s) * weighers' + s * satisficers'`
+(`posterior.recommendation_confidence`, `satisficing.best_probability`), and the information is
+the mutual information between the answer and the person under the mixture of both posteriors.
 """
 
 from __future__ import annotations
@@ -14,15 +20,26 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import entr
 
+from pastel_lite._numeric import sigmoid
 from pastel_lite.pastel import PastelState, recommend_tree, recommendation_pool, satisficer_odds, weights
 from pastel_lite.posterior import (
     answer_information,
+    answer_probability,
     expected_scores,
+    normalise,
     recommendation_confidence,
     share_quantiles,
 )
-from pastel_lite.satisficing import LikeliestRule, expected_shares, likeliest_rule, rules
+from pastel_lite.satisficing import (
+    LikeliestRule,
+    answer_chances,
+    best_probability,
+    expected_shares,
+    likeliest_rule,
+    rules,
+)
 from pastel_lite.tree_panels import _BAR, _GREY, _OK
 
 SURE_CONFIDENCE = 0.95
@@ -53,9 +70,11 @@ class Belief:
     score: float
     """The recommended tree's expected normalised score among the front (1 = best)."""
     confidence: float
-    """Posterior probability that the recommended tree is within `TOL` of the best front tree."""
+    """Posterior probability that the recommended tree is within `TOL` of the best front tree (both
+    models weighed by their odds when the run keeps satisficers: see the module docstring)."""
     bits: float | None
-    """Expected information of the current question's answer in bits (None: no question)."""
+    """Expected information of the current question's answer in bits, under the same mixture (None:
+    no question)."""
     satisficer_odds: float | None = None
     """Posterior log odds that the person is a satisficer (`pastel.satisficer_odds`; None: no such model)."""
     rule: LikeliestRule | None = None
@@ -99,26 +118,60 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     pool = recommendation_pool(state)
     index = int(np.flatnonzero(pool == recommend_tree(state)[0])[0])
     F = state.F[pool]
+    confidence = recommendation_confidence(state.particles, w, F, index, TOL)
     bits = None
     if pair is not None:
         diff = (state.F[pair[0]] - state.F[pair[1]])[None]
         bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
-    keeps_rules = state.rule_log_weights is not None
-    odds = satisficer_odds(state) if keeps_rules else None
-    share = None
-    if odds is not None and odds > 0.0:
-        share = float(expected_shares(rules(state.F.shape[1]), state.rule_log_weights, F)[index])
+    if state.rule_log_weights is None:
+        return Belief(
+            w @ state.particles.directions,
+            share_quantiles(state.particles, w, (0.1, 0.9)),
+            weight_shares(state.estimates),
+            float(expected_scores(state.particles, w, F)[index]),
+            confidence,
+            bits,
+        )
+    rule_set, rule_lw = rules(state.F.shape[1]), state.rule_log_weights
+    odds = satisficer_odds(state)
+    s = float(sigmoid(odds))  # the posterior probability of a satisficer
+    confidence = (1.0 - s) * confidence + s * best_probability(rule_set, rule_lw, F, index, TOL)
+    if pair is not None:
+        bits = _mixed_bits(state, w, pair, s, bits)
     return Belief(
         w @ state.particles.directions,
         share_quantiles(state.particles, w, (0.1, 0.9)),
         weight_shares(state.estimates),
         float(expected_scores(state.particles, w, F)[index]),
-        recommendation_confidence(state.particles, w, F, index, TOL),
+        confidence,
         bits,
         odds,
-        likeliest_rule(rules(state.F.shape[1]), state.rule_log_weights) if keeps_rules else None,
-        share,
+        likeliest_rule(rule_set, rule_lw),
+        float(expected_shares(rule_set, rule_lw, F)[index]) if odds > 0.0 else None,
     )
+
+
+def _entropy(q: np.ndarray | float) -> np.ndarray:
+    """The entropy (nats) of an answer that prefers the first tree with chance `q`."""
+    return entr(q) + entr(1.0 - np.asarray(q))
+
+
+def _mixed_bits(
+    state: PastelState, w: np.ndarray, pair: tuple[int, int], s: float, weigher_bits: float
+) -> float:
+    """The bits the answer on `pair` tells about the person when a satisficer has probability `s`.
+
+    The mutual information is `H(mean chance) - mean H(chance)` over every hypothesis; the
+    weighers' part of the mean entropy is their `H(mean chance)` minus their own information.
+    """
+    a, b = state.F[pair[0]], state.F[pair[1]]
+    q_weigher = answer_probability(state.particles, w, a - b)
+    q_rules = answer_chances(rules(state.F.shape[1]), a, b)
+    w_rules = normalise(state.rule_log_weights)
+    q = (1.0 - s) * q_weigher + s * float(w_rules @ q_rules)
+    h_weigher = float(_entropy(q_weigher)) - weigher_bits * np.log(2)
+    h_rules = float(w_rules @ _entropy(q_rules))
+    return float((_entropy(q) - (1.0 - s) * h_weigher - s * h_rules) / np.log(2))
 
 
 def belief_svg(b: Belief, names: tuple[str, ...]) -> str:
@@ -187,8 +240,8 @@ def belief_html(b: Belief | None, names: tuple[str, ...], done: bool) -> str:
             f'<div style="font-size:13px;margin-top:6px;max-width:440px">Your answers fit a rule better '
             f"than weights (odds {odds:.0f} : 1): <b>{html.escape(names[r.first].replace('_', ' '))} at "
             f"least {bar}, then the most {html.escape(names[r.last].replace('_', ' '))}</b>. The "
-            "recommendation follows the rule, unless you preferred the weights' pick when asked; the "
-            "chart and the sureness above are the weights' view.</div>"
+            "recommendation follows the rule, unless you preferred the weights' pick when asked. The "
+            "chart is the weights' view; the sureness above weighs both views by these odds.</div>"
         )
     if b.sure:
         lines.append(

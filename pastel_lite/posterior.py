@@ -14,8 +14,9 @@ Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
 - `expected_scores` is each tree's posterior mean of its normalised utility among the candidates,
   `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
   candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
-- For the person labelling: `share_quantiles` (the uncertainty of each feature's share of weight)
-  and `recommendation_confidence` (how sure the posterior is that a tree is as good as the best).
+- For the person labelling: `share_quantiles` (the uncertainty of each feature's share of weight),
+  `recommendation_confidence` (how sure the posterior is that a tree is as good as the best) and
+  `answer_probability` (the answer it expects on a pair).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pastel_lite._numeric import as_finite
+from pastel_lite._numeric import as_finite, sigmoid
 
 _CHUNK = 1 << 22  # pair x particle entries scored at once in `answer_information` (bounds memory)
 TOP = 512
@@ -198,6 +199,14 @@ def _sigmoid_and_entropy(z: np.ndarray, h: np.ndarray) -> None:
         np.subtract(1.0, ex, out=ux)
         np.copyto(x, ex)
         np.copyto(x, ux, where=up)  # sigmoid(z) = 1 - r for z >= 0, r below
+
+
+def answer_probability(particles: Particles, weights: ArrayLike, diff: ArrayLike, top: int = TOP) -> float:
+    """Return the posterior mean chance that the answer on a pair with feature difference `diff` (d,)
+    prefers its first tree, over the `top` heaviest particles (as in `answer_information`)."""
+    d = as_finite(diff, "diff", "(d,)", ndim=1)
+    thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
+    return float(w @ sigmoid(thetas @ d))
 
 
 def expected_scores(particles: Particles, weights: ArrayLike, F: ArrayLike, top: int = TOP) -> np.ndarray:

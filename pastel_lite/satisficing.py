@@ -21,6 +21,8 @@ rate `lapse`. The prior is uniform over every `first`, every `last != first`, 10
 - `expected_shares` is each tree's posterior mean share of the candidates its rule ranks below it
   (ties half), the satisficer's counterpart of `posterior.expected_scores`;
   `recommend_satisficing` takes its argmax.
+- `answer_chances` and `best_probability` are the labelling view's: what the rules expect of an
+  answer, and how sure they are that a tree is as good as the best.
 - `likeliest_rule` is what the labelling view says: the likeliest (first, last) and the range of
   its bar.
 
@@ -107,9 +109,14 @@ def log_likelihood(rule_set: Rules, f_a: ArrayLike, f_b: ArrayLike, o: float) ->
     """
     if o not in (0.0, 0.5, 1.0):
         raise ValueError(f"an answer must be 1, 0 or 0.5, got {o!r}")
-    p = prefers(rule_set, f_a, f_b)
-    q = np.where(p == 1.0, 1.0 - rule_set.lapse, np.where(p == 0.0, rule_set.lapse, 0.5))
+    q = answer_chances(rule_set, f_a, f_b)
     return o * np.log(q) + (1.0 - o) * np.log1p(-q)
+
+
+def answer_chances(rule_set: Rules, f_a: ArrayLike, f_b: ArrayLike) -> np.ndarray:
+    """Return each rule's (R,) chance of preferring a: `1 - lapse`, `lapse`, or 0.5 if it calls them equal."""
+    p = prefers(rule_set, f_a, f_b)
+    return np.where(p == 1.0, 1.0 - rule_set.lapse, np.where(p == 0.0, rule_set.lapse, 0.5))
 
 
 def log_evidence(log_weights: ArrayLike) -> float:
@@ -167,6 +174,34 @@ def expected_shares(
         beats = np.where(p[:, :, None] != p[:, None, :], p[:, :, None], by_last)
         shares += w[k : k + step] @ beats.mean(axis=2)
     return shares
+
+
+def best_probability(
+    rule_set: Rules, log_weights: ArrayLike, F: ArrayLike, index: int, tol: float = 0.02, top: int = TOP_RULES
+) -> float:
+    """Return the posterior probability that row `index` of `F` (m, d) is within `tol` of the best, by rule.
+
+    Under a rule a row is beaten by one that reaches the bar when it does not, or by one on the
+    same side of the bar with more than `tol` more of `last` (the satisficer's counterpart of
+    `posterior.recommendation_confidence`); over the `top` heaviest distinct rules, as in
+    `expected_shares`.
+    """
+    F = as_finite(F, "F", "(m, d)", ndim=2)
+    lw = as_finite(log_weights, "log_weights", "(R,)", ndim=1)
+    if F.shape[0] == 0 or lw.shape != (len(rule_set),):
+        raise ValueError(
+            f"need F (m, d) with m >= 1 and one log-weight per rule, got {F.shape} and {lw.shape}"
+        )
+    if not 0 <= index < len(F):
+        raise ValueError(f"index must be a row of F (0..{len(F) - 1}), got {index}")
+    if not tol >= 0:
+        raise ValueError(f"tol must be a non-negative feature difference, got {tol}")
+    rows, w = _distinct_weights(rule_set, lw, top)
+    passes = F[:, rule_set.first[rows]].T >= rule_set.threshold[rows][:, None]  # (K, m)
+    last = F[:, rule_set.last[rows]].T  # (K, m)
+    mine, mine_last = passes[:, index : index + 1], last[:, index : index + 1]
+    beaten = (passes & ~mine) | ((passes == mine) & (last > mine_last + tol))
+    return float(w @ ~beaten.any(axis=1))
 
 
 def recommend_satisficing(rule_set: Rules, log_weights: ArrayLike, F: ArrayLike, top: int = TOP_RULES) -> int:

@@ -8,6 +8,7 @@ from pastel_lite.posterior import (
     Particles,
     _heaviest,
     answer_information,
+    answer_probability,
     draw_particles,
     expected_scores,
     log_likelihood,
@@ -145,6 +146,18 @@ def test_answer_information_uses_the_heaviest_particles():
     assert np.allclose(
         answer_information(p, w, diffs, top=2), answer_information(two, [0.5, 0.5], diffs, top=2)
     )
+
+
+def test_answer_probability_is_the_heaviest_particles_mean_chance():
+    p = particles(100)
+    w = np.zeros(100)
+    w[[3, 7]] = [0.25, 0.75]
+    diff = np.array([0.5, -0.2, 0.1, 0.0])
+    chance = 1.0 / (1.0 + np.exp(-(p.thetas[[3, 7]] @ diff)))
+    assert np.isclose(answer_probability(p, w, diff, top=2), 0.25 * chance[0] + 0.75 * chance[1])
+    assert answer_probability(p, np.ones(100), np.zeros(4)) == 0.5  # no difference: a coin
+    with pytest.raises(ValueError, match="diff"):
+        answer_probability(p, w, np.array([np.nan, 0.0, 0.0, 0.0]))
 
 
 def test_select_pair_takes_the_most_informative_fresh_pair():

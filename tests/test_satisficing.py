@@ -25,11 +25,14 @@ from pastel_lite.posterior import (
     draw_particles,
     log_likelihood as particle_log_likelihood,
     recommend_expected,
+    recommendation_confidence,
 )
 from pastel_lite.satisficing import (
     LAPSES,
     THRESHOLDS,
     LikeliestRule,
+    answer_chances,
+    best_probability,
     expected_shares,
     likeliest_rule,
     log_evidence,
@@ -234,6 +237,60 @@ def test_the_likeliest_rule_names_the_satisficers_features_and_brackets_its_bar(
         likeliest_rule(RULES, np.zeros(3))
 
 
+def test_answer_chances_are_the_rules_answers_with_their_slips():
+    rng = np.random.default_rng(3)
+    a, b = rng.random(4), rng.random(4)
+    q, p = answer_chances(RULES, a, b), prefers(RULES, a, b)
+    assert np.array_equal(q, np.select([p == 1.0, p == 0.0], [1.0 - RULES.lapse, RULES.lapse], 0.5))
+    for o in (0.0, 0.5, 1.0):
+        assert np.array_equal(log_likelihood(RULES, a, b, o), o * np.log(q) + (1.0 - o) * np.log1p(-q))
+
+
+def _brute_best_probability(F, log_weights, index, tol, top):
+    """`best_probability` by a loop over the distinct rules and the rows they compare."""
+    w = np.exp(log_weights - log_weights.max())
+    merged = {}
+    for k in range(len(RULES)):
+        key = (RULES.first[k], RULES.threshold[k], RULES.last[k])
+        merged[key] = merged.get(key, 0.0) + w[k]
+    heaviest = sorted(merged.items(), key=lambda item: -item[1])[:top]  # ties: first seen first
+    total = sum(weight for _, weight in heaviest)
+    sure = 0.0
+    for (first, bar, last), weight in heaviest:
+        mine = F[index, first] >= bar
+        beaten = any(
+            (F[j, first] >= bar and not mine)
+            or ((F[j, first] >= bar) == mine and F[j, last] > F[index, last] + tol)
+            for j in range(len(F))
+        )
+        sure += 0.0 if beaten else weight / total
+    return sure
+
+
+@pytest.mark.parametrize("tol", [0.0, 0.02, 0.2])
+def test_best_probability_matches_a_loop_over_rules(tol):
+    rng = np.random.default_rng(4)
+    F = rng.random((12, 4))
+    pairs, answers = _answers(LexicographicUser([(2, 0.5)], last=0), F, 15, rng)
+    lw = _rule_log_weights(F, pairs, answers)
+    for index in range(len(F)):
+        for top in (1, 40, len(RULES)):
+            assert best_probability(RULES, lw, F, index, tol, top) == pytest.approx(
+                _brute_best_probability(F, lw, index, tol, top)
+            )
+    best = recommend_satisficing(RULES, lw, F)
+    assert best_probability(RULES, lw, F, best, tol) > best_probability(
+        RULES, lw, F, int(np.argmin(F[:, 0])), tol
+    )
+    assert best_probability(RULES, lw, F[:1], 0, tol) == pytest.approx(1.0)  # a single tree is the best
+    with pytest.raises(ValueError, match="index must be a row"):
+        best_probability(RULES, lw, F, 12)
+    with pytest.raises(ValueError, match="tol must be"):
+        best_probability(RULES, lw, F, 0, -0.1)
+    with pytest.raises(ValueError, match="one log-weight per rule"):
+        best_probability(RULES, lw[:3], F, 0)
+
+
 def test_the_view_says_which_rule_the_answers_fit_once_it_leads():
     from pastel_lite.belief_view import Belief, belief_html
 
@@ -268,6 +325,16 @@ def test_the_labelling_view_shows_the_rule_and_its_pick_once_the_satisficers_lea
     view = comparison_widget(session)
     assert "simplicity at least" in view.plot.value and "then the most return" in view.plot.value
     assert "by the rule your answers fit, better than" in view.recommended.value
+    b, state = view.belief, session.state
+    front = list(state.front)
+    index = front.index(recommend_tree(state)[0])
+    lead = 1.0 / (1.0 + np.exp(-b.satisficer_odds))
+    rules_sure = best_probability(rules(4), state.rule_log_weights, state.F[front], index, 0.02)
+    weights_sure = recommendation_confidence(state.particles, weights(state), state.F[front], index, 0.02)
+    assert b.confidence == pytest.approx((1 - lead) * weights_sure + lead * rules_sure)
+    assert rules_sure > weights_sure  # the rule's pick, judged by the rule
+    assert f"{100 * b.confidence:.0f} %" in view.plot.value
+    assert "the sureness above weighs both views by these odds" in view.plot.value
     assert view.belief.rule_share == pytest.approx(
         expected_shares(rules(4), session.state.rule_log_weights, session.state.F[session.state.front])[
             int(np.flatnonzero(session.state.front == recommend_tree(session.state)[0])[0])

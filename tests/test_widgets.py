@@ -17,6 +17,7 @@ from pastel_lite import belief_view, render, widgets as W
 from pastel_lite.envs import POTHOLE
 from pastel_lite.pastel import PastelConfig, recommend_tree, weights
 from pastel_lite.posterior import answer_information, recommendation_confidence, share_quantiles
+from pastel_lite.satisficing import best_probability, prefers, rules
 from pastel_lite.session import LabelingSession
 from pastel_lite.trees import Leaf, Split, Tree, depth, n_leaves
 from pastel_lite.widgets import BUTTONS, ComparisonWidget, comparison_widget, feature_table, weight_shares
@@ -115,16 +116,45 @@ def test_the_plot_shows_the_posterior_with_its_band_and_how_sure_it_is(session: 
     assert np.array_equal(b.estimates, weight_shares(state.estimates))
     front = list(state.front)
     index = front.index(recommend_tree(state)[0])
-    assert b.confidence == recommendation_confidence(state.particles, w, state.F[front], index, W.TOL)
+    lead = 1.0 / (1.0 + np.exp(-b.satisficer_odds))  # the session keeps satisficers (the default)
+    assert 0.0 < lead < 0.5  # one answer: the weighers still lead
+    confidence = recommendation_confidence(state.particles, w, state.F[front], index, W.TOL)
+    rules_sure = best_probability(rules(4), state.rule_log_weights, state.F[front], index, W.TOL)
+    assert np.isclose(b.confidence, (1 - lead) * confidence + lead * rules_sure)
     a, c = session.pair_index
+    assert np.isclose(b.bits * np.log(2), _mixture_information(state, lead, a, c))
+    without = dataclasses.replace(state, rule_log_weights=None)  # a run without the satisficer model
     nats = answer_information(state.particles, w, (state.F[a] - state.F[c])[None])[0]
-    assert np.isclose(b.bits * np.log(2), nats)
+    assert np.isclose(W.belief(without, (a, c)).bits * np.log(2), nats)
+    assert W.belief(without, (a, c)).confidence == confidence
     assert f"{100 * b.confidence:.0f} %" in view.plot.value and f"{b.bits:.2f} bits" in view.plot.value
     assert view.plot.value.count("<circle") == 4 * len(state.estimates)  # grey dots: the estimates
     paper = dataclasses.replace(CONFIG, selection="cosine", recommendation="vote")
     other = LabelingSession(POTHOLE, session.log_path.with_name("p.jsonl"), seed=1, config=paper)
     assert W.belief(other.state, other.pair_index) is None
     assert "keeps no posterior" in comparison_widget(other, background=False).plot.value
+
+
+def _mixture_information(state, lead: float, a: int, c: int) -> float:
+    """The answer's mutual information (nats) with the person, hypothesis by hypothesis: the 512
+    heaviest particles weighed `1 - lead`, every rule `lead`."""
+    w = weights(state)
+    top = np.argsort(-w, kind="stable")[:512]
+    diff = state.F[a] - state.F[c]
+    q_p = 1.0 / (1.0 + np.exp(-(state.particles.thetas[top] @ diff)))
+    rule_set = rules(4)
+    p = prefers(rule_set, state.F[a], state.F[c])
+    q_r = np.select([p == 1.0, p == 0.0], [1 - rule_set.lapse, rule_set.lapse], 0.5)
+    w_r = np.exp(state.rule_log_weights - state.rule_log_weights.max())
+    q = np.concatenate([q_p, q_r])
+    mass = np.concatenate([(1 - lead) * w[top] / w[top].sum(), lead * w_r / w_r.sum()])
+
+    def entropy(x):
+        x = np.clip(x, 1e-300, 1.0)
+        y = np.clip(1.0 - x, 1e-300, 1.0)
+        return -(x * np.log(x) + y * np.log(y))
+
+    return float(entropy(mass @ q) - mass @ entropy(q))
 
 
 def test_sure_enough_needs_both_confidence_and_little_information() -> None:
