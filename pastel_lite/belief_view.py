@@ -123,15 +123,14 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     if pair is not None:
         diff = (state.F[pair[0]] - state.F[pair[1]])[None]
         bits = float(answer_information(state.particles, w, diff)[0] / np.log(2))
+    shares_and_score = (
+        w @ state.particles.directions,
+        share_quantiles(state.particles, w, (0.1, 0.9)),
+        weight_shares(state.estimates),
+        float(expected_scores(state.particles, w, F)[index]),
+    )
     if state.rule_log_weights is None:
-        return Belief(
-            w @ state.particles.directions,
-            share_quantiles(state.particles, w, (0.1, 0.9)),
-            weight_shares(state.estimates),
-            float(expected_scores(state.particles, w, F)[index]),
-            confidence,
-            bits,
-        )
+        return Belief(*shares_and_score, confidence, bits)
     rule_set, rule_lw = rules(state.F.shape[1]), state.rule_log_weights
     odds = satisficer_odds(state)
     s = float(sigmoid(odds))  # the posterior probability of a satisficer
@@ -139,10 +138,7 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     if pair is not None:
         bits = _mixed_bits(state, w, pair, s, bits)
     return Belief(
-        w @ state.particles.directions,
-        share_quantiles(state.particles, w, (0.1, 0.9)),
-        weight_shares(state.estimates),
-        float(expected_scores(state.particles, w, F)[index]),
+        *shares_and_score,
         confidence,
         bits,
         odds,

@@ -148,6 +148,22 @@ def _distinct_weights(rule_set: Rules, log_weights: np.ndarray, top: int) -> tup
     return rule_set.representative[keep], merged[keep] / merged[keep].sum()
 
 
+def _ranked(
+    rule_set: Rules, log_weights: ArrayLike, F: ArrayLike, top: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Under each of the `top` heaviest distinct rules: which rows of `F` (m, d) reach its bar and
+    their `last` feature, both (K, m), and the rules' weights (K,), summing to 1."""
+    F = as_finite(F, "F", "(m, d)", ndim=2)
+    lw = as_finite(log_weights, "log_weights", "(R,)", ndim=1)
+    if F.shape[0] == 0 or lw.shape != (len(rule_set),):
+        raise ValueError(
+            f"need F (m, d) with m >= 1 and one log-weight per rule, got {F.shape} and {lw.shape}"
+        )
+    rows, w = _distinct_weights(rule_set, lw, top)
+    passes = F[:, rule_set.first[rows]].T >= rule_set.threshold[rows][:, None]
+    return passes, F[:, rule_set.last[rows]].T, w
+
+
 def expected_shares(
     rule_set: Rules, log_weights: ArrayLike, F: ArrayLike, top: int = TOP_RULES
 ) -> np.ndarray:
@@ -156,18 +172,10 @@ def expected_shares(
     A tie counts half (a row ties itself). Averaged over the `top` heaviest distinct rules
     (lapses merged), with weights from `log_weights` (R,).
     """
-    F = as_finite(F, "F", "(m, d)", ndim=2)
-    lw = as_finite(log_weights, "log_weights", "(R,)", ndim=1)
-    if F.shape[0] == 0 or lw.shape != (len(rule_set),):
-        raise ValueError(
-            f"need F (m, d) with m >= 1 and one log-weight per rule, got {F.shape} and {lw.shape}"
-        )
-    rows, w = _distinct_weights(rule_set, lw, top)
-    passes = F[:, rule_set.first[rows]].T >= rule_set.threshold[rows][:, None]  # (K, m)
-    last = F[:, rule_set.last[rows]].T  # (K, m)
-    shares = np.zeros(F.shape[0])
-    step = max(1, _CHUNK // F.shape[0] ** 2)
-    for k in range(0, len(rows), step):
+    passes, last, w = _ranked(rule_set, log_weights, F, top)
+    shares = np.zeros(passes.shape[1])
+    step = max(1, _CHUNK // passes.shape[1] ** 2)
+    for k in range(0, len(w), step):
         p, v = passes[k : k + step], last[k : k + step]
         by_last = 0.5 + 0.5 * np.sign(v[:, :, None] - v[:, None, :])
         # (k, m, m): whether the row beats the column, under each of k rules
@@ -186,19 +194,11 @@ def best_probability(
     `posterior.recommendation_confidence`); over the `top` heaviest distinct rules, as in
     `expected_shares`.
     """
-    F = as_finite(F, "F", "(m, d)", ndim=2)
-    lw = as_finite(log_weights, "log_weights", "(R,)", ndim=1)
-    if F.shape[0] == 0 or lw.shape != (len(rule_set),):
-        raise ValueError(
-            f"need F (m, d) with m >= 1 and one log-weight per rule, got {F.shape} and {lw.shape}"
-        )
-    if not 0 <= index < len(F):
-        raise ValueError(f"index must be a row of F (0..{len(F) - 1}), got {index}")
+    passes, last, w = _ranked(rule_set, log_weights, F, top)
+    if not 0 <= index < passes.shape[1]:
+        raise ValueError(f"index must be a row of F (0..{passes.shape[1] - 1}), got {index}")
     if not tol >= 0:
         raise ValueError(f"tol must be a non-negative feature difference, got {tol}")
-    rows, w = _distinct_weights(rule_set, lw, top)
-    passes = F[:, rule_set.first[rows]].T >= rule_set.threshold[rows][:, None]  # (K, m)
-    last = F[:, rule_set.last[rows]].T  # (K, m)
     mine, mine_last = passes[:, index : index + 1], last[:, index : index + 1]
     beaten = (passes & ~mine) | ((passes == mine) & (last > mine_last + tol))
     return float(w @ ~beaten.any(axis=1))
