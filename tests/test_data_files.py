@@ -122,11 +122,15 @@ def test_the_committed_results_are_complete_so_a_rerun_computes_nothing(tmp_path
     assert sorted(viper) == sorted(f"{e}/{s}" for e in ("CartPole-v1", POTHOLE) for s in config.seeds)
 
 
-def test_the_committed_paper_grid_records_each_querys_utility_behind_its_curve():
-    """Every run of the paper's grid can have its curve rescored: `curve` follows from `curve_utility`."""
-    rows = [r for r in ex.read_rows(ex.RESULTS / "runs.csv") if r["regime"] in ex.REGIMES]  # and FORGET's
-    grid = ex.jobs_for("all", ["CartPole-v1", POTHOLE], ex.ExperimentConfig())
-    assert {j.key for j in grid} <= {tuple(r[c] for c in ex.KEY_COLUMNS) for r in rows}
+def test_every_committed_run_records_each_querys_utility_behind_its_curve():
+    """Every run, of the paper's grid and of the people, can have its curve rescored: `curve` follows
+    from `curve_utility` (a person scored by its own utility: between its own bounds)."""
+    rows = ex.read_rows(ex.RESULTS / "runs.csv")
+    config = ex.ExperimentConfig()
+    grid = ex.jobs_for("all", ["CartPole-v1", POTHOLE], config) + ex.jobs_for(
+        "people", ["CartPole-v1", POTHOLE], config
+    )
+    assert {j.key for j in grid} == {tuple(r[c] for c in ex.KEY_COLUMNS) for r in rows}
     for r in rows:
         u, lo, hi = np.array(json.loads(r["curve_utility"])), float(r["v_min"]), float(r["v_max"])
         assert len(u) == len(json.loads(r["curve"])) and u[-1] == float(r["utility"]), r
