@@ -20,11 +20,11 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import entr
 
 from pastel_lite._numeric import sigmoid
 from pastel_lite.pastel import PastelState, recommend_tree, recommendation_pool, satisficer_odds, weights
 from pastel_lite.posterior import (
+    answer_entropy,
     answer_information,
     answer_probability,
     expected_scores,
@@ -34,6 +34,7 @@ from pastel_lite.posterior import (
 )
 from pastel_lite.satisficing import (
     LikeliestRule,
+    Rules,
     answer_chances,
     best_probability,
     expected_shares,
@@ -136,7 +137,7 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     s = float(sigmoid(odds))  # the posterior probability of a satisficer
     confidence = (1.0 - s) * confidence + s * best_probability(rule_set, rule_lw, F, index, TOL)
     if pair is not None:
-        bits = _mixed_bits(state, w, pair, s, bits)
+        bits = _mixed_bits(state, w, rule_set, pair, s, bits)
     return Belief(
         *shares_and_score,
         confidence,
@@ -147,13 +148,8 @@ def _belief(state: PastelState, pair: tuple[int, int] | None) -> Belief | None:
     )
 
 
-def _entropy(q: np.ndarray | float) -> np.ndarray:
-    """The entropy (nats) of an answer that prefers the first tree with chance `q`."""
-    return entr(q) + entr(1.0 - np.asarray(q))
-
-
 def _mixed_bits(
-    state: PastelState, w: np.ndarray, pair: tuple[int, int], s: float, weigher_bits: float
+    state: PastelState, w: np.ndarray, rule_set: Rules, pair: tuple[int, int], s: float, weigher_bits: float
 ) -> float:
     """The bits the answer on `pair` tells about the person when a satisficer has probability `s`.
 
@@ -162,12 +158,12 @@ def _mixed_bits(
     """
     a, b = state.F[pair[0]], state.F[pair[1]]
     q_weigher = answer_probability(state.particles, w, a - b)
-    q_rules = answer_chances(rules(state.F.shape[1]), a, b)
+    q_rules = answer_chances(rule_set, a, b)
     w_rules = normalise(state.rule_log_weights)
     q = (1.0 - s) * q_weigher + s * float(w_rules @ q_rules)
-    h_weigher = float(_entropy(q_weigher)) - weigher_bits * np.log(2)
-    h_rules = float(w_rules @ _entropy(q_rules))
-    return float((_entropy(q) - (1.0 - s) * h_weigher - s * h_rules) / np.log(2))
+    h_weigher = float(answer_entropy(q_weigher)) - weigher_bits * np.log(2)
+    h_rules = float(w_rules @ answer_entropy(q_rules))
+    return float((answer_entropy(q) - (1.0 - s) * h_weigher - s * h_rules) / np.log(2))
 
 
 def belief_svg(b: Belief, names: tuple[str, ...]) -> str:

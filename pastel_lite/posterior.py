@@ -15,8 +15,9 @@ Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
   `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
   candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
 - For the person labelling: `share_quantiles` (the uncertainty of each feature's share of weight),
-  `recommendation_confidence` (how sure the posterior is that a tree is as good as the best) and
-  `answer_probability` (the answer it expects on a pair).
+  `recommendation_confidence` (how sure the posterior is that a tree is as good as the best),
+  `answer_probability` (the answer it expects on a pair) and `answer_entropy` (how uncertain an
+  answer with a given chance is).
 """
 
 from __future__ import annotations
@@ -139,7 +140,9 @@ def _top(particles: Particles, weights: np.ndarray, top: int) -> tuple[np.ndarra
     return particles.thetas[keep], weights[keep] / weights[keep].sum()
 
 
-def _entropy(p: np.ndarray) -> np.ndarray:
+def answer_entropy(p: ArrayLike) -> np.ndarray:
+    """Return the entropy (nats) of an answer that prefers the first tree with chance `p` (clipped to
+    [1e-12, 1 - 1e-12])."""
     q = np.clip(p, 1e-12, 1.0 - 1e-12)
     return -(q * np.log(q) + (1.0 - q) * np.log1p(-q))
 
@@ -163,7 +166,7 @@ def answer_information(
         m = min(step, len(D) - lo)
         np.matmul(D[lo : lo + m], thetas.T, out=p[:m])  # (chunk, P')
         _sigmoid_and_entropy(p[:m].reshape(-1), h[:m].reshape(-1))
-        out[lo : lo + m] = _entropy(p[:m] @ w) - h[:m] @ w
+        out[lo : lo + m] = answer_entropy(p[:m] @ w) - h[:m] @ w
     return out
 
 
@@ -176,8 +179,8 @@ def _sigmoid_and_entropy(z: np.ndarray, h: np.ndarray) -> None:
 
     With `a = |z|` and `e = exp(-a)`, the entropy of `sigmoid(z)` is `log1p(e) + a e / (1 + e)` and
     `sigmoid(z)` is `1 - e / (1 + e)` for `z >= 0`, `e / (1 + e)` below: two transcendental calls
-    per entry instead of the five of `sigmoid` then `_entropy`, the same values to rounding (tested),
-    and no clipping (the formula is exact where `_entropy` would have clipped `p` at 1e-12). Every
+    per entry instead of the five of `sigmoid` then `answer_entropy`, the same values to rounding (tested),
+    and no clipping (the formula is exact where `answer_entropy` would have clipped `p` at 1e-12). Every
     ufunc writes into a preallocated block, so `answer_information`'s elementwise work runs in cache
     and allocates nothing per chunk (docs/DECISIONS.md, "Pair information with two transcendentals").
     """

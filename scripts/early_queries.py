@@ -59,8 +59,8 @@ from pastel_lite.pastel import _evolved, ask, init_state, propose, recommend_tre
 from pastel_lite.pastel_state import PastelState
 from pastel_lite.posterior import (
     TOP,
-    _entropy,
     _top,
+    answer_entropy,
     answer_information,
     draw_particles,
     expected_scores,
@@ -114,7 +114,7 @@ def _direction_information(state: PastelState, posterior: np.ndarray, diffs: np.
     atoms = weighted_quantiles(scales[:, None], w, levels)[:, 0]
     z = diffs @ (thetas / scales[:, None]).T  # (pairs, P')
     p = sum(sigmoid(s * z) for s in atoms) / DIRECTION_SCALES
-    return _entropy(p @ w) - _entropy(p) @ w
+    return answer_entropy(p @ w) - answer_entropy(p) @ w
 
 
 def _propose(state: PastelState, variant: str) -> tuple[int, int]:

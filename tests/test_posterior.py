@@ -120,7 +120,7 @@ def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, 
     z = diffs @ thetas.T
     q = sigmoid(z)
     entropy = np.logaddexp(0.0, -np.abs(z)) + np.abs(z) * sigmoid(-np.abs(z))  # of sigmoid(z), exact
-    expected = posterior._entropy(q @ wt) - entropy @ wt
+    expected = posterior.answer_entropy(q @ wt) - entropy @ wt
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(posterior, "_CHUNK", chunk)
         got = {}
@@ -133,7 +133,7 @@ def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, 
     s = z.copy().reshape(-1)
     posterior._sigmoid_and_entropy(s, h)
     assert np.allclose(s, q.reshape(-1), rtol=1e-13, atol=0.0)
-    clipped = posterior._entropy(q).reshape(-1)  # the clipped entropy differs only where p < 1e-12
+    clipped = posterior.answer_entropy(q).reshape(-1)  # the clipped entropy differs only where p < 1e-12
     assert np.allclose(h, clipped, rtol=1e-12, atol=1e-10)
 
 
