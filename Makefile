@@ -72,6 +72,8 @@ people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under simulated people who 
 
 references: setup  ## the strongest reference bounds into the shipped data (hours; resumable: rerun to go on)
 	$(PY) -m pastel_lite.strongest_bounds --jobs 2 --hours 2 --out pastel_lite/data/references
+	$(PY) -m pastel_lite.person_scores --if-complete --out pastel_lite/data/references \
+	  --offer-runs pastel_lite/data/results
 
 clean-notebooks: setup  ## strip outputs before committing
 	$(VENV)/bin/jupyter nbconvert --clear-output --inplace notebooks/*.ipynb

@@ -6,6 +6,7 @@ A pure function of the results rows, like the paper's tables (`tables`); the peo
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 
 import numpy as np
@@ -76,17 +77,29 @@ def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> li
     lines = _person_lines(rows, stats, methods, list(filter(own_scored, PEOPLE)), theta_rows)
     if not lines:
         return []
+    hidden = [r for r in rows if PEOPLE.get(r["regime"], ("",))[0] == "hidden"]
+    between = (  # rescored with the hidden taste's strongest bounds (`rescoring.rescored`), or as run
+        "the worst and the best of the known trees and of every tree a committed run chose"
+        if hidden and all("score_sweep" in r for r in hidden)
+        else "the worst and the best known tree"
+    )
+    n_clipped = sum(int(r["clipped"]) for r in hidden)
+    clipped = f" ({n_clipped} of its {len(hidden)} runs clipped)" if hidden else ""
     return [
         "",
         "## People the features cannot describe: scored by their own utility",
         "",
-        "The hidden taste's utility is θ · f plus 0.5 × something the four features lack (CartPole: how",
-        "close the cart stays to the centre; PotholeWorld: the share of the road driven in the middle",
-        "lane), normalised between the worst and the best known tree. The satisficer's score is the",
-        "share of known trees its rule ranks below the chosen one (ties count half). Known trees: every",
-        "tree the strongest-bounds search kept, Π0 and the corner trees (`person_scores`). The last",
-        "column is the chosen tree's score under θ alone minus PASTEL's at β = 10, paired over θ and seed:",
-        "how far the person pulled PASTEL from θ's best.",
+        *textwrap.wrap(
+            "The hidden taste's utility is θ · f plus 0.5 × something the four features lack "
+            "(CartPole: how close the cart stays to the centre; PotholeWorld: the share of the road "
+            f"driven in the middle lane), normalised between {between}{clipped}. The satisficer's "
+            "score is the share of known trees its rule ranks below the chosen one (ties count half). "
+            "Known trees: every tree the strongest-bounds search kept, Π0 and the corner trees "
+            "(`person_scores`). The last column is the chosen tree's score under θ alone minus "
+            "PASTEL's at β = 10, paired over θ and seed: how far the person pulled PASTEL from θ's best.",
+            width=100,
+            break_on_hyphens=False,
+        ),
         "",
         "| env | person | "
         + " | ".join(methods)

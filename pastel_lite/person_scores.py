@@ -16,23 +16,41 @@ The **known trees** of an env stand in for the reference searches: every tree th
 bounds search kept (its shared trees and each theta's best and worst, for all 35 true
 preferences), Π0 and the corner trees, in a fixed order. Everything here is deterministic:
 features from the metric's fixed evaluation, the hidden feature from its own fixed episodes.
+
+A run scores the hidden taste between the known trees, like a sweep's rows with the sweep's
+reference bounds. The reports rescore it with the **hidden taste's strongest bounds**
+(`offer_hidden`, stored as each theta's `"hidden"` entry in the strongest-bounds file): the worst
+and best of the known trees and of every tree a committed run chose, so no run beats its bound.
+
+    python -m pastel_lite.person_scores --offer-runs RESULTS --out REFERENCES
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
+import time
 from collections.abc import Sequence
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
 from pastel_lite import _worker_cache, seeding
-from pastel_lite.envs import CARTPOLE, env_info
-from pastel_lite.experiment_grid import priorities
-from pastel_lite.json_cache import REFERENCES
+from pastel_lite.envs import CARTPOLE, ENV_IDS, env_info
+from pastel_lite.experiment_grid import PEOPLE, priorities
+from pastel_lite.json_cache import REFERENCES, load_json, save_json
 from pastel_lite.metric import extreme_trees, normalize, score_features
 from pastel_lite.rollout import rollout_rows, rollout_trees
-from pastel_lite.strongest_bounds import load_strongest
-from pastel_lite.tree_formats import from_json
+from pastel_lite.strongest_bounds import (
+    RESULTS,
+    SearchSettings,
+    complete_strongest,
+    load_strongest,
+    run_trees,
+    strongest_path,
+)
+from pastel_lite.tree_formats import from_json, to_json
 from pastel_lite.trees import Tree, compile_trees, validate
 from pastel_lite.users import LexicographicUser
 
@@ -41,6 +59,7 @@ __all__ = [
     "hidden_feature",
     "hidden_utilities",
     "known_trees",
+    "offer_hidden",
     "own_score",
     "satisficer",
     "satisficer_score",
@@ -64,6 +83,11 @@ def known_trees(env_id: str) -> tuple[Tree, ...]:
             f"no complete strongest-bounds file for {env_id} in {REFERENCES}; "
             "rebuild it with `make references`"
         )
+    return _known(env_id, entries)
+
+
+def _known(env_id: str, entries: dict) -> tuple[Tree, ...]:
+    """The known trees of `env_id` from its strongest-bounds `entries` (see `known_trees`)."""
     found: dict[Tree, None] = {}
     for key in sorted(entries, key=int):
         entry = entries[key]
@@ -159,3 +183,89 @@ def own_score(
         share = satisficer_score(env_id, satisficer(env_id, theta, value, episodes), trees, episodes)
         return share, share, dict(v_min=0.0, v_max=1.0), share
     raise ValueError(f"no own score for a person of kind {kind!r}; use 'hidden' or 'satisficer'")
+
+
+def offer_hidden(
+    env_id: str, out: Path, results: Path = RESULTS, settings: SearchSettings | None = None
+) -> tuple[dict, int]:
+    """Store each theta's hidden-taste bounds in `env_id`'s complete strongest-bounds file in `out`.
+
+    Each entry gains `"hidden"`: the weight (`PEOPLE["hidden"]`), `v_min`/`v_max` of
+    `theta @ f + weight * hidden` over the known trees and every tree the runs in
+    `results/runs.csv` chose, their trees, and where each came from ("known tree" or the run).
+    Computed afresh, so it is the same whatever the file held. Returns the entries and how many
+    bounds a run's tree set (beyond the known trees'). Raises `ValueError` without a complete file.
+    """
+    settings = settings or SearchSettings()
+    path, key = strongest_path(out, env_id), settings.settings()
+    doc = load_json(path, key)
+    if not complete_strongest(doc):
+        raise ValueError(
+            f"{path} is not a complete search of {env_id}; run the search first (make references)"
+        )
+    labelled: dict[Tree, str] = dict.fromkeys(_known(env_id, doc["thetas"]), "known tree")
+    for tree, label in run_trees(env_id, results).items():
+        labelled.setdefault(tree, label)
+    trees, labels = list(labelled), list(labelled.values())
+    weight = PEOPLE["hidden"][1]
+    F = score_features(env_id, trees, settings.score_episodes)
+    h = weight * hidden_feature(trees, env_id)
+    entries, moved = {}, 0
+    for k, e in doc["thetas"].items():
+        u = F @ np.asarray(e["theta"], dtype=float) + h
+        hi, lo = int(np.argmax(u)), int(np.argmin(u))  # the first of ties: known trees come first
+        moved += (labels[hi] != "known tree") + (labels[lo] != "known tree")
+        hidden = dict(
+            weight=weight,
+            v_max=float(u[hi]),
+            v_min=float(u[lo]),
+            tree_max=to_json(trees[hi], env_id),
+            tree_min=to_json(trees[lo], env_id),
+            found_max=labels[hi],
+            found_min=labels[lo],
+        )
+        entries[k] = dict(e, hidden=hidden)
+    if entries != doc["thetas"]:
+        save_json(path, key, dict(doc, thetas=entries))
+    return entries, moved
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: store the hidden taste's strongest bounds from a results folder's runs."""
+    parser = argparse.ArgumentParser(
+        prog="python -m pastel_lite.person_scores",
+        description="Store each theta's hidden-taste bounds (the known trees and every tree the runs "
+        "chose) in the strongest-bounds files of a references folder.",
+    )
+    parser.add_argument("--env", choices=ENV_IDS, action="append", help="default: both")
+    parser.add_argument("--out", type=Path, required=True, help="the references folder to update")
+    parser.add_argument(
+        "--offer-runs",
+        type=Path,
+        metavar="RESULTS",
+        default=RESULTS,
+        help="the results folder to take trees from",
+    )
+    parser.add_argument(
+        "--if-complete",
+        action="store_true",
+        help="skip an env whose strongest-bounds search is not complete yet (as make references does)",
+    )
+    args = parser.parse_args(argv)
+    start = time.monotonic()
+    for env_id in args.env or list(ENV_IDS):
+        path = strongest_path(args.out, env_id)
+        if args.if_complete and not complete_strongest(load_json(path, SearchSettings().settings())):
+            print(f"{env_id}: skipped, {path} is not a complete search yet")
+            continue
+        try:
+            _, moved = offer_hidden(env_id, args.out, args.offer_runs)
+        except ValueError as e:
+            parser.exit(1, f"{parser.prog}: error: {e}\n")
+        print(f"{env_id}: {moved} hidden-taste bounds set by a run's tree in {path}")
+    print(f"this command took {time.monotonic() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

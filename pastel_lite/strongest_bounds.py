@@ -53,9 +53,11 @@ from pastel_lite.trees import Tree
 
 __all__ = [
     "SearchSettings",
+    "complete_strongest",
     "ensure_strongest",
     "offer_runs",
     "offer_trees",
+    "run_trees",
     "search_theta",
     "seed_trees",
     "share_trees",
@@ -100,17 +102,17 @@ def load_strongest(references: Path = REFERENCES, settings: SearchSettings | Non
     key, out = (settings or SearchSettings()).settings(), {}
     for env_id in ENV_IDS:
         doc = load_json(strongest_path(references, env_id), key)
-        if _complete(doc):
+        if complete_strongest(doc):
             out[env_id] = doc["thetas"]
     return out
 
 
-def _complete(doc: dict) -> bool:
+def complete_strongest(doc: dict) -> bool:
     """Whether a strongest-bounds file's contents have every true preference, their trees shared."""
     return bool(doc.get("shared")) and len(doc.get("thetas", {})) == len(true_preferences())
 
 
-def _run_trees(env_id: str, results: Path) -> dict[Tree, str]:
+def run_trees(env_id: str, results: Path) -> dict[Tree, str]:
     """Every tree the runs in `results/runs.csv` chose for `env_id`, labelled by the first run that did."""
     labelled: dict[Tree, str] = {}
     for row in read_rows(Path(results) / "runs.csv"):
@@ -134,7 +136,7 @@ def seed_trees(
     add(extreme_trees(env_id), "corner tree")
     viper = load_json(Path(references) / "viper.json", _settings_of(Path(references) / "viper.json"))
     add([from_json(t) for k, t in sorted(viper.items()) if k.startswith(f"{env_id}/")], "VIPER")
-    for tree, label in _run_trees(env_id, results).items():
+    for tree, label in run_trees(env_id, results).items():
         add([tree], label)
     old = Path(references) / f"{env_id}.json"
     for key, entry in sorted(load_json(old, _settings_of(old)).items(), key=lambda kv: int(kv[0])):
@@ -264,12 +266,12 @@ def offer_runs(
     settings = settings or SearchSettings()
     path, key = strongest_path(out, env_id), settings.settings()
     doc = load_json(path, key)
-    if not _complete(doc):
+    if not complete_strongest(doc):
         raise ValueError(
             f"{path} is not a complete search of {env_id}; run the search first (make references)"
         )
     labelled: dict[Tree, str] = dict(zip(*solver_trees(env_id)))
-    for tree, label in _run_trees(env_id, results).items():
+    for tree, label in run_trees(env_id, results).items():
         labelled.setdefault(tree, label)
     entries, moved = offer_trees(env_id, doc["thetas"], list(labelled), list(labelled.values()), settings)
     if moved:

@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path, PurePosixPath
@@ -12,7 +13,11 @@ import pytest
 import pastel_lite
 from pastel_lite import experiments as ex
 from pastel_lite.data_files import shipped, user_cache_dir
-from pastel_lite.envs import POTHOLE
+from pastel_lite.envs import ENV_IDS, POTHOLE
+from pastel_lite.json_cache import REFERENCES
+from pastel_lite.person_scores import offer_hidden
+from pastel_lite.rescoring import rescored
+from pastel_lite.strongest_bounds import load_strongest, strongest_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -167,3 +172,23 @@ def test_hosted_notebooks_install_the_package_only_when_it_is_missing(name, monk
     scope = run(importable=False)
     assert magics == [("pip", f"install --quiet {scope['PASTEL_LITE_SOURCE']}")]
     assert scope["PASTEL_LITE_SOURCE"] == "pastel-lite"
+
+
+def test_no_committed_run_is_clipped_under_the_shipped_bounds_the_peoples_included():
+    """The strongest bounds (and the hidden taste's, `person_scores.offer_hidden`) are values no
+    committed run beats: every row rescored with them lies in [0, 1] (the satisficer's share always does)."""
+    rows = rescored(ex.read_rows(ex.RESULTS / "runs.csv"), load_strongest())
+    hidden = [r for r in rows if r["regime"] == "hidden"]
+    assert hidden and all("score_sweep" in r for r in hidden)  # rescored with the hidden taste's bounds
+    assert [r for r in rows if r["clipped"] != "0" or not 0 <= float(r["raw_score"]) <= 1] == []
+
+
+def test_the_shipped_hidden_taste_bounds_are_those_of_the_committed_runs(tmp_path):
+    """`offer_hidden` recomputes each theta's hidden-taste bounds from the shipped known trees and the
+    committed runs' trees: the shipped file holds exactly those (rerun it after a rerun of the grid)."""
+    for env_id in ENV_IDS:
+        shipped_file = strongest_path(REFERENCES, env_id)
+        shutil.copy(shipped_file, tmp_path)
+        entries, _ = offer_hidden(env_id, tmp_path, ex.RESULTS)
+        assert entries == load_strongest()[env_id]
+        assert strongest_path(tmp_path, env_id).read_bytes() == shipped_file.read_bytes()

@@ -1,17 +1,24 @@
 """Scores of the people the features cannot describe: known trees, the hidden feature, the satisficer."""
 
+import csv
+import json
+import shutil
+
 import numpy as np
 import pytest
 
 from pastel_lite import person_scores as ps, seeding
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import own_scored, true_preferences
+from pastel_lite.experiments import RESULTS
+from pastel_lite.json_cache import REFERENCES
 from pastel_lite.metric import score_features
 from pastel_lite.people_table import people_table
 from pastel_lite.population import load_population
 from pastel_lite.rescoring import rescored
 from pastel_lite.rollout import rollout_policy
-from pastel_lite.strongest_bounds import load_strongest
+from pastel_lite.runs_file import read_rows
+from pastel_lite.strongest_bounds import load_strongest, strongest_path
 from pastel_lite.tree_formats import from_json
 from pastel_lite.trees import Leaf, Split, act
 from pastel_lite.users import LexicographicUser
@@ -128,3 +135,61 @@ def test_the_people_table_has_the_own_scored_people_apart():
     unscored = [{k: v for k, v in r.items() if k != "score_theta"} for r in rows]  # no bounds to rescore with
     line = next(line for line in people_table(unscored).splitlines() if "90 % of the best" in line)
     assert line.endswith("| +0.2500 ± 0.1500 | – |")  # never its own score against a score under theta
+
+
+def test_a_hidden_taste_row_is_rescored_only_with_hidden_bounds_of_its_weight():
+    row = _row("PASTEL", "hidden", 34, 0, 0.7, curve_utility="[0.5, 1.5]")  # utility 0.7, f0 = 1
+    theta_bounds = dict(v_min=0.0, v_max=2.0)  # theta 34 = (1, 0, 0, 0): 0.5 under theta alone
+    hidden = dict(weight=0.5, v_min=0.5, v_max=0.9)
+    (new,) = rescored([row], {POTHOLE: {"34": dict(theta_bounds, hidden=hidden)}})
+    assert float(new["score"]) == pytest.approx(0.5) and new["clipped"] == "0"
+    assert (new["score_sweep"], new["v_min_sweep"], new["v_max_sweep"]) == ("0.7", "0", "1")
+    assert (float(new["v_min"]), float(new["v_max"])) == (0.5, 0.9) and float(new["score_theta"]) == 0.5
+    assert json.loads(new["curve"]) == [0.0, 1.0] and new["curve_sweep"] == "[0.5]"
+    (beaten,) = rescored([row], {POTHOLE: {"34": dict(theta_bounds, hidden=dict(hidden, v_max=0.6))}})
+    assert beaten["clipped"] == "1" and float(beaten["raw_score"]) == pytest.approx(2.0)
+    for other in (  # another weight's bounds, or a satisficer: the row keeps its own score
+        rescored([row], {POTHOLE: {"34": dict(theta_bounds, hidden=dict(hidden, weight=0.25))}})[0],
+        rescored(
+            [_row("PASTEL", "satisficer", 34, 0, 0.7)], {POTHOLE: {"34": dict(theta_bounds, hidden=hidden)}}
+        )[0],
+    ):
+        assert other["score"] == "0.7" and "score_sweep" not in other and float(other["score_theta"]) == 0.5
+
+
+def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_trees(tmp_path):
+    references, results = tmp_path / "references", tmp_path / "results"
+    references.mkdir()
+    results.mkdir()
+    with pytest.raises(ValueError, match="not a complete search"):
+        ps.offer_hidden(POTHOLE, references, results)
+    shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
+    committed = read_rows(RESULTS / "runs.csv")
+    key = (POTHOLE, "PASTEL-PFF", "beta10", "25", "0")  # its tree beats every known tree for theta 31
+    row = next(
+        r for r in committed if tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) == key
+    )
+    with open(results / "runs.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(row))
+        writer.writeheader()
+        writer.writerow(row)
+    tree = from_json(row["tree"])
+    known = list(ps.known_trees(POTHOLE))
+    before = load_strongest(references)[POTHOLE]
+    entries, moved = ps.offer_hidden(POTHOLE, references, results)
+    assert moved >= 1 and entries == load_strongest(references)[POTHOLE]  # saved
+    for k, e in entries.items():
+        u = ps.hidden_utilities(POTHOLE, np.array(e["theta"]), 0.5, known + [tree])
+        h = e["hidden"]
+        assert (h["weight"], h["v_min"], h["v_max"]) == (0.5, u.min(), u.max()), k
+        assert h["found_max"] == (
+            "known tree" if u[:-1].max() >= u[-1] else "PASTEL-PFF run (beta10, theta 25, seed 0)"
+        )
+        assert (
+            ps.hidden_utilities(POTHOLE, np.array(e["theta"]), 0.5, [from_json(h["tree_max"])])[0] == u.max()
+        )
+        own = {name: v for name, v in before[k].items() if name != "hidden"}
+        assert {name: v for name, v in e.items() if name != "hidden"} == own, k  # theta's bounds untouched
+    assert entries["31"]["hidden"]["found_max"].startswith("PASTEL-PFF run")
+    theta = np.array(entries["31"]["theta"])
+    assert entries["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
