@@ -23,6 +23,9 @@ costs; one minus the best candidate is what the EA has not found yet.
   episodes, the metric's) instead of the run's estimates of them: what evaluation noise costs.
 - `true-theta`: recommend the front tree of highest true utility on the run's features: what not
   knowing theta costs. Neither changes the runs; both are measurements, not methods.
+- `range-all`: recommend as now, but with each particle's utilities rescaled between the worst and
+  the best of all the run's candidates instead of the front's, nearer the metric's own bounds
+  (the runs themselves do not change).
 - `oracle-ea`: no answers at all; every one of the run's EAs is driven by the true theta from the
   start, for as many generations as a run gets (`--generations G` per query; default the run's),
   and the front tree of highest true utility on the run's features is recommended: what PASTEL's
@@ -75,7 +78,7 @@ from pastel_lite.users import SimulatedUser
 
 VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
 VARIANTS += ("voi+info", "ask-front", "ask-again", "ask-direction", "scored-features", "true-theta")
-VARIANTS += ("oracle-ea",)
+VARIANTS += ("oracle-ea", "range-all")
 ASKING = ("ask-top8", "ask-front", "ask-again", "ask-direction", "voi", "voi+info")
 """The variants that change the pair choice (through `_propose`)."""
 DIRECTION_SCALES = 8
@@ -91,6 +94,12 @@ def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: in
     if variant == "scored-features":
         scored = score_features(state.env_id, [state.candidates[i] for i in front], episodes)
         return int(front[recommend_expected(state.particles, weights(state), scored)])
+    if variant == "range-all":  # each particle's utilities rescaled between all candidates, not the front
+        thetas, w = _top(state.particles, weights(state), TOP)
+        V = state.F @ thetas.T  # (candidates, P')
+        lo, span = V.min(axis=0), V.max(axis=0) - V.min(axis=0)
+        U = np.divide(V[front] - lo, span, out=np.zeros_like(V[front]), where=span > 0)
+        return int(front[np.argmax(U @ w)])
     if not variant.startswith("top-"):
         return recommend_tree(state)[0]
     top = len(state.particles) if variant == "top-all" else int(variant.removeprefix("top-"))
