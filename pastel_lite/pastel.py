@@ -184,7 +184,7 @@ def propose(state: PastelState) -> tuple[int, int]:
         state.estimates,
         config.eta,
         state.particles,
-        weights(state) if config.selection == "information" else None,
+        weights(state) if config.selection in ("information", "direction") else None,
         state.seed,
         state.t,
     )

@@ -63,9 +63,10 @@ class PastelConfig:
     """False is PASTEL-PFF: no Pareto filtering; pairs and the recommendation range over all candidates."""
     selection: str = "information"
     """How the next pair is chosen (`pastel_lite.selection`). "information": the pair whose answer
-    is most informative about theta under the particle posterior; "cosine": the paper's Eq. 7 on
-    the estimates; "random" (PASTEL-CSS): a fresh pair uniformly. See docs/DECISIONS.md, "Asking and
-    recommending with a posterior"."""
+    is most informative about theta under the particle posterior; "direction": about theta's
+    direction alone (the scale, the person's consistency, ranks no tree); "cosine": the paper's
+    Eq. 7 on the estimates; "random" (PASTEL-CSS): a fresh pair uniformly. See docs/DECISIONS.md,
+    "Asking and recommending with a posterior" and "What the last targets would take"."""
     recommendation: str = "expected"
     """How the tree to recommend is chosen from the front. "expected": the highest posterior mean
     of the normalised utility (`posterior.expected_scores`); "vote": the paper's vote, the tree most
@@ -117,7 +118,7 @@ class PastelConfig:
             )
         if self.selection not in RULES:
             raise ValueError(
-                f'selection must be "information", "cosine" (the paper\'s Eq. 7) or "random", '
+                f'selection must be "information", "direction", "cosine" (the paper\'s Eq. 7) or "random", '
                 f"got {self.selection!r}"
             )
         if self.recommendation not in ("expected", "vote"):
@@ -143,7 +144,7 @@ class PastelConfig:
     @property
     def uses_posterior(self) -> bool:
         """Whether pair choice or recommendation needs the particle posterior."""
-        return self.selection == "information" or self.recommendation == "expected"
+        return self.selection in ("information", "direction") or self.recommendation == "expected"
 
     @property
     def uses_satisficers(self) -> bool:

@@ -141,7 +141,7 @@ def weights(state: PastelState) -> np.ndarray:
     """Return the (P,) posterior weights of `state.particles` given every answer so far."""
     if state.log_weights is None:
         raise ValueError(
-            "this run keeps no particle posterior: its config uses neither "
-            'selection="information" nor recommendation="expected"'
+            "this run keeps no particle posterior: its config uses neither a posterior pair choice "
+            '(selection="information" or "direction") nor recommendation="expected"'
         )
     return normalise(state.log_weights)

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from pastel_lite.envs import ENV_IDS
-from pastel_lite.experiment_grid import METHODS, PEOPLE, PEOPLE_LABELS, own_scored
-from pastel_lite.tables import mean_se, paired_runs, summarize, unique_rows
+from pastel_lite.experiment_grid import METHODS, PEOPLE, PEOPLE_LABELS, REGIME_LABELS, own_scored
+from pastel_lite.tables import mean_se, paired_runs, queries_to_reach, summarize, unique_rows
 
 __all__ = ["people_table"]
 
@@ -41,7 +41,8 @@ def people_table(rows: Sequence[dict]) -> str:
         "|---|---|" + "---|" * (len(methods) + 3),
     ]
     out += _person_lines(rows, stats, methods, [p for p in PEOPLE if not own_scored(p)], rows)
-    return "\n".join(out + _own_scored(rows, stats, methods) + _forgetting(rows, stats)) + "\n"
+    tables = _own_scored(rows, stats, methods) + _forgetting(rows, stats) + _direction(rows, stats)
+    return "\n".join(out + tables) + "\n"
 
 
 def _person_lines(
@@ -131,5 +132,36 @@ def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
         "",
         "| env | person | PASTEL-FORGET | PASTEL | runs | PASTEL-FORGET − PASTEL |",
         "|---|---|---|---|---|---|",
+        *lines,
+    ]
+
+
+def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
+    """The lines of the direction table: PASTEL-DIR beside PASTEL at beta = 10 and, on PotholeWorld,
+    at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
+    lines = []
+    for env_id in ENV_IDS:
+        for regime in ("beta10", "eps0.25"):
+            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL-DIR", "PASTEL")]
+            if not all(cells):
+                continue
+            gain = _paired(rows, env_id, ("PASTEL-DIR", regime), ("PASTEL", regime))
+            means = " | ".join(mean_se(c) for c in cells)
+            reach = " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells)
+            lines.append(
+                f"| {env_id} | {REGIME_LABELS[regime]} | {means} | {cells[0]['n']} | {gain} | {reach} |"
+            )
+    if not lines:
+        return []
+    return [
+        "",
+        "## Asking about the direction alone: PASTEL-DIR",
+        "",
+        "PASTEL asks the pair whose answer tells most about θ; PASTEL-DIR the pair whose answer tells",
+        "most about θ's direction, the part that ranks trees, with the person's consistency averaged",
+        '(`PastelConfig(selection="direction")`). Bradley–Terry users, paired over the same θ and seed.',
+        "",
+        "| env | user | PASTEL-DIR | PASTEL | runs | PASTEL-DIR − PASTEL | queries to 0.95 (DIR / PASTEL) |",
+        "|---|---|---|---|---|---|---|",
         *lines,
     ]

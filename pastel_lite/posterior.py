@@ -10,7 +10,8 @@ Bradley–Terry likelihood `sigmoid(theta @ diff)^o (1 - ...)^(1 - o)`.
 
 - `answer_information` is how much an answer on a pair tells about `theta`: the mutual
   information between the answer and the particle (BALD, Houlsby et al. 2011); the rule that asks
-  the most informative pair is in `pastel_lite.selection`.
+  the most informative pair is in `pastel_lite.selection`. `direction_information` is how much it
+  tells about `theta`'s direction alone, the part that ranks trees.
 - `expected_scores` is each tree's posterior mean of its normalised utility among the candidates,
   `(v - min v) / (max v - min v)` per particle: the score the experiments measure, with the
   candidates standing in for the reference bounds. `recommend_expected` takes its argmax.
@@ -202,6 +203,89 @@ def _sigmoid_and_entropy(z: np.ndarray, h: np.ndarray) -> None:
         np.subtract(1.0, ex, out=ux)
         np.copyto(x, ex)
         np.copyto(x, ux, where=up)  # sigmoid(z) = 1 - r for z >= 0, r below
+
+
+DIRECTION_SCALES = 8
+"""Scales the answer's chance is averaged over in `direction_information`: the weighted quantiles
+at levels (k + 1/2) / 8 of the heaviest particles' scales."""
+_TABLE_STEP = 0.05
+"""Largest `a * dz` of `direction_information`'s table: its cubic pieces are then within ~1e-9 of
+the exact sums (the error grows as `(a dz)^4`); `_TABLE_MAX` intervals at most."""
+_TABLE_MAX = 1 << 16
+
+
+def direction_information(
+    particles: Particles, weights: ArrayLike, diffs: ArrayLike, top: int = TOP, scales: int = DIRECTION_SCALES
+) -> np.ndarray:
+    """Return the (P_pairs,) mutual information (nats) between the answer on each `diffs` row and
+    theta's direction alone.
+
+    The scale of `theta = scale * direction` is the person's consistency: it ranks no tree. Under a
+    direction the answer's chance is `mean_k sigmoid(a_k z)`, `z = direction @ diff`, over `scales`
+    atoms `a_k` (the weighted quantiles at levels `(k + 1/2) / scales` of the `top` heaviest
+    particles' scales), and the information is `H(E[p]) - E[H(p)]` over those particles. The chance
+    and its entropy are functions of `z` alone, so both are tabulated on `[-max |diff|, max |diff|]`
+    (directions lie on the simplex, so `|z|` is at most that) as cubic Hermite pieces, from their
+    values and exact derivatives, and read block by block in cache: a few operations per pair and
+    particle instead of `scales` sigmoids, within 1e-7 nats of the exact sums (tested).
+    """
+    D = as_finite(diffs, "diffs", "(pairs, d)", ndim=2)
+    if scales < 1:
+        raise ValueError(f"scales must be at least 1, got {scales}")
+    thetas, w = _top(particles, np.asarray(weights, dtype=float), top)
+    size = thetas.sum(axis=1)
+    if (size <= 0).any():
+        raise ValueError("every particle needs a positive scale (theta's weights summing to more than 0)")
+    atoms = weighted_quantiles(size[:, None], w, (np.arange(scales) + 0.5) / scales)[:, 0]
+    directions = thetas / size[:, None]
+    bound = max(float(np.abs(D).max()) if D.size else 0.0, 1e-12)
+    n = int(np.clip(np.ceil(2.0 * bound * atoms.max() / _TABLE_STEP), 256, _TABLE_MAX))
+    coefficients = _direction_table(atoms, bound, n)  # (n, 8)
+    out = np.empty(len(D))
+    rows = max(1, _BLOCK // len(w))
+    z, i = np.empty((rows, len(w))), np.empty((rows, len(w)), dtype=np.intp)
+    p, h, floor = np.empty((rows, len(w))), np.empty((rows, len(w))), np.empty((rows, len(w)))
+    for lo in range(0, len(D), rows):
+        m = min(rows, len(D) - lo)
+        zm, im, pm, hm, fm = z[:m], i[:m], p[:m], h[:m], floor[:m]
+        np.matmul(D[lo : lo + m], directions.T, out=zm)
+        zm += bound
+        zm *= n / (2.0 * bound)  # the table position of z, in [0, n]
+        np.minimum(zm, n - 1, out=fm)
+        np.floor(fm, out=fm)
+        np.copyto(im, fm, casting="unsafe")  # the piece
+        zm -= fm  # how far through it, in [0, 1]
+        c = coefficients[im]  # (m, P', 8): the chance's and the entropy's cubic on that piece
+        for out_, k in ((pm, 0), (hm, 4)):  # Horner: c0 + t (c1 + t (c2 + t c3))
+            np.multiply(zm, c[..., k + 3], out=out_)
+            out_ += c[..., k + 2]
+            out_ *= zm
+            out_ += c[..., k + 1]
+            out_ *= zm
+            out_ += c[..., k]
+        out[lo : lo + m] = answer_entropy(pm @ w) - hm @ w
+    return out
+
+
+def _direction_table(atoms: np.ndarray, bound: float, n: int) -> np.ndarray:
+    """The (n, 8) cubic Hermite pieces of the chance `mean_k sigmoid(a_k z)` and of its entropy on
+    `n` equal intervals of `[-bound, bound]`, each in the interval's own `t` in [0, 1]."""
+    grid = np.linspace(-bound, bound, n + 1)
+    q = sigmoid(np.multiply.outer(grid, atoms))  # (n + 1, K)
+    chance = q.mean(axis=1)
+    slope = (q * (1.0 - q) * atoms).mean(axis=1)  # d chance / dz
+    c = np.clip(chance, 1e-300, 1.0)
+    entropy = answer_entropy(chance)
+    d_entropy = (np.log1p(-np.minimum(c, 1.0 - 1e-16)) - np.log(c)) * slope  # H'(p) dp/dz
+    dz = 2.0 * bound / n
+    out = np.empty((n, 8))
+    for k, (y, dy) in enumerate(((chance, slope), (entropy, d_entropy))):
+        y0, y1, m0, m1 = y[:-1], y[1:], dz * dy[:-1], dz * dy[1:]
+        out[:, 4 * k] = y0
+        out[:, 4 * k + 1] = m0
+        out[:, 4 * k + 2] = 3.0 * (y1 - y0) - 2.0 * m0 - m1
+        out[:, 4 * k + 3] = 2.0 * (y0 - y1) + m0 + m1
+    return out
 
 
 def answer_probability(particles: Particles, weights: ArrayLike, diff: ArrayLike, top: int = TOP) -> float:

@@ -222,7 +222,12 @@ def _people_fact(rows: Sequence[dict]) -> str:
         e: len({(r["theta_index"], r["seed"]) for r in people if r["env"] == e}) for e in (POTHOLE, CARTPOLE)
     }
     forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
+    direction = any(r["method"] == "PASTEL-DIR" for r in rows)
     own = any(own_scored(r["regime"]) for r in rows)
+    ordinal = iter(("second", "third", "fourth"))
+    own_table = next(ordinal) if own else ""
+    forget_table = next(ordinal) if forget else ""
+    direction_table = next(ordinal) if direction else ""
     return (
         f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
         f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole; "
@@ -230,7 +235,7 @@ def _people_fact(rows: Sequence[dict]) -> str:
         + (
             " The two the features cannot describe, a hidden taste and a satisficer, have no bounds "
             "under θ, so they are scored by their own utility among the known trees "
-            "(`pastel_lite.person_scores`): the second table."
+            f"(`pastel_lite.person_scores`): the {own_table} table."
             if own
             else ""
         )
@@ -238,8 +243,16 @@ def _people_fact(rows: Sequence[dict]) -> str:
             " Of the four scored under θ, the drifting person costs PASTEL most (the first table's last "
             "column), so `make people` also runs PASTEL-FORGET, which counts older answers less "
             f"(`PastelConfig(forget={METHODS['PASTEL-FORGET']['forget']:g})`), under it and at β = 10: "
-            f"the {'third' if own else 'second'} table."
+            f"the {forget_table} table."
             if forget
+            else ""
+        )
+        + (
+            " It also runs PASTEL-DIR, which asks the pair whose answer tells most about θ's direction "
+            "alone, the part that ranks trees, averaging over the person's consistency "
+            '(`PastelConfig(selection="direction")`), beside PASTEL at β = 10 and, on PotholeWorld, at '
+            f"ε = 0.25: the {direction_table} table."
+            if direction
             else ""
         )
     )

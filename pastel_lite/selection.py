@@ -4,6 +4,9 @@ A rule scores candidate pairs, lower asked first (`PairRule.scores`), by `Pastel
 
 - "information" (the default): minus the mutual information between the answer and theta under
   the particle posterior (`posterior.answer_information`, BALD, Houlsby et al. 2011);
+- "direction": minus the mutual information between the answer and theta's direction alone, the
+  part of theta that ranks trees (`posterior.direction_information`; the scale, the person's
+  consistency, is averaged over);
 - "cosine": the paper's Eq. 7, the mean cosine similarity between the two hypothetical Eq. 8
   updates "a wins" and "b wins" of every estimate (`pair_scores`);
 - "random" (PASTEL-CSS): uniform draws from the run's `RANDOM_PAIR` stream of query t.
@@ -20,7 +23,7 @@ Cosine similarity with a zero vector is 0 (as in scikit-learn's `cosine_similari
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,10 +32,10 @@ from numpy.typing import ArrayLike
 from pastel_lite import seeding
 from pastel_lite._numeric import as_finite, sigmoid
 from pastel_lite.distinct import Behaviour, eligible_pairs
-from pastel_lite.posterior import TOP, Particles, answer_information
+from pastel_lite.posterior import TOP, Particles, answer_information, direction_information
 from pastel_lite.trees import Tree
 
-RULES = ("information", "cosine", "random")
+RULES = ("information", "direction", "cosine", "random")
 """The values of `PastelConfig.selection`."""
 _CHUNK = 1 << 20  # pair x estimate x feature entries scored at once by Eq. 7 (bounds memory)
 
@@ -130,11 +133,35 @@ def select_pair_information(
 
     The mutual information over the `top` heaviest particles, in the tiers of `lowest_fresh_pair`.
     """
+    return _most_informative(answer_information, particles, weights, F, asked, top)
+
+
+def select_pair_direction(
+    particles: Particles,
+    weights: ArrayLike,
+    F: ArrayLike,
+    asked: Iterable[tuple[int, int]] = (),
+    top: int = TOP,
+) -> tuple[int, int]:
+    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer tells most about theta's
+    direction (`posterior.direction_information`), in the tiers of `lowest_fresh_pair`."""
+    return _most_informative(direction_information, particles, weights, F, asked, top)
+
+
+def _most_informative(
+    information: Callable[..., np.ndarray],
+    particles: Particles,
+    weights: ArrayLike,
+    F: ArrayLike,
+    asked: Iterable[tuple[int, int]],
+    top: int,
+) -> tuple[int, int]:
+    """The pair of rows of `F` of highest `information(particles, weights, diffs, top)`, in the tiers."""
     F = as_finite(F, "F", "(m, d)", ndim=2)
     if F.shape[0] < 2:
         raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
     pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
-    info = answer_information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
+    info = information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
     return lowest_fresh_pair(pairs, -info, F, asked)
 
 
@@ -185,7 +212,7 @@ class PairRule:
     """One query's rule (`rule` in `RULES`) with what it reads: the run's estimates, posterior and stream.
 
     `estimates` (N, d) and `eta` serve "cosine"; `particles` and their (P,) `weights` serve
-    "information" (None otherwise); `seed` and `t` key the "random" rule's stream.
+    "information" and "direction" (None otherwise); `seed` and `t` key the "random" rule's stream.
     """
 
     rule: str
@@ -200,6 +227,8 @@ class PairRule:
         """Return the (P,) scores of the rows `pairs` (P, 2) of `F` (m, d), lower asked first."""
         if self.rule == "information":
             return -answer_information(self.particles, self.weights, F[pairs[:, 0]] - F[pairs[:, 1]])
+        if self.rule == "direction":
+            return -direction_information(self.particles, self.weights, F[pairs[:, 0]] - F[pairs[:, 1]])
         if self.rule == "cosine":
             return diff_scores(self.estimates, F, pairs, self.eta)
         # random: the argmin of uniform draws is a uniform pick among the pairs
@@ -209,6 +238,8 @@ class PairRule:
         """Return the pair `(i, k)` of rows of `F` (m, d) the rule picks, in `lowest_fresh_pair`'s tiers."""
         if self.rule == "information":
             return select_pair_information(self.particles, self.weights, F, asked)
+        if self.rule == "direction":
+            return select_pair_direction(self.particles, self.weights, F, asked)
         if self.rule == "cosine":
             return select_pair(self.estimates, F, self.eta, asked)
         return select_pair_random(len(F), asked, seeding.stream(self.seed, seeding.RANDOM_PAIR, self.t))

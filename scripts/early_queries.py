@@ -16,7 +16,10 @@ costs; one minus the best candidate is what the EA has not found yet.
 - `ask-again`: the pair choice without its tier for pairs already asked, so the information alone
   decides whether asking a pair again is worth it (a noisy person's answers can be checked).
 - `ask-direction`: ask the pair whose answer tells most about theta's direction alone, its scale
-  (the person's consistency, which ranks no tree) averaged over `DIRECTION_SCALES` values.
+  (the person's consistency, which ranks no tree) averaged over `posterior.DIRECTION_SCALES`
+  values (`posterior.direction_information`, `PastelConfig(selection="direction")`).
+- `ask-direction-probit`: the same, with the scale's spread taken by the probit approximation
+  (one sigmoid per pair and particle, as the current pair choice pays).
 - `ask-front`: the current pair choice through the code the `ask-*` and `voi*` variants share (a
   check of that code: its curves equal `current`'s).
 - `scored-features`: recommend as now, but from the candidates' scoring features (many more
@@ -65,11 +68,11 @@ from pastel_lite.posterior import (
     _top,
     answer_entropy,
     answer_information,
+    direction_information,
     draw_particles,
     expected_scores,
     normalised_utilities,
     recommend_expected,
-    weighted_quantiles,
 )
 from pastel_lite.runs import user_beta
 from pastel_lite.selection import lowest_fresh_pair
@@ -78,11 +81,9 @@ from pastel_lite.users import SimulatedUser
 
 VARIANTS = ("current", "top-1", "top-64", "top-4096", "top-all", "sparse-prior", "ask-top8", "voi")
 VARIANTS += ("voi+info", "ask-front", "ask-again", "ask-direction", "scored-features", "true-theta")
-VARIANTS += ("oracle-ea", "range-all")
-ASKING = ("ask-top8", "ask-front", "ask-again", "ask-direction", "voi", "voi+info")
+VARIANTS += ("oracle-ea", "range-all", "ask-direction-probit")
+ASKING = ("ask-top8", "ask-front", "ask-again", "ask-direction", "ask-direction-probit", "voi", "voi+info")
 """The variants that change the pair choice (through `_propose`)."""
-DIRECTION_SCALES = 8
-"""`ask-direction`: the scales the answer's chance is averaged over (weighted quantiles)."""
 
 
 def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: int) -> int:
@@ -113,16 +114,17 @@ def _value_of_information(state: PastelState, posterior: np.ndarray, diffs: np.n
     return (U @ (w * p).T).max(axis=0) + (U @ (w * (1 - p)).T).max(axis=0) - (U @ w).max()
 
 
-def _direction_information(state: PastelState, posterior: np.ndarray, diffs: np.ndarray) -> np.ndarray:
-    """Each pair's mutual information between its answer and theta's direction alone: the answer's
-    chance under a direction is averaged over `DIRECTION_SCALES` scales, the weighted quantiles
-    of the heaviest particles' scales (the scale, the person's consistency, does not rank trees)."""
+def _direction_information_probit(state: PastelState, posterior: np.ndarray, diffs: np.ndarray) -> np.ndarray:
+    """`posterior.direction_information` with the scale's spread taken by the probit approximation
+    instead of `posterior.DIRECTION_SCALES` atoms: for a scale of mean m and variance v, the answer's
+    chance `E[sigmoid(s z)]` is about `sigmoid(m z / sqrt(1 + pi v z^2 / 8))` (measured: it loses
+    what the atoms gain, docs/DECISIONS.md, "What the last targets would take")."""
     thetas, w = _top(state.particles, posterior, TOP)
     scales = thetas.sum(axis=1)  # directions lie on the simplex
-    levels = (np.arange(DIRECTION_SCALES) + 0.5) / DIRECTION_SCALES
-    atoms = weighted_quantiles(scales[:, None], w, levels)[:, 0]
+    mean = w @ scales
+    var = w @ (scales - mean) ** 2
     z = diffs @ (thetas / scales[:, None]).T  # (pairs, P')
-    p = sum(sigmoid(s * z) for s in atoms) / DIRECTION_SCALES
+    p = sigmoid(mean * z / np.sqrt(1.0 + np.pi * var / 8.0 * z**2))
     return answer_entropy(p @ w) - answer_entropy(p) @ w
 
 
@@ -141,10 +143,12 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
     pairs = np.stack(np.triu_indices(len(pool), k=1), axis=1)
     diffs = F[pairs[:, 0]] - F[pairs[:, 1]]
     if variant == "ask-direction":
-        info = _direction_information(state, posterior, diffs)
+        info = direction_information(state.particles, posterior, diffs)
+    elif variant == "ask-direction-probit":
+        info = _direction_information_probit(state, posterior, diffs)
     else:
         info = answer_information(state.particles, posterior, diffs)
-    if variant in ("ask-top8", "ask-front", "ask-again", "ask-direction"):
+    if variant in ("ask-top8", "ask-front", "ask-again", "ask-direction", "ask-direction-probit"):
         value = info
     else:
         voi = _value_of_information(state, posterior, diffs)

@@ -26,7 +26,7 @@ from pastel_lite.pastel import (
 )
 from pastel_lite.population import Population, random_tree
 from pastel_lite.posterior import log_likelihood, posterior_weights, recommend_expected
-from pastel_lite.selection import select_pair_information
+from pastel_lite.selection import select_pair_direction, select_pair_information
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset
@@ -174,6 +174,22 @@ def test_recommendation_by_expected_score_or_by_vote(pop):
     assert recommend_tree(voted)[0] == front[vote]
 
 
+def test_pairs_can_be_asked_about_the_direction_alone(pop):
+    config = dataclasses.replace(CONFIG, distinct=False, selection="direction")
+    result = run_pastel(POTHOLE, user(), config, seed=0, population=pop)
+    state = result.state
+    front = list(state.front)
+    asked = [tuple(front.index(c) for c in pair) for pair in state.asked if pair <= set(front)]
+    i, k = select_pair_direction(state.particles, weights(state), state.F[front], asked)
+    assert propose(state) == (front[i], front[k])
+    again = run_pastel(POTHOLE, user(), config, seed=0, population=pop)  # same config and seed, same run
+    assert [r.pair for r in again.history] == [r.pair for r in result.history] and again.tree == result.tree
+    plain = run_pastel(
+        POTHOLE, user(), dataclasses.replace(config, selection="information"), seed=0, population=pop
+    )
+    assert [r.pair for r in plain.history] != [r.pair for r in result.history]  # the rule asks other pairs
+
+
 def test_a_run_without_posterior_keeps_no_particles(pop):
     config = dataclasses.replace(CONFIG, selection="cosine", recommendation="vote")
     state = run_pastel(POTHOLE, user(), config, seed=0, population=pop).state
@@ -292,7 +308,7 @@ def test_bad_pairs_and_configs_are_refused(pop):
         step(state, (1, 1), 1)
     with pytest.raises(ValueError, match="two different candidate indices"):
         step(state, (0, len(state.candidates)), 1)
-    with pytest.raises(ValueError, match='selection must be "information", "cosine"'):
+    with pytest.raises(ValueError, match='selection must be "information", "direction", "cosine"'):
         PastelConfig(selection="greedy")
     with pytest.raises(ValueError, match='recommendation must be "expected" or "vote"'):
         PastelConfig(recommendation="best")

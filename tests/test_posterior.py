@@ -9,6 +9,7 @@ from pastel_lite.posterior import (
     _heaviest,
     answer_information,
     answer_probability,
+    direction_information,
     draw_particles,
     expected_scores,
     log_likelihood,
@@ -135,6 +136,54 @@ def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, 
     assert np.allclose(s, q.reshape(-1), rtol=1e-13, atol=0.0)
     clipped = posterior.answer_entropy(q).reshape(-1)  # the clipped entropy differs only where p < 1e-12
     assert np.allclose(h, clipped, rtol=1e-12, atol=1e-10)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 10_000),
+    st.integers(1, 120),
+    st.integers(1, 90),
+    st.sampled_from([1, 3, 8]),
+    st.sampled_from([1e-3, 1.0, 30.0]),
+)
+def test_direction_information_is_its_exact_sum_over_scales(seed, n_pairs, top, scales, size):
+    """The table's interpolation gives every pair the exact definition's value within 1e-7 nats:
+    each direction's chance the mean of `sigmoid(a_k z)` over the weighted scale quantiles."""
+    import pastel_lite.posterior as posterior
+    from pastel_lite._numeric import sigmoid
+
+    rng = np.random.default_rng(seed)
+    p = Particles(rng.dirichlet(np.ones(4), size=100), rng.uniform(0.5, 100, size=100))
+    w = rng.dirichlet(np.ones(100))
+    diffs = rng.uniform(-1, 1, size=(n_pairs, 4)) * size
+    thetas, wt = posterior._top(p, w, top)
+    atoms = weighted_quantiles(thetas.sum(axis=1)[:, None], wt, (np.arange(scales) + 0.5) / scales)[:, 0]
+    z = diffs @ (thetas / thetas.sum(axis=1)[:, None]).T
+    q = np.mean([sigmoid(a * z) for a in atoms], axis=0)
+    exact = posterior.answer_entropy(q @ wt) - posterior.answer_entropy(q) @ wt
+    got = direction_information(p, w, diffs, top=top, scales=scales)
+    assert np.allclose(got, exact, rtol=0.0, atol=1e-7)
+    with pytest.MonkeyPatch.context() as patch:  # blocks of one pair: the same to rounding
+        patch.setattr(posterior, "_BLOCK", 1)
+        one = direction_information(p, w, diffs, top=top, scales=scales)
+    assert np.allclose(one, got, rtol=1e-12, atol=1e-12)
+
+
+def test_direction_information_is_the_answer_information_when_every_scale_is_one():
+    """With one scale for every particle there is nothing to average over: the answer's chance is
+    each particle's own, so the information about the direction is the information about theta."""
+    rng = np.random.default_rng(3)
+    p = Particles(rng.dirichlet(np.ones(4), size=300), np.full(300, 7.0))
+    w = rng.dirichlet(np.ones(300))
+    diffs = rng.uniform(-1, 1, size=(50, 4))
+    for scales in (1, 8):
+        got = direction_information(p, w, diffs, top=300, scales=scales)
+        np.testing.assert_allclose(got, answer_information(p, w, diffs, top=300), rtol=0.0, atol=1e-7)
+    assert np.allclose(direction_information(p, w, np.zeros((2, 4)), top=300), 0.0)  # a tie tells nothing
+    with pytest.raises(ValueError, match="scales must be at least 1"):
+        direction_information(p, w, diffs, scales=0)
+    with pytest.raises(ValueError, match="positive scale"):
+        direction_information(Particles(p.directions, np.zeros(300)), w, diffs, top=300)
 
 
 def test_answer_information_uses_the_heaviest_particles():

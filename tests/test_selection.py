@@ -22,7 +22,7 @@ from pastel_lite import (
     student_log,
 )
 from pastel_lite.distinct import Behaviour
-from pastel_lite.posterior import answer_information, draw_particles, posterior_weights
+from pastel_lite.posterior import answer_information, direction_information, draw_particles, posterior_weights
 from pastel_lite.trees import Leaf, Split
 
 
@@ -55,6 +55,11 @@ def test_the_rules_scores_are_their_definitions():
     np.testing.assert_array_equal(r.scores(F, pairs), -info)
     cosine = sel.PairRule("cosine", r.estimates, 0.5, None, None, 0, 0)
     np.testing.assert_array_equal(cosine.scores(F, pairs), estimates.diff_scores(r.estimates, F, pairs, 0.5))
+    direction = sel.PairRule("direction", r.estimates, 1.0, r.particles, r.weights, 0, 0)
+    np.testing.assert_array_equal(
+        direction.scores(F, pairs), -direction_information(r.particles, r.weights, F[[0, 2]] - F[[1, 5]])
+    )
+    assert direction.select(F, [(0, 1)]) == sel.select_pair_direction(r.particles, r.weights, F, [(0, 1)])
     random = sel.PairRule("random", r.estimates, 1.0, None, None, seed=4, t=3)
     np.testing.assert_array_equal(
         random.scores(F, pairs), seeding.stream(4, seeding.RANDOM_PAIR, 3).random(2)
