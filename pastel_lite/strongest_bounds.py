@@ -221,7 +221,10 @@ def offer_trees(
     F = score_features(env_id, trees, settings.score_episodes)
     out, moved = {}, 0
     for key, e in entries.items():
-        v = F @ np.asarray(e["theta"])
+        theta = np.asarray(e["theta"])
+        # one dot product per tree, as a run's `utility` is computed (`runs.run_job`): a bound a run's
+        # tree sets is then that run's utility to the last bit (`F @ theta` may differ in it)
+        v = np.array([float(f @ theta) for f in F])
         hi, lo = int(np.argmax(v)), int(np.argmin(v))
         e = dict(e)
         if v[hi] > e["v_max"]:
