@@ -23,7 +23,7 @@ Cosine similarity with a zero vector is 0 (as in scikit-learn's `cosine_similari
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Collection, Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,39 +128,19 @@ def select_pair_information(
     F: ArrayLike,
     asked: Iterable[tuple[int, int]] = (),
     top: int = TOP,
+    direction: bool = False,
 ) -> tuple[int, int]:
     """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer is most informative.
 
-    The mutual information over the `top` heaviest particles, in the tiers of `lowest_fresh_pair`.
+    The mutual information over the `top` heaviest particles, in the tiers of `lowest_fresh_pair`:
+    about theta (`posterior.answer_information`), or with `direction` about theta's direction
+    alone (`posterior.direction_information`).
     """
-    return _most_informative(answer_information, particles, weights, F, asked, top)
-
-
-def select_pair_direction(
-    particles: Particles,
-    weights: ArrayLike,
-    F: ArrayLike,
-    asked: Iterable[tuple[int, int]] = (),
-    top: int = TOP,
-) -> tuple[int, int]:
-    """Return the pair `(i, k)`, i < k, of rows of `F` (m, d) whose answer tells most about theta's
-    direction (`posterior.direction_information`), in the tiers of `lowest_fresh_pair`."""
-    return _most_informative(direction_information, particles, weights, F, asked, top)
-
-
-def _most_informative(
-    information: Callable[..., np.ndarray],
-    particles: Particles,
-    weights: ArrayLike,
-    F: ArrayLike,
-    asked: Iterable[tuple[int, int]],
-    top: int,
-) -> tuple[int, int]:
-    """The pair of rows of `F` of highest `information(particles, weights, diffs, top)`, in the tiers."""
     F = as_finite(F, "F", "(m, d)", ndim=2)
     if F.shape[0] < 2:
         raise ValueError(f"F must have shape (m, d) with m >= 2 rows to pick a pair, got {F.shape}")
     pairs = np.stack(np.triu_indices(F.shape[0], k=1), axis=1)
+    information = direction_information if direction else answer_information
     info = information(particles, weights, F[pairs[:, 0]] - F[pairs[:, 1]], top)
     return lowest_fresh_pair(pairs, -info, F, asked)
 
@@ -239,7 +219,7 @@ class PairRule:
         if self.rule == "information":
             return select_pair_information(self.particles, self.weights, F, asked)
         if self.rule == "direction":
-            return select_pair_direction(self.particles, self.weights, F, asked)
+            return select_pair_information(self.particles, self.weights, F, asked, direction=True)
         if self.rule == "cosine":
             return select_pair(self.estimates, F, self.eta, asked)
         return select_pair_random(len(F), asked, seeding.stream(self.seed, seeding.RANDOM_PAIR, self.t))

@@ -26,7 +26,7 @@ from pastel_lite.pastel import (
 )
 from pastel_lite.population import Population, random_tree
 from pastel_lite.posterior import log_likelihood, posterior_weights, recommend_expected
-from pastel_lite.selection import select_pair_direction, select_pair_information
+from pastel_lite.selection import select_pair_information
 from pastel_lite.trees import Leaf, Split
 from pastel_lite.users import SimulatedUser
 from pastel_lite.viper import Dataset
@@ -180,7 +180,7 @@ def test_pairs_can_be_asked_about_the_direction_alone(pop):
     state = result.state
     front = list(state.front)
     asked = [tuple(front.index(c) for c in pair) for pair in state.asked if pair <= set(front)]
-    i, k = select_pair_direction(state.particles, weights(state), state.F[front], asked)
+    i, k = select_pair_information(state.particles, weights(state), state.F[front], asked, direction=True)
     assert propose(state) == (front[i], front[k])
     again = run_pastel(POTHOLE, user(), config, seed=0, population=pop)  # same config and seed, same run
     assert [r.pair for r in again.history] == [r.pair for r in result.history] and again.tree == result.tree

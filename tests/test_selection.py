@@ -59,7 +59,9 @@ def test_the_rules_scores_are_their_definitions():
     np.testing.assert_array_equal(
         direction.scores(F, pairs), -direction_information(r.particles, r.weights, F[[0, 2]] - F[[1, 5]])
     )
-    assert direction.select(F, [(0, 1)]) == sel.select_pair_direction(r.particles, r.weights, F, [(0, 1)])
+    assert direction.select(F, [(0, 1)]) == sel.select_pair_information(
+        r.particles, r.weights, F, [(0, 1)], direction=True
+    )
     random = sel.PairRule("random", r.estimates, 1.0, None, None, seed=4, t=3)
     np.testing.assert_array_equal(
         random.scores(F, pairs), seeding.stream(4, seeding.RANDOM_PAIR, 3).random(2)
