@@ -61,7 +61,7 @@ class PastelConfig:
     """False is PASTEL-ITER: one EA pass on the initial estimates before the first query, none after."""
     pareto: bool = True
     """False is PASTEL-PFF: no Pareto filtering; pairs and the recommendation range over all candidates."""
-    selection: str = "information"
+    selection: str = "direction"
     """How the next pair is chosen (`pastel_lite.selection`). "information": the pair whose answer
     is most informative about theta under the particle posterior; "direction": about theta's
     direction alone (the scale, the person's consistency, ranks no tree); "cosine": the paper's
