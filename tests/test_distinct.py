@@ -23,7 +23,7 @@ from pastel_lite.evolve import EvolveConfig
 from pastel_lite.oracles import get_oracle
 from pastel_lite.pastel import PastelConfig, init_state, propose, recommend_tree, run_pastel, step, weights
 from pastel_lite.population import Population, random_tree
-from pastel_lite.posterior import answer_information
+from pastel_lite.posterior import answer_information, direction_information
 from pastel_lite.session import LabelingSession
 from pastel_lite.trees import Leaf, Split, act
 from pastel_lite.users import SimulatedUser
@@ -152,12 +152,17 @@ def test_eligible_pairs_skip_alike_trees_close_features_and_asked_candidates():
         eligible_pairs(b, candidates, F, range(5), asked=[(0, 9)])
 
 
+def _information(config):
+    """The pair information the config's posterior rule asks by."""
+    return direction_information if config.selection == "direction" else answer_information
+
+
 def test_propose_asks_the_most_informative_eligible_front_pair(pop):
     config = dataclasses.replace(CONFIG, n_queries=2)
     state = run_pastel(POTHOLE, user(), config, seed=0, population=pop).state  # 2 answers in
     pairs = eligible_pairs(state.behaviour, state.candidates, state.F, state.front, state.asked)
     assert len(pairs) >= 2  # a choice to make
-    info = answer_information(state.particles, weights(state), state.F[pairs[:, 0]] - state.F[pairs[:, 1]])
+    info = _information(config)(state.particles, weights(state), state.F[pairs[:, 0]] - state.F[pairs[:, 1]])
     assert propose(state) == tuple(pairs[int(np.argmax(info))])
 
 
@@ -187,7 +192,7 @@ def test_once_the_front_is_used_up_a_front_tree_meets_another_candidate(pop):
     everyone = eligible_pairs(state.behaviour, state.candidates, state.F, every_row, state.asked)
     near = everyone[np.isin(everyone, front).any(axis=1)]
     assert 0 < len(near) < len(everyone)  # the rule has a choice to make at both stages
-    info = answer_information(state.particles, weights(state), state.F[near[:, 0]] - state.F[near[:, 1]])
+    info = _information(config)(state.particles, weights(state), state.F[near[:, 0]] - state.F[near[:, 1]])
     assert propose(state) == tuple(near[int(np.argmax(info))])
 
 
