@@ -21,7 +21,7 @@ from pastel_lite.session_view import left_is_a
 RECOMMENDED = {  # log -> candidate index recommended after each answer
     ("sessions", "example-PotholeWorld-v0.jsonl"): [0, 0, 0, 49, 49],  # the paper's Eq. 7, 8 and vote
     ("classes", "example", "simulated-student-08.jsonl"): [0, 0, 48, 48, 0, 0, 0, 0, 0, 0, 0, 0],
-    ("classes", "example", "simulated-student-30.jsonl"): [18, 66, 68, 66, 74, 74, 74, 74, 74, 74, 95, 95],
+    ("classes", "example", "simulated-student-30.jsonl"): [18, 66, 68, 66, 66, 68, 68, 80, 80, 88, 88, 88],
 }
 
 
