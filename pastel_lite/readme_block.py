@@ -234,8 +234,9 @@ def _people_fact(rows: Sequence[dict]) -> str:
         f"`pastel_lite/data/results/people.md`)."
         + (
             " The two the features cannot describe, a hidden taste and a satisficer, have no bounds "
-            "under θ, so they are scored by their own utility among the known trees "
-            f"(`pastel_lite.person_scores`): the {own_table} table."
+            "under θ, so they are scored by their own utility (`pastel_lite.person_scores`: the "
+            "satisficer among the known trees, the hidden taste between its own strongest bounds): "
+            f"the {own_table} table."
             if own
             else ""
         )
