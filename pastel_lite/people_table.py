@@ -110,17 +110,31 @@ def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> li
     ]
 
 
-def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
-    """The lines of the forgetting table: PASTEL-FORGET beside PASTEL at beta = 10 and under drift."""
+def _beside_pastel(
+    rows: Sequence[dict], stats: dict, method: str, regimes: Sequence[tuple[str, str]], reach: bool = False
+) -> list[str]:
+    """One line per (env, regime) where both `method` and PASTEL have runs: their means, the run
+    count and `method` − PASTEL paired over theta and seed, labelled by `regimes` (regime, label);
+    with `reach`, also each one's queries until its mean curve stays >= 0.95."""
     lines = []
     for env_id in ENV_IDS:
-        for regime, label in (("beta10", "Bradley–Terry, β = 10"), ("drift", PEOPLE_LABELS["drift"])):
-            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL-FORGET", "PASTEL")]
+        for regime, label in regimes:
+            cells = [stats.get((env_id, m, regime)) for m in (method, "PASTEL")]
             if not all(cells):
                 continue
-            gain = _paired(rows, env_id, ("PASTEL-FORGET", regime), ("PASTEL", regime))
+            gain = _paired(rows, env_id, (method, regime), ("PASTEL", regime))
             means = " | ".join(mean_se(c) for c in cells)
-            lines.append(f"| {env_id} | {label} | {means} | {cells[0]['n']} | {gain} |")
+            line = f"| {env_id} | {label} | {means} | {cells[0]['n']} | {gain} |"
+            if reach:
+                line += " " + " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells) + " |"
+            lines.append(line)
+    return lines
+
+
+def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
+    """The lines of the forgetting table: PASTEL-FORGET beside PASTEL at beta = 10 and under drift."""
+    regimes = (("beta10", "Bradley–Terry, β = 10"), ("drift", PEOPLE_LABELS["drift"]))
+    lines = _beside_pastel(rows, stats, "PASTEL-FORGET", regimes)
     if not lines:
         return []
     return [
@@ -139,18 +153,8 @@ def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
 def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
     """The lines of the direction table: PASTEL-DIR beside PASTEL at beta = 10 and, on PotholeWorld,
     at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
-    lines = []
-    for env_id in ENV_IDS:
-        for regime in ("beta10", "eps0.25"):
-            cells = [stats.get((env_id, m, regime)) for m in ("PASTEL-DIR", "PASTEL")]
-            if not all(cells):
-                continue
-            gain = _paired(rows, env_id, ("PASTEL-DIR", regime), ("PASTEL", regime))
-            means = " | ".join(mean_se(c) for c in cells)
-            reach = " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells)
-            lines.append(
-                f"| {env_id} | {REGIME_LABELS[regime]} | {means} | {cells[0]['n']} | {gain} | {reach} |"
-            )
+    regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
+    lines = _beside_pastel(rows, stats, "PASTEL-DIR", regimes, reach=True)
     if not lines:
         return []
     return [

@@ -96,11 +96,8 @@ def _recommend(state: PastelState, variant: str, theta: np.ndarray, episodes: in
         scored = score_features(state.env_id, [state.candidates[i] for i in front], episodes)
         return int(front[recommend_expected(state.particles, weights(state), scored)])
     if variant == "range-all":  # each particle's utilities rescaled between all candidates, not the front
-        thetas, w = _top(state.particles, weights(state), TOP)
-        V = state.F @ thetas.T  # (candidates, P')
-        lo, span = V.min(axis=0), V.max(axis=0) - V.min(axis=0)
-        U = np.divide(V[front] - lo, span, out=np.zeros_like(V[front]), where=span > 0)
-        return int(front[np.argmax(U @ w)])
+        _, w, U = normalised_utilities(state.particles, weights(state), state.F)  # U (candidates, P')
+        return int(front[np.argmax(U[front] @ w)])
     if not variant.startswith("top-"):
         return recommend_tree(state)[0]
     top = len(state.particles) if variant == "top-all" else int(variant.removeprefix("top-"))
