@@ -66,7 +66,7 @@ reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into th
 	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 
-people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-DIR (resumable)
+people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-INFO (resumable)
 	$(PY) -m pastel_lite.experiments people --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 

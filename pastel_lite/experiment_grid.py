@@ -34,7 +34,7 @@ METHODS: dict[str, dict] = {
     "PASTEL-EQ7": _PAPER_ELICITATION,
     "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION},
     "PASTEL-FORGET": {"forget": 0.9},
-    "PASTEL-DIR": {"selection": "direction"},
+    "PASTEL-INFO": {"selection": "information"},
     "RDPS": {},
     "VIPER": {},
 }
@@ -42,13 +42,14 @@ METHODS: dict[str, dict] = {
 defaults: PASTEL-EQ7 asks pairs by the paper's Eq. 7 and recommends by its vote (instead of the
 particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and the vote on its
 own estimates (one unconstrained Eq. 8 step per answer). PASTEL-FORGET discounts an answer by 0.9
-per later query (`PastelConfig.forget`), for people whose preference drifts; PASTEL-DIR asks the
-pair whose answer tells most about theta's direction alone (`PastelConfig(selection="direction")`).
+per later query (`PastelConfig.forget`), for people whose preference drifts; PASTEL-INFO asks the
+pair whose answer tells most about theta itself, scale included (`selection="information"`),
+where PASTEL asks about theta's direction alone.
 Both are run with the people (`experiments people`), not in Table 3."""
 
 BASELINES = ("RDPS", "VIPER")
 """The methods that are not PASTEL variants (their `METHODS` flags are empty)."""
-EXTENSIONS = ("PASTEL-FORGET", "PASTEL-DIR")
+EXTENSIONS = ("PASTEL-FORGET", "PASTEL-INFO")
 """PASTEL variants that are not the paper's ablations: run with the people, not in Table 3."""
 ABLATIONS = tuple(m for m in METHODS if m not in BASELINES + EXTENSIONS)
 """The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines and

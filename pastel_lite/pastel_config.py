@@ -62,18 +62,19 @@ class PastelConfig:
     pareto: bool = True
     """False is PASTEL-PFF: no Pareto filtering; pairs and the recommendation range over all candidates."""
     selection: str = "direction"
-    """How the next pair is chosen (`pastel_lite.selection`). "information": the pair whose answer
-    is most informative about theta under the particle posterior; "direction": about theta's
-    direction alone (the scale, the person's consistency, ranks no tree); "cosine": the paper's
-    Eq. 7 on the estimates; "random" (PASTEL-CSS): a fresh pair uniformly. See docs/DECISIONS.md,
-    "Asking and recommending with a posterior" and "What the last targets would take"."""
+    """How the next pair is chosen (`pastel_lite.selection`). "direction" (the default): the pair
+    whose answer is most informative about theta's direction under the particle posterior (the
+    scale, the person's consistency, ranks no tree); "information" (PASTEL-INFO): about theta,
+    scale included; "cosine": the paper's Eq. 7 on the estimates; "random" (PASTEL-CSS): a fresh
+    pair uniformly. See docs/DECISIONS.md, "Asking and recommending with a posterior" and "Asking
+    about the direction by default"."""
     recommendation: str = "expected"
     """How the tree to recommend is chosen from the front. "expected": the highest posterior mean
     of the normalised utility (`posterior.expected_scores`); "vote": the paper's vote, the tree most
     estimates rank first."""
     particles: int = 32768
-    """Particles of the posterior that "information" and "expected" use (unused otherwise); see
-    docs/DECISIONS.md, "Asking and recommending with a posterior"."""
+    """Particles of the posterior that "direction", "information" and "expected" use (unused
+    otherwise); see docs/DECISIONS.md, "Asking and recommending with a posterior"."""
     estimator: str = "anchored"
     """How an answer changes the estimates. "sgd" is the paper's Eq. 8, one gradient step per
     answer; "anchored" refits every estimate on all answers so far, with a Gaussian prior of

@@ -151,21 +151,23 @@ def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
 
 
 def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
-    """The lines of the direction table: PASTEL-DIR beside PASTEL at beta = 10 and, on PotholeWorld,
+    """The lines of the direction table: PASTEL-INFO beside PASTEL at beta = 10 and, on PotholeWorld,
     at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
     regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
-    lines = _beside_pastel(rows, stats, "PASTEL-DIR", regimes, reach=True)
+    lines = _beside_pastel(rows, stats, "PASTEL-INFO", regimes, reach=True)
     if not lines:
         return []
     return [
         "",
-        "## Asking about the direction alone: PASTEL-DIR",
+        "## Asking about θ or about its direction: PASTEL-INFO",
         "",
-        "PASTEL asks the pair whose answer tells most about θ; PASTEL-DIR the pair whose answer tells",
-        "most about θ's direction, the part that ranks trees, with the person's consistency averaged",
-        '(`PastelConfig(selection="direction")`). Bradley–Terry users, paired over the same θ and seed.',
+        "PASTEL asks the pair whose answer tells most about θ's direction, the part that ranks trees,",
+        'with the person\'s consistency averaged (`selection="direction"`, the default); PASTEL-INFO',
+        'the pair whose answer tells most about θ itself (`PastelConfig(selection="information")`).',
+        "Bradley–Terry users, paired over the same θ and seed.",
         "",
-        "| env | user | PASTEL-DIR | PASTEL | runs | PASTEL-DIR − PASTEL | queries to 0.95 (DIR / PASTEL) |",
+        "| env | user | PASTEL-INFO | PASTEL | runs | PASTEL-INFO − PASTEL "
+        "| queries to 0.95 (INFO / PASTEL) |",
         "|---|---|---|---|---|---|---|",
         *lines,
     ]

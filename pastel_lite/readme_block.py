@@ -222,7 +222,7 @@ def _people_fact(rows: Sequence[dict]) -> str:
         e: len({(r["theta_index"], r["seed"]) for r in people if r["env"] == e}) for e in (POTHOLE, CARTPOLE)
     }
     forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
-    direction = any(r["method"] == "PASTEL-DIR" for r in rows)
+    direction = any(r["method"] == "PASTEL-INFO" for r in rows)
     own = any(own_scored(r["regime"]) for r in rows)
     ordinal = iter(("second", "third", "fourth"))
     own_table = next(ordinal) if own else ""
@@ -249,10 +249,10 @@ def _people_fact(rows: Sequence[dict]) -> str:
             else ""
         )
         + (
-            " It also runs PASTEL-DIR, which asks the pair whose answer tells most about θ's direction "
-            "alone, the part that ranks trees, averaging over the person's consistency "
-            '(`PastelConfig(selection="direction")`), beside PASTEL at β = 10 and, on PotholeWorld, at '
-            f"ε = 0.25: the {direction_table} table."
+            " PASTEL asks the pair whose answer tells most about θ's direction alone, the part that "
+            "ranks trees, averaging over the person's consistency; `make people` also runs PASTEL-INFO, "
+            'which asks about θ itself (`PastelConfig(selection="information")`), beside PASTEL at '
+            f"β = 10 and, on PotholeWorld, at ε = 0.25: the {direction_table} table."
             if direction
             else ""
         )

@@ -2,11 +2,11 @@
 
 A rule scores candidate pairs, lower asked first (`PairRule.scores`), by `PastelConfig.selection`:
 
-- "information" (the default): minus the mutual information between the answer and theta under
-  the particle posterior (`posterior.answer_information`, BALD, Houlsby et al. 2011);
-- "direction": minus the mutual information between the answer and theta's direction alone, the
-  part of theta that ranks trees (`posterior.direction_information`; the scale, the person's
-  consistency, is averaged over);
+- "direction" (the default): minus the mutual information between the answer and theta's
+  direction alone, the part of theta that ranks trees (`posterior.direction_information`; the
+  scale, the person's consistency, is averaged over);
+- "information" (PASTEL-INFO): minus the mutual information between the answer and theta under
+  the particle posterior, scale included (`posterior.answer_information`, BALD, Houlsby et al. 2011);
 - "cosine": the paper's Eq. 7, the mean cosine similarity between the two hypothetical Eq. 8
   updates "a wins" and "b wins" of every estimate (`pair_scores`);
 - "random" (PASTEL-CSS): uniform draws from the run's `RANDOM_PAIR` stream of query t.

@@ -38,8 +38,8 @@ DEFAULT_ROWS = [
     "CartPole-v1/PASTEL-EQ7/skip0.25/9/2",
     "PotholeWorld-v0/PASTEL-FORGET/drift/4/1",
     "CartPole-v1/PASTEL-FORGET/beta10/12/1",
-    "CartPole-v1/PASTEL-DIR/beta10/23/2",
-    "PotholeWorld-v0/PASTEL-DIR/eps0.25/6/0",
+    "CartPole-v1/PASTEL-INFO/beta10/23/2",
+    "PotholeWorld-v0/PASTEL-INFO/eps0.25/6/0",
     "CartPole-v1/PASTEL/hidden/8/1",
     "PotholeWorld-v0/PASTEL-EQ7/satisficer/14/2",
 ]

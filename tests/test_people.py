@@ -24,16 +24,16 @@ from pastel_lite.users import (
 def test_the_people_grid_is_its_own_command():
     config = ex.ExperimentConfig()
     jobs = ex.jobs_for("people", [POTHOLE, CARTPOLE], config)
-    people = [j for j in jobs if j.method not in ("PASTEL-FORGET", "PASTEL-DIR")]
+    people = [j for j in jobs if j.method not in ("PASTEL-FORGET", "PASTEL-INFO")]
     assert {j.regime for j in people} == set(PEOPLE)
     assert {j.method for j in people} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
     assert len(people) == 2 * 4 * (len(PEOPLE) - 1) * 35 * 3 + 2 * 4 * 12 * 3  # 12 distinct satisficers
     assert {j.theta_index for j in people if j.regime == "satisficer"} == set(satisficer_thetas())
     forget = [j for j in jobs if j.method == "PASTEL-FORGET"]  # its gain under drift, its cost without
     assert {j.regime for j in forget} == {"beta10", "drift"} and len(forget) == 2 * 2 * 35 * 3
-    direction = {(j.env_id, j.regime) for j in jobs if j.method == "PASTEL-DIR"}  # beside PASTEL's own rows
+    direction = {(j.env_id, j.regime) for j in jobs if j.method == "PASTEL-INFO"}  # beside PASTEL's own rows
     assert direction == {(CARTPOLE, "beta10"), (POTHOLE, "beta10"), (POTHOLE, "eps0.25")}
-    assert sum(j.method == "PASTEL-DIR" for j in jobs) == 3 * 35 * 3
+    assert sum(j.method == "PASTEL-INFO" for j in jobs) == 3 * 35 * 3
     assert not {j.regime for j in ex.jobs_for("all", [POTHOLE, CARTPOLE], config)} & set(PEOPLE)
 
 

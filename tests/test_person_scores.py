@@ -165,7 +165,7 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
         ps.offer_hidden(POTHOLE, references, results)
     shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
     committed = read_rows(RESULTS / "runs.csv")
-    key = (POTHOLE, "PASTEL-PFF", "beta10", "25", "0")  # its tree beats every known tree for theta 31
+    key = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")  # its tree beats every known tree for theta 31
     row = next(
         r for r in committed if tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) == key
     )
@@ -183,13 +183,13 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
         h = e["hidden"]
         assert (h["weight"], h["v_min"], h["v_max"]) == (0.5, u.min(), u.max()), k
         assert h["found_max"] == (
-            "known tree" if u[:-1].max() >= u[-1] else "PASTEL-PFF run (beta10, theta 25, seed 0)"
+            "known tree" if u[:-1].max() >= u[-1] else "PASTEL-EQ7 run (ties0.05, theta 28, seed 0)"
         )
         assert (
             ps.hidden_utilities(POTHOLE, np.array(e["theta"]), 0.5, [from_json(h["tree_max"])])[0] == u.max()
         )
         own = {name: v for name, v in before[k].items() if name != "hidden"}
         assert {name: v for name, v in e.items() if name != "hidden"} == own, k  # theta's bounds untouched
-    assert entries["31"]["hidden"]["found_max"].startswith("PASTEL-PFF run")
+    assert entries["31"]["hidden"]["found_max"].startswith("PASTEL-EQ7 run")
     theta = np.array(entries["31"]["theta"])
     assert entries["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
