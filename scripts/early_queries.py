@@ -17,11 +17,12 @@ costs; one minus the best candidate is what the EA has not found yet.
   decides whether asking a pair again is worth it (a noisy person's answers can be checked).
 - `ask-direction`: ask the pair whose answer tells most about theta's direction alone, its scale
   (the person's consistency, which ranks no tree) averaged over `posterior.DIRECTION_SCALES`
-  values (`posterior.direction_information`, `PastelConfig(selection="direction")`).
+  values (`posterior.direction_information`). Measured before it became the default
+  (`PastelConfig(selection="direction")`); now it asks as `ask-front` does.
 - `ask-direction-probit`: the same, with the scale's spread taken by the probit approximation
   (one sigmoid per pair and particle, as the current pair choice pays).
-- `ask-front`: the current pair choice through the code the `ask-*` and `voi*` variants share (a
-  check of that code: its curves equal `current`'s).
+- `ask-front`: the current pair choice (the run's `selection` rule) through the code the `ask-*`
+  and `voi*` variants share (a check of that code: its curves equal `current`'s).
 - `scored-features`: recommend as now, but from the candidates' scoring features (many more
   episodes, the metric's) instead of the run's estimates of them: what evaluation noise costs.
 - `true-theta`: recommend the front tree of highest true utility on the run's features: what not
@@ -143,8 +144,9 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
         info = direction_information(state.particles, posterior, diffs)
     elif variant == "ask-direction-probit":
         info = _direction_information_probit(state, posterior, diffs)
-    else:
-        info = answer_information(state.particles, posterior, diffs)
+    else:  # the run's own rule: the direction by default, theta itself for "information"
+        rule = direction_information if state.config.selection == "direction" else answer_information
+        info = rule(state.particles, posterior, diffs)
     if variant in ("ask-top8", "ask-front", "ask-again", "ask-direction", "ask-direction-probit"):
         value = info
     else:
