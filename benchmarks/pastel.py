@@ -1,5 +1,7 @@
 """Benchmark: seconds per PASTEL run (default config, fresh caches), where the time goes, and the
-reproduction's wall time. Run: `.venv/bin/python benchmarks/pastel.py [--seeds N]`.
+reproduction's wall time. Run: `.venv/bin/python benchmarks/pastel.py [--seeds N] [--against RULE]`;
+`--against information` also runs every seed with that pair rule (`PastelConfig.selection`),
+alternating with the default's, and prints the ratio of their mean seconds.
 
 "posterior" is the particle posterior's pair choice and recommendation (`posterior.py`), "EA
 operators" the generations' time outside rollouts, "other" the rest (estimate refits, Pareto fronts,
@@ -12,6 +14,7 @@ Targets (2-core machine): CartPole-v1 (T = 20) <= 10 s, PotholeWorld-v0 (T = 40)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import time
 from collections import defaultdict
@@ -54,32 +57,40 @@ def timed(function, key):
 
 evaluate.rollout_trees_watched = timed(evaluate.rollout_trees_watched, "rollouts")
 selection.answer_information = timed(selection.answer_information, "posterior")  # every pair rule
+selection.direction_information = timed(selection.direction_information, "posterior")  # ... and the default
 pastel.recommend_expected = timed(pastel.recommend_expected, "posterior")
 pastel.generation = timed(pastel.generation, "generation")
 
 
-def bench(env_id: str, seeds: int) -> None:
+def bench(env_id: str, seeds: int, against: str | None = None) -> None:
+    """Print each seed's seconds and where they went, under the default pair rule and `against`."""
     theta = np.array([0.25, 0.25, 0.25, 0.25])
-    times = []
+    default = pastel.PastelConfig()
+    rules = [default.selection] + ([against] if against else [])
+    times: dict[str, list[float]] = {rule: [] for rule in rules}
     for seed in range(seeds):
-        clock.clear()
-        user = SimulatedUser(theta, 10.0, np.random.default_rng(seed))
-        result = pastel.run_pastel(env_id, user, pastel.PastelConfig(), seed=seed)  # fresh Evaluator
-        times.append(result.seconds)
-        total = result.seconds
-        ea_ops = clock["generation"] - clock["rollouts in generation"]
-        other = total - clock["rollouts"] - clock["posterior"] - ea_ops
-        print(
-            f"  seed {seed}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
-            f"posterior {clock['posterior'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
-            f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes"
-        )
-    mean = float(np.mean(times))
+        for rule in rules if seed % 2 == 0 else rules[::-1]:  # each rule goes first as often
+            clock.clear()
+            user = SimulatedUser(theta, 10.0, np.random.default_rng(seed))
+            config = dataclasses.replace(default, selection=rule)
+            result = pastel.run_pastel(env_id, user, config, seed=seed)  # fresh Evaluator
+            times[rule].append(result.seconds)
+            total = result.seconds
+            ea_ops = clock["generation"] - clock["rollouts in generation"]
+            other = total - clock["rollouts"] - clock["posterior"] - ea_ops
+            print(
+                f"  seed {seed}, {rule:>11}: {total:5.2f} s | rollouts {clock['rollouts'] / total:4.0%}  "
+                f"posterior {clock['posterior'] / total:4.0%}  EA operators {ea_ops / total:4.0%}  "
+                f"other {other / total:4.0%} | {result.state.evaluator.stats()['episodes']} episodes"
+            )
+    mean = float(np.mean(times[default.selection]))
     verdict = "meets" if mean <= TARGET[env_id] else "MISSES"
     print(
-        f"{env_id}: {mean:.2f} s per run (T = {pastel.PastelConfig().queries(env_id)}), "
+        f"{env_id}: {mean:.2f} s per run (T = {default.queries(env_id)}), "
         f"{verdict} the {TARGET[env_id]:.0f} s target"
     )
+    if against:
+        print(f"  {default.selection} / {against}: {mean / float(np.mean(times[against])):.2f}x the seconds")
 
 
 def reproduction_time() -> None:
@@ -97,8 +108,9 @@ def reproduction_time() -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--against", choices=selection.RULES, help="also time runs with this pair rule")
     args = parser.parse_args()
     for env_id in (POTHOLE, CARTPOLE):
         print(env_id)
-        bench(env_id, args.seeds)
+        bench(env_id, args.seeds, args.against)
     reproduction_time()
