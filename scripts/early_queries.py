@@ -68,7 +68,6 @@ from pastel_lite.posterior import (
     TOP,
     _top,
     answer_entropy,
-    answer_information,
     direction_information,
     draw_particles,
     expected_scores,
@@ -76,7 +75,7 @@ from pastel_lite.posterior import (
     recommend_expected,
 )
 from pastel_lite.runs import user_beta
-from pastel_lite.selection import lowest_fresh_pair
+from pastel_lite.selection import PairRule, lowest_fresh_pair
 from pastel_lite.strongest_bounds import load_strongest
 from pastel_lite.users import SimulatedUser
 
@@ -144,9 +143,12 @@ def _propose(state: PastelState, variant: str) -> tuple[int, int]:
         info = direction_information(state.particles, posterior, diffs)
     elif variant == "ask-direction-probit":
         info = _direction_information_probit(state, posterior, diffs)
-    else:  # the run's own rule: the direction by default, theta itself for "information"
-        rule = direction_information if state.config.selection == "direction" else answer_information
-        info = rule(state.particles, posterior, diffs)
+    else:  # the run's own rule, as `propose` scores it (`PairRule.scores`: lower asked first)
+        config = state.config
+        rule = PairRule(
+            config.selection, state.estimates, config.eta, state.particles, posterior, state.seed, state.t
+        )
+        info = -rule.scores(F, pairs)
     if variant in ("ask-top8", "ask-front", "ask-again", "ask-direction", "ask-direction-probit"):
         value = info
     else:
