@@ -60,7 +60,7 @@ def cart_focus(tree: Tree) -> float:
     0.5
     """
     used = split_features(tree)
-    return float(np.isin(used, (0, 1)).mean()) if used else 0.0
+    return sum(f in (0, 1) for f in used) / len(used) if used else 0.0  # the count over the splits
 
 
 def coverage(tree: Tree, obs_dim: int = 4) -> float:
