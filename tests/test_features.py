@@ -7,6 +7,7 @@ from hypothesis import given, settings, strategies as st
 from pastel_lite.envs import ACTION_NAMES, MAX_DEPTH, OBS_NAMES
 from pastel_lite.features import (
     FEATURE_NAMES,
+    cart_focus,
     feature_matrix,
     features_from_means,
     features_from_rollouts,
@@ -14,7 +15,7 @@ from pastel_lite.features import (
 )
 from pastel_lite.pothole import RETURN_BOTTOM, RETURN_TOP, oracle_tree
 from pastel_lite.rollout import rollout_trees
-from pastel_lite.trees import Leaf, Split, depth
+from pastel_lite.trees import Leaf, Split, depth, split_features
 
 CART, POT = "CartPole-v1", "PotholeWorld-v0"
 BALANCER = Split(2, 0.0, Split(3, 0.5, Leaf(0), Leaf(1)), Split(3, -0.5, Leaf(0), Leaf(1)))
@@ -103,3 +104,12 @@ def test_all_names_only_what_features_defines():
     for name in features.__all__:
         value = getattr(features, name)
         assert getattr(value, "__module__", "pastel_lite.features") == "pastel_lite.features", name
+
+
+@settings(max_examples=200, deadline=None)
+@given(trees_for(CART))
+def test_cart_focus_is_the_share_of_cart_splits(tree):
+    """The counted share equals numpy's mean of the cart-split indicator, to the last bit."""
+    used = split_features(tree)
+    expected = float(np.isin(used, (0, 1)).mean()) if used else 0.0
+    assert cart_focus(tree) == expected and isinstance(cart_focus(tree), float)
