@@ -21,6 +21,8 @@ from and the seconds it took) as soon as it is found, and a rerun skips the entr
 the search can be spread over several runs (`--hours` stops starting new ones after a budget).
 `--offer-runs RESULTS` searches nothing: it raises a complete file's bounds with every tree the
 runs in `RESULTS` chose and the solver's trees (`offer_runs`), for after a rerun of the grid.
+An entry's `found_max` / `found_min` say where its tree was first found; an offer moves a bound only to a
+better tree, so a run it names may choose another tree after a later rerun.
 `make references` runs it into the package's references folder; `make reproduce` only reads it.
 
     python -m pastel_lite.strongest_bounds --env CartPole-v1 --jobs 2 --hours 2 --out DIR
