@@ -252,7 +252,9 @@ def _people_fact(rows: Sequence[dict]) -> str:
             " PASTEL asks the pair whose answer tells most about θ's direction alone, the part that "
             "ranks trees, averaging over the person's consistency; `make people` also runs PASTEL-INFO, "
             'which asks about θ itself (`PastelConfig(selection="information")`), beside PASTEL at '
-            f"β = 10 and, on PotholeWorld, at ε = 0.25: the {direction_table} table."
+            f"β = 10 and, on PotholeWorld, at ε = 0.25: the {direction_table} table. What the "
+            "direction rule does to the drifting person's posterior is measured in docs/DECISIONS.md "
+            '("Asking about the direction by default", `scripts/drift_posterior.py`).'
             if direction
             else ""
         )
