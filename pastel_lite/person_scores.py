@@ -20,7 +20,8 @@ features from the metric's fixed evaluation, the hidden feature from its own fix
 A run scores the hidden taste between the known trees, like a sweep's rows with the sweep's
 reference bounds. The reports rescore it with the **hidden taste's strongest bounds**
 (`offer_hidden`, stored as each theta's `"hidden"` entry in the strongest-bounds file): the worst
-and best of the known trees and of every tree a committed run chose, so no run beats its bound.
+and best of the known trees, of every tree a committed run chose and of the trees earlier offers
+kept, so no run beats its bound and no bound forgets a better tree.
 
     python -m pastel_lite.person_scores --offer-runs RESULTS --out REFERENCES
 """
@@ -191,10 +192,12 @@ def offer_hidden(
     """Store each theta's hidden-taste bounds in `env_id`'s complete strongest-bounds file in `out`.
 
     Each entry gains `"hidden"`: the weight (`PEOPLE["hidden"]`), `v_min`/`v_max` of
-    `theta @ f + weight * hidden` over the known trees and every tree the runs in
-    `results/runs.csv` chose, their trees, and where each came from ("known tree" or the run).
-    Computed afresh, so it is the same whatever the file held. Returns the entries and how many
-    bounds a run's tree set (beyond the known trees'). Raises `ValueError` without a complete file.
+    `theta @ f + weight * hidden` over the known trees, every tree the runs in `results/runs.csv`
+    chose and the trees the file's hidden bounds (of this weight) already hold, their trees, and
+    where each came from ("known tree", the run, or the earlier label). So a bound never moves to
+    a weaker tree when a rerun's runs stop choosing the tree that set it, and offering the same
+    runs again changes nothing. Returns the entries and how many bounds a tree beyond the known
+    trees set. Raises `ValueError` without a complete file.
     """
     settings = settings or SearchSettings()
     path, key = strongest_path(out, env_id), settings.settings()
@@ -203,11 +206,16 @@ def offer_hidden(
         raise ValueError(
             f"{path} is not a complete search of {env_id}; run the search first (make references)"
         )
+    weight = PEOPLE["hidden"][1]
     labelled: dict[Tree, str] = dict.fromkeys(_known(env_id, doc["thetas"]), "known tree")
     for tree, label in run_trees(env_id, results).items():
         labelled.setdefault(tree, label)
+    for _, e in sorted(doc["thetas"].items(), key=lambda kv: int(kv[0])):  # what the file already holds
+        held = e.get("hidden")
+        if held is not None and held["weight"] == weight:
+            for side in ("max", "min"):
+                labelled.setdefault(from_json(held[f"tree_{side}"]), held[f"found_{side}"])
     trees, labels = list(labelled), list(labelled.values())
-    weight = PEOPLE["hidden"][1]
     F = score_features(env_id, trees, settings.score_episodes)
     h = weight * hidden_feature(trees, env_id)
     entries, moved = {}, 0

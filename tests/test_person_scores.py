@@ -11,14 +11,14 @@ from pastel_lite import person_scores as ps, seeding
 from pastel_lite.envs import CARTPOLE, POTHOLE
 from pastel_lite.experiment_grid import own_scored, true_preferences
 from pastel_lite.experiments import RESULTS
-from pastel_lite.json_cache import REFERENCES
+from pastel_lite.json_cache import REFERENCES, load_json, save_json
 from pastel_lite.metric import score_features
 from pastel_lite.people_table import people_table
 from pastel_lite.population import load_population
 from pastel_lite.rescoring import rescored
 from pastel_lite.rollout import rollout_policy
 from pastel_lite.runs_file import read_rows
-from pastel_lite.strongest_bounds import load_strongest, strongest_path
+from pastel_lite.strongest_bounds import SearchSettings, load_strongest, strongest_path
 from pastel_lite.tree_formats import from_json
 from pastel_lite.trees import Leaf, Split, act
 from pastel_lite.users import LexicographicUser
@@ -164,6 +164,7 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
     with pytest.raises(ValueError, match="not a complete search"):
         ps.offer_hidden(POTHOLE, references, results)
     shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
+    _without_hidden(references)  # the offer keeps the trees held hidden bounds: start with none
     committed = read_rows(RESULTS / "runs.csv")
     key = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")  # its tree beats every known tree for theta 31
     row = next(
@@ -193,3 +194,40 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
     assert entries["31"]["hidden"]["found_max"].startswith("PASTEL-EQ7 run")
     theta = np.array(entries["31"]["theta"])
     assert entries["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
+
+
+def _without_hidden(references):
+    """Drop every hidden-taste entry from the PotholeWorld strongest-bounds file in `references`."""
+    path, key = strongest_path(references, POTHOLE), SearchSettings().settings()
+    doc = load_json(path, key)
+    thetas = {k: {n: v for n, v in e.items() if n != "hidden"} for k, e in doc["thetas"].items()}
+    save_json(path, key, dict(doc, thetas=thetas))
+
+
+def test_offer_hidden_keeps_a_bound_whose_tree_no_run_chooses_any_more(tmp_path):
+    """A rerun whose runs stop choosing the tree that set a hidden bound leaves the bound where it is."""
+    references, results, empty = tmp_path / "references", tmp_path / "results", tmp_path / "empty"
+    for folder in (references, results, empty):
+        folder.mkdir()
+    shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
+    _without_hidden(references)
+    key = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")  # its tree sets theta 31's hidden v_max
+    row = next(
+        r
+        for r in read_rows(RESULTS / "runs.csv")
+        if tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) == key
+    )
+    for folder, rows in ((results, [row]), (empty, [])):
+        with open(folder / "runs.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row))
+            writer.writeheader()
+            writer.writerows(rows)
+    with_run, _ = ps.offer_hidden(POTHOLE, references, results)
+    saved = strongest_path(references, POTHOLE).read_bytes()
+    assert with_run["31"]["hidden"]["found_max"] == "PASTEL-EQ7 run (ties0.05, theta 28, seed 0)"
+    without, moved = ps.offer_hidden(POTHOLE, references, empty)  # no run chose anything
+    assert without == with_run and strongest_path(references, POTHOLE).read_bytes() == saved
+    assert moved >= 1  # the held tree still counts as one beyond the known trees
+    known = list(ps.known_trees(POTHOLE))
+    theta = np.array(without["31"]["theta"])
+    assert without["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
