@@ -30,7 +30,7 @@ def diagnose(env_id: str, method: str, theta_index: int, seed: int) -> dict:
     from pastel_lite.experiment_config import ExperimentConfig
     from pastel_lite.experiment_grid import PEOPLE, true_preferences
     from pastel_lite.pastel_state import weights
-    from pastel_lite.posterior import TOP, _top
+    from pastel_lite.posterior import TOP
     from pastel_lite.runs import Job, run_job
 
     preferences = true_preferences()
@@ -45,7 +45,8 @@ def diagnose(env_id: str, method: str, theta_index: int, seed: int) -> dict:
     def recorded(state, pair, o):  # the loop's own step, then a look at its posterior
         new = step(state, pair, o)
         w = weights(new) / weights(new).sum()
-        thetas, top = _top(new.particles, w, TOP)
+        heaviest = np.argsort(-w, kind="stable")[:TOP]  # as the pair choice reads them, ties in index order
+        thetas, top = new.particles.thetas[heaviest], w[heaviest] / w[heaviest].sum()
         mean = top @ (thetas / thetas.sum(axis=1, keepdims=True))
         diff = state.F[pair[0]] - state.F[pair[1]]
         agrees = None if o is None else bool((diff @ end > 0) == (o > 0.5))
