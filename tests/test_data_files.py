@@ -184,8 +184,9 @@ def test_no_committed_run_is_clipped_under_the_shipped_bounds_the_peoples_includ
 
 
 def test_the_shipped_hidden_taste_bounds_are_those_of_the_committed_runs(tmp_path):
-    """`offer_hidden` recomputes each theta's hidden-taste bounds from the shipped known trees and the
-    committed runs' trees: the shipped file holds exactly those (rerun it after a rerun of the grid)."""
+    """`offer_hidden` bounds each theta's hidden taste by the shipped known trees, the committed runs'
+    trees and the trees the file's hidden bounds hold: offering the committed runs to the shipped
+    file changes nothing (rerun it after a rerun of the grid)."""
     for env_id in ENV_IDS:
         shipped_file = strongest_path(REFERENCES, env_id)
         shutil.copy(shipped_file, tmp_path)
