@@ -7,7 +7,8 @@ checked out in a temporary git worktree; each round runs a fixed sample of the p
 seed 0) once in a fresh process of each checkout, alternating which goes first, so both see the
 same machine. Each process runs the sample in order, as one sweep worker would (its caches warm up
 the same way; a checkout with `runs.run_jobs` plays CartPole's runs in lockstep groups, as a sweep
-does). Prints each side's seconds per env, the ratio, and whether every row agrees in every column
+does). Prints each side's seconds per env, the ratio, each round's ratio (their spread is the
+machine's noise: `--base HEAD` measures it alone), and whether every row agrees in every column
 but `seconds`.
 """
 
@@ -71,6 +72,7 @@ def main() -> None:
         )
         try:
             seconds = {"base": {}, "this": {}}
+            per_round = []  # (base s, this s) of each round: their spread is the machine's noise
             same = True
             for round_ in range(args.rounds):
                 sides = [("base", base), ("this", ROOT)]
@@ -78,6 +80,7 @@ def main() -> None:
                 for name, side in rows.items():
                     for r in side:
                         seconds[name][r["env"]] = seconds[name].get(r["env"], 0.0) + r["seconds"]
+                per_round.append(tuple(sum(r["seconds"] for r in rows[name]) for name in ("base", "this")))
                 for a, b in zip(rows["base"], rows["this"]):
                     same &= {k: v for k, v in a.items() if k != "seconds"} == {
                         k: v for k, v in b.items() if k != "seconds"
@@ -90,6 +93,8 @@ def main() -> None:
         print(f"  {env}: base {b:7.1f} s, this {t:7.1f} s, speed-up {b / t:.2f}x")
     b, t = sum(seconds["base"].values()), sum(seconds["this"].values())
     print(f"  both: base {b:7.1f} s, this {t:7.1f} s, speed-up {b / t:.2f}x")
+    ratios = ", ".join(f"{rb / rt:.2f}x" for rb, rt in per_round)
+    print(f"  each round, both envs: {ratios} (a gain smaller than their spread is the machine's noise)")
     print("  every row equal but seconds:", "yes" if same else "NO")
 
 
