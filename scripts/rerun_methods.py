@@ -37,6 +37,7 @@ from pathlib import Path
 
 from pastel_lite.atomic_files import write_atomic
 from pastel_lite.data_files import shipped
+from pastel_lite.envs import ENV_IDS
 from pastel_lite.experiment_grid import METHODS, PEOPLE, REGIMES
 from pastel_lite.runs_file import COLUMNS, KEY_COLUMNS, read_rows
 
@@ -149,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command line: a rerun into `--out`, or `--adopt DIR`."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", help=f"comma-separated, of {', '.join(METHODS)}")
-    parser.add_argument("--env", action="append", help="repeatable; default both envs")
+    parser.add_argument("--env", action="append", choices=ENV_IDS, help="repeatable; default both envs")
     parser.add_argument(
         "--regimes", help=f"comma-separated, of {', '.join([*REGIMES, *PEOPLE])}; default all"
     )
