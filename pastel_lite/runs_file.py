@@ -16,7 +16,7 @@ import socket
 import sys
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from pastel_lite.atomic_files import write_atomic
@@ -145,12 +145,17 @@ def repair_results(path: Path) -> list[dict]:
             "their runs will be redone",
             stacklevel=2,
         )
+    write_rows(path, rows)
+    return rows
+
+
+def write_rows(path: Path, rows: Sequence[dict]) -> None:
+    """Replace the results CSV `path` by the header and `rows`, atomically (`write_atomic`)."""
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=COLUMNS)
     writer.writeheader()
     writer.writerows(rows)
     write_atomic(path, text.getvalue())
-    return rows
 
 
 def _row_bytes(row: dict) -> bytes:

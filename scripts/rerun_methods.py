@@ -26,8 +26,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import shutil
 import subprocess
 import sys
@@ -35,11 +33,10 @@ from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
-from pastel_lite.atomic_files import write_atomic
 from pastel_lite.data_files import shipped
 from pastel_lite.envs import ENV_IDS
 from pastel_lite.experiment_grid import METHODS, PEOPLE, REGIMES
-from pastel_lite.runs_file import COLUMNS, KEY_COLUMNS, read_rows
+from pastel_lite.runs_file import COLUMNS, KEY_COLUMNS, read_rows, write_rows
 
 RESULTS = shipped("results")
 REFERENCES = shipped("references")
@@ -95,15 +92,6 @@ def changes(committed: Sequence[dict], rows: Sequence[dict]) -> dict[tuple[str, 
         if old is None or any(str(old[c]) != str(r[c]) for c in COLUMNS if c != "seconds"):
             changed[group] += 1
     return {g: (changed[g], total[g]) for g in sorted(total)}
-
-
-def write_rows(path: Path, rows: Sequence[dict]) -> None:
-    """Write a results CSV (header, then `rows`), atomically."""
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=COLUMNS)
-    writer.writeheader()
-    writer.writerows(rows)
-    write_atomic(path, text.getvalue())
 
 
 def rerun(methods: list[str], out: Path, envs: list[str] | None, regimes: list[str] | None, jobs: int) -> int:

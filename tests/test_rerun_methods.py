@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from pastel_lite.runs_file import COLUMNS, read_rows
+from pastel_lite.runs_file import COLUMNS, read_rows, write_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,16 +64,14 @@ def test_changes_ignore_seconds_only(script):
 def test_adopt_refuses_an_unfinished_rerun(script, tmp_path, monkeypatch):
     results = tmp_path / "shipped"
     results.mkdir()
-    script.write_rows(results / "runs.csv", COMMITTED)
+    write_rows(results / "runs.csv", COMMITTED)
     monkeypatch.setattr(script, "RESULTS", results)
     out = tmp_path / "rerun"
     out.mkdir()
-    script.write_rows(out / "runs.csv", [COMMITTED[1], dict(COMMITTED[0], seconds="2")])
+    write_rows(out / "runs.csv", [COMMITTED[1], dict(COMMITTED[0], seconds="2")])
     with pytest.raises(SystemExit, match="lacks 2 committed rows"):
         script.adopt(out)
     assert read_rows(results / "runs.csv") == COMMITTED  # untouched
-    script.write_rows(
-        out / "runs.csv", [COMMITTED[3], COMMITTED[2], COMMITTED[1], dict(COMMITTED[0], seconds="2")]
-    )
+    write_rows(out / "runs.csv", [COMMITTED[3], COMMITTED[2], COMMITTED[1], dict(COMMITTED[0], seconds="2")])
     script.adopt(out)
     assert read_rows(results / "runs.csv") == [dict(COMMITTED[0], seconds="2"), *COMMITTED[1:]]
