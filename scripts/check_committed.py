@@ -15,7 +15,6 @@ Exits 1 on any difference. Takes about a minute for the default rows.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 import subprocess
@@ -25,6 +24,7 @@ from pathlib import Path
 
 from pastel_lite.classroom import replay_log
 from pastel_lite.data_files import shipped
+from pastel_lite.runs_file import KEY_COLUMNS, read_rows, write_rows
 from pastel_lite.tree_formats import from_json
 
 DEFAULT_ROWS = [
@@ -43,7 +43,6 @@ DEFAULT_ROWS = [
     "CartPole-v1/PASTEL/hidden/8/1",
     "PotholeWorld-v0/PASTEL-EQ7/satisficer/14/2",
 ]
-KEY = ("env", "method", "regime", "theta_index", "seed")
 
 
 def _names(text: str) -> str:
@@ -57,22 +56,17 @@ def rerun_rows(keys: list[tuple[str, ...]]) -> list[str]:
         out, refs = Path(scratch) / "results", Path(scratch) / "references"
         shutil.copytree(results, out)
         shutil.copytree(references, refs)
-        with open(out / "runs.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        committed = {tuple(r[c] for c in KEY): r for r in rows}
+        rows = read_rows(out / "runs.csv")
+        committed = {tuple(r[c] for c in KEY_COLUMNS): r for r in rows}
         missing = [k for k in keys if k not in committed]
         if missing:
             raise SystemExit(f"not committed rows: {missing}; pass keys as ENV/METHOD/REGIME/THETA/SEED")
-        with open(out / "runs.csv", "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
-            writer.writeheader()
-            writer.writerows(r for r in rows if tuple(r[c] for c in KEY) not in keys)
+        write_rows(out / "runs.csv", [r for r in rows if tuple(r[c] for c in KEY_COLUMNS) not in keys])
         for sweep in ("all", "people"):  # the paper's grid, then the people's (each reruns only its own)
             command = [sys.executable, "-m", "pastel_lite.experiments", sweep, "--jobs", "2"]
             command += ["--out", str(out), "--references", str(refs)]
             subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
-        with open(out / "runs.csv", newline="") as f:
-            again = {tuple(r[c] for c in KEY): r for r in csv.DictReader(f)}
+        again = {tuple(r[c] for c in KEY_COLUMNS): r for r in read_rows(out / "runs.csv")}
     problems = []
     for key in keys:
         old, new = committed[key], again.get(key)
@@ -120,7 +114,7 @@ def main() -> int:
     parser.add_argument("--rows", nargs="*", default=DEFAULT_ROWS, help="ENV/METHOD/REGIME/THETA/SEED")
     args = parser.parse_args()
     keys = [tuple(text.split("/")) for text in args.rows]
-    if any(len(k) != len(KEY) for k in keys):
+    if any(len(k) != len(KEY_COLUMNS) for k in keys):
         raise SystemExit("each row is ENV/METHOD/REGIME/THETA/SEED, e.g. CartPole-v1/PASTEL/beta10/18/0")
     problems = rerun_rows(keys) + replay_shipped_logs()
     for line in problems:
