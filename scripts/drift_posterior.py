@@ -14,23 +14,20 @@ Usage: .venv/bin/python scripts/drift_posterior.py [--env CartPole-v1] [--seeds 
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import numpy as np
 from joblib import Parallel, delayed
 
-ROOT = Path(__file__).resolve().parents[1]
 RULES = ("PASTEL", "PASTEL-INFO")
 
 
 def diagnose(env_id: str, method: str, theta_index: int, seed: int) -> dict:
-    """Run one drift job, recording the posterior after every answer; return the row's utilities too."""
+    """Run one drift job, recording the posterior after every answer; return its row and the records."""
     import pastel_lite.pastel as pastel
     from pastel_lite.experiment_config import ExperimentConfig
     from pastel_lite.experiment_grid import PEOPLE, true_preferences
     from pastel_lite.pastel_state import weights
-    from pastel_lite.posterior import TOP
+    from pastel_lite.posterior import TOP, _top
     from pastel_lite.runs import Job, run_job
 
     preferences = true_preferences()
@@ -44,9 +41,8 @@ def diagnose(env_id: str, method: str, theta_index: int, seed: int) -> dict:
 
     def recorded(state, pair, o):  # the loop's own step, then a look at its posterior
         new = step(state, pair, o)
-        w = weights(new) / weights(new).sum()
-        heaviest = np.argsort(-w, kind="stable")[:TOP]  # as the pair choice reads them, ties in index order
-        thetas, top = new.particles.thetas[heaviest], w[heaviest] / w[heaviest].sum()
+        w = weights(new)  # normalised
+        thetas, top = _top(new.particles, w, TOP)  # the heaviest, as the pair choice reads them
         mean = top @ (thetas / thetas.sum(axis=1, keepdims=True))
         diff = state.F[pair[0]] - state.F[pair[1]]
         agrees = None if o is None else bool((diff @ end > 0) == (o > 0.5))
@@ -67,16 +63,14 @@ def diagnose(env_id: str, method: str, theta_index: int, seed: int) -> dict:
         )
     finally:
         pastel.step = step
-    return dict(
-        method=method, theta_index=theta_index, seed=seed, curve_utility=row["curve_utility"], records=records
-    )
+    return dict(row=row, records=records)
 
 
 def main() -> None:
     """Run both rules on every θ and seed, check PASTEL's curves, and print the comparison."""
-    import csv
-
     from pastel_lite.data_files import shipped
+    from pastel_lite.rescoring import rescored
+    from pastel_lite.runs_file import read_rows
     from pastel_lite.strongest_bounds import load_strongest
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -86,23 +80,17 @@ def main() -> None:
     args = parser.parse_args()
     keys = [(i, s) for s in range(args.seeds) for i in range(35)]
     out = Parallel(n_jobs=args.jobs)(delayed(diagnose)(args.env, m, i, s) for i, s in keys for m in RULES)
-    runs = {(r["method"], r["theta_index"], r["seed"]): r for r in out}
-    with open(shipped("results") / "runs.csv", newline="") as handle:
-        committed = {
-            (int(r["theta_index"]), int(r["seed"])): r["curve_utility"]
-            for r in csv.DictReader(handle)
-            if r["env"] == args.env and r["method"] == "PASTEL" and r["regime"] == "drift"
-        }
-    same = sum(runs[("PASTEL", i, s)]["curve_utility"] == committed.get((i, s)) for i, s in keys)
+    runs = {(r["row"]["method"], r["row"]["theta_index"], r["row"]["seed"]): r for r in out}
+    committed = {
+        (int(r["theta_index"]), int(r["seed"])): r["curve_utility"]
+        for r in read_rows(shipped("results") / "runs.csv")
+        if r["env"] == args.env and r["method"] == "PASTEL" and r["regime"] == "drift"
+    }
+    same = sum(runs[("PASTEL", i, s)]["row"]["curve_utility"] == committed.get((i, s)) for i, s in keys)
     print(f"{len(runs)} runs; PASTEL's curves equal to the committed rows: {same} of {len(keys)}")
-    bounds = load_strongest()[args.env]
-
-    def final_score(r: dict) -> float:
-        b = bounds[str(r["theta_index"])]
-        u = json.loads(r["curve_utility"])[-1]
-        return float(np.clip((u - b["v_min"]) / (b["v_max"] - b["v_min"]), 0.0, 1.0))
-
-    score = {m: np.array([final_score(runs[(m, i, s)]) for i, s in keys]) for m in RULES}
+    strongest = load_strongest()  # the headline's bounds, as the report scores the rows
+    rows = {m: rescored([runs[(m, i, s)]["row"] for i, s in keys], strongest) for m in RULES}
+    score = {m: np.array([float(r["score"]) for r in rows[m]]) for m in RULES}
     series = {
         (m, k): np.array([[q[k] for q in runs[(m, i, s)]["records"]] for i, s in keys], dtype=float)
         for m in RULES
