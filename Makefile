@@ -6,6 +6,7 @@ STAMP  := $(VENV)/.installed
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
 .PHONY: setup lab lint format test test-unit test-integration test-notebooks test-browser test-min test-wheel test-ray bench reproduce people references \
+        libraries check-libraries \
         clean-notebooks
 
 setup: $(STAMP)
@@ -66,9 +67,15 @@ reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into th
 	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 
-people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-INFO (resumable)
+people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-INFO, PASTEL-LIB (resumable)
 	$(PY) -m pastel_lite.experiments people --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
+
+libraries: setup  ## grow the shipped libraries of trees for random preferences (PASTEL-LIB's; a few minutes)
+	$(PY) scripts/make_libraries.py
+
+check-libraries: setup  ## grow the libraries again and check they equal the shipped ones (run by .ci/run)
+	$(PY) scripts/make_libraries.py --check
 
 references: setup  ## the strongest reference bounds into the shipped data (hours; resumable: rerun to go on)
 	$(PY) -m pastel_lite.strongest_bounds --jobs 2 --hours 2 --out pastel_lite/data/references

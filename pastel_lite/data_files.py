@@ -1,7 +1,8 @@
 """Where the library reads its shipped data, and where it may write: package data and a user cache.
 
 Everything read at run time ships inside the package, in `pastel_lite/data/`: the initial
-populations (`populations/`), the reference bounds and VIPER trees (`references/`), the committed
+populations (`populations/`), the libraries of trees grown for random preferences
+(`libraries/`), the reference bounds and VIPER trees (`references/`), the committed
 results of the full reproduction (`results/`), an example labelling session (`sessions/`) and an
 example class of simulated students (`classes/example/`). `shipped(...)` finds them the same way
 from a wheel, an sdist or a checkout. The library never writes there on its own: results, caches

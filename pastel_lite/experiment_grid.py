@@ -35,6 +35,7 @@ METHODS: dict[str, dict] = {
     "PASTEL-EQ8": {"estimator": "sgd", "nonnegative": False, **_PAPER_ELICITATION},
     "PASTEL-FORGET": {"forget": 0.9},
     "PASTEL-INFO": {"selection": "information"},
+    "PASTEL-LIB": {"library": True},
     "RDPS": {},
     "VIPER": {},
 }
@@ -44,12 +45,13 @@ particle posterior); PASTEL-EQ8 is the paper's elicitation as written, Eq. 7 and
 own estimates (one unconstrained Eq. 8 step per answer). PASTEL-FORGET discounts an answer by 0.9
 per later query (`PastelConfig.forget`), for people whose preference drifts; PASTEL-INFO asks the
 pair whose answer tells most about theta itself, scale included (`selection="information"`),
-where PASTEL asks about theta's direction alone.
-Both are run with the people (`experiments people`), not in Table 3."""
+where PASTEL asks about theta's direction alone. PASTEL-LIB starts from Π0 and the env's library of
+trees grown offline for random preferences (`PastelConfig.library`, `pastel_lite.library`).
+These three are run with the people (`experiments people`), not in Table 3."""
 
 BASELINES = ("RDPS", "VIPER")
 """The methods that are not PASTEL variants (their `METHODS` flags are empty)."""
-EXTENSIONS = ("PASTEL-FORGET", "PASTEL-INFO")
+EXTENSIONS = ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB")
 """PASTEL variants that are not the paper's ablations: run with the people, not in Table 3."""
 ABLATIONS = tuple(m for m in METHODS if m not in BASELINES + EXTENSIONS)
 """The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines and

@@ -135,6 +135,7 @@ ADDED_FIELDS: dict[str, dict[str, typing.Any]] = {
         "distinct": False,
         "forget": 1.0,
         "satisficers": 0.0,
+        "library": False,
     },
     "AdaptiveConfig": {"first": None},
     "EvolveConfig": {"group_rebuild": 0.0, "fringe": 0.0},

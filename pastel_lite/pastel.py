@@ -122,6 +122,10 @@ def init_state(
     if evaluator.env_id != env_id or evaluator.adaptive != config.adaptive:
         raise ValueError("evaluator must be for the same env and use config.adaptive")
     candidates = tuple(dict.fromkeys(population.trees))
+    if config.library:  # Π0's trees first, then the library's others
+        from pastel_lite.library import load_library
+
+        candidates = tuple(dict.fromkeys(candidates + load_library(env_id)))
     if len(candidates) < 2:
         raise ValueError(f"the initial population needs at least 2 distinct trees, got {len(candidates)}")
     F = evaluator.features(candidates)

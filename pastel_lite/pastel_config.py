@@ -109,6 +109,12 @@ class PastelConfig:
     runs and recommendations of logs written before the field (they replay with 0). The EAs never
     use it; docs/DECISIONS.md, "Weigher or satisficer?"."""
 
+    library: bool = False
+    """Start from Π0 and the env's shipped library (`pastel_lite.library`: the trees EAs grew offline
+    for random preference directions) as the run's candidates; the EAs are seeded from both. False
+    starts from Π0 alone (the paper, and every log written before the field). Run as PASTEL-LIB;
+    docs/DECISIONS.md, "A library of trees for random preferences"."""
+
     def __post_init__(self) -> None:
         if not 0.0 < self.forget <= 1.0:
             raise ValueError(f"forget must be in (0, 1] (1 forgets nothing), got {self.forget}")

@@ -42,6 +42,7 @@ def people_table(rows: Sequence[dict]) -> str:
     ]
     out += _person_lines(rows, stats, methods, [p for p in PEOPLE if not own_scored(p)], rows)
     tables = _own_scored(rows, stats, methods) + _forgetting(rows, stats) + _direction(rows, stats)
+    tables += _library(rows, stats)
     return "\n".join(out + tables) + "\n"
 
 
@@ -168,6 +169,27 @@ def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
         "",
         "| env | user | PASTEL-INFO | PASTEL | runs | PASTEL-INFO − PASTEL "
         "| queries to 0.95 (INFO / PASTEL) |",
+        "|---|---|---|---|---|---|---|",
+        *lines,
+    ]
+
+
+def _library(rows: Sequence[dict], stats: dict) -> list[str]:
+    """The lines of the library table: PASTEL-LIB beside PASTEL at beta = 10 and, on PotholeWorld,
+    at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
+    regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
+    lines = _beside_pastel(rows, stats, "PASTEL-LIB", regimes, reach=True)
+    if not lines:
+        return []
+    return [
+        "",
+        "## Starting from a library of trees: PASTEL-LIB",
+        "",
+        "PASTEL-LIB starts from Π0 and the env's library (`PastelConfig(library=True)`): the best trees",
+        "of EAs grown offline for random preference directions, none of them a true preference here",
+        "(`pastel_lite.library`). Bradley–Terry users, paired over the same θ and seed.",
+        "",
+        "| env | user | PASTEL-LIB | PASTEL | runs | PASTEL-LIB − PASTEL | queries to 0.95 (LIB / PASTEL) |",
         "|---|---|---|---|---|---|---|",
         *lines,
     ]

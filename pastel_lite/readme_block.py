@@ -223,11 +223,13 @@ def _people_fact(rows: Sequence[dict]) -> str:
     }
     forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
     direction = any(r["method"] == "PASTEL-INFO" for r in rows)
+    library = any(r["method"] == "PASTEL-LIB" for r in rows)
     own = any(own_scored(r["regime"]) for r in rows)
-    ordinal = iter(("second", "third", "fourth"))
+    ordinal = iter(("second", "third", "fourth", "fifth"))
     own_table = next(ordinal) if own else ""
     forget_table = next(ordinal) if forget else ""
     direction_table = next(ordinal) if direction else ""
+    library_table = next(ordinal) if library else ""
     return (
         f"People who are not Bradley–Terry (`make people`, rows of `runs.csv` whose regime is a person; "
         f"{per[POTHOLE]} (θ, seed) pairs on PotholeWorld, {per[CARTPOLE]} on CartPole; "
@@ -256,6 +258,14 @@ def _people_fact(rows: Sequence[dict]) -> str:
             "direction rule does to the drifting person's posterior is measured in docs/DECISIONS.md "
             '("Asking about the direction by default", `scripts/drift_posterior.py`).'
             if direction
+            else ""
+        )
+        + (
+            " PASTEL-LIB starts from Π0 and a library of trees that EAs grew offline for random "
+            "preference directions (`PastelConfig(library=True)`, `pastel_lite.library`, `make "
+            "libraries`), beside PASTEL at β = 10 and, on PotholeWorld, at ε = 0.25: the "
+            f'{library_table} table (docs/DECISIONS.md, "A library of trees for random preferences").'
+            if library
             else ""
         )
     )

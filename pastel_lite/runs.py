@@ -240,6 +240,7 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
     people = [(m, p) for p in PEOPLE for m in ("PASTEL", "PASTEL-EQ7", "RDPS", "VIPER")]
     people += [("PASTEL-FORGET", r) for r in ("beta10", "drift")]  # its gain under drift, its cost without
     people += [("PASTEL-INFO", r) for r in ("beta10", "eps0.25")]  # PotholeWorld only at eps = 0.25
+    people += [("PASTEL-LIB", r) for r in ("beta10", "eps0.25")]
     if command not in (*wanted, "all", "people"):
         raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all', 'people'])}")
     everything = itertools.chain(*wanted.values())  # `all` is the paper's experiments, without `people`

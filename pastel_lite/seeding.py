@@ -26,12 +26,14 @@ Apart from a run's streams:
                  simulated person's lapses or skips, `(7, theta_index, 1)`
     STRONGEST    the strongest-bounds search for true preference i (`strongest_bounds.py`),
                  entropy `[REFERENCE_SEED, STRONGEST, i]`
+    LIBRARY      the library's directions and EAs (`library.py`), entropy `[LIBRARY_SEED]`
     (no key)     `stream_of(seed)`: the particles a class view draws for a run that kept no
                  posterior (`student_log.posterior_of`)
 
 Episode seeds are plain integers, not streams: `SCORE_SEED` for the metric's features,
 `REFERENCE_SEED` for the reference searches, `VIPER_SEED + 1000 * seed` for VIPER's pick,
-`HIDDEN_SEED` for the hidden feature a simulated person judges trees on (`person_scores`).
+`HIDDEN_SEED` for the hidden feature a simulated person judges trees on (`person_scores`),
+`LIBRARY_SEED` for the library EAs' features.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ __all__ = [
     "EVOLVE",
     "HIDDEN_SEED",
     "ITER_PASS",
+    "LIBRARY_SEED",
     "PARTICLES",
     "RANDOM_PAIR",
     "RDPS",
@@ -55,6 +58,7 @@ __all__ = [
     "USER",
     "VIPER_SEED",
     "VOTE",
+    "library_stream",
     "person_stream",
     "reference_stream",
     "stream",
@@ -75,6 +79,7 @@ SCORE_SEED = 1_000_000  # the metric's episodes (experiments.score_features)
 REFERENCE_SEED = 2_000_000  # the reference EAs' episodes and streams
 VIPER_SEED = 10_000  # VIPER's best-by-return episodes, + 1000 * seed
 HIDDEN_SEED = 3_000_000  # the episodes a hidden-taste person judges the hidden feature on (person_scores)
+LIBRARY_SEED = 4_000_000  # the library EAs' episodes and stream (library.py)
 
 
 def stream(seed: int, purpose: int, *keys: int) -> np.random.Generator:
@@ -95,6 +100,11 @@ def stream_of(seed: int) -> np.random.Generator:
 def strongest_stream(theta_index: int) -> np.random.Generator:
     """Return the strongest-bounds search's stream for true preference `theta_index`."""
     return np.random.default_rng(np.random.SeedSequence([REFERENCE_SEED, STRONGEST, theta_index]))
+
+
+def library_stream() -> np.random.Generator:
+    """Return the stream of the library's directions and EAs (one library per env, each from it)."""
+    return np.random.default_rng(np.random.SeedSequence([LIBRARY_SEED]))
 
 
 def person_stream(seed: int, theta_index: int) -> np.random.Generator:

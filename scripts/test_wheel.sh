@@ -23,7 +23,8 @@ sdist = {n.split("/", 1)[1] for n in tarfile.open(sys.argv[1]).getnames() if "/"
 wheel = set(zipfile.ZipFile(sys.argv[2]).namelist())
 need_sdist = ["tests/strategies.py", "tests/test_cluster.py", "notebooks/00_start_here.ipynb",
               "pastel_lite/data/results/runs.csv", "MANIFEST.in", "LICENSE"]
-need_wheel = ["pastel_lite/data/populations/CartPole-v1.npz", "pastel_lite/data/references/viper.json",
+need_wheel = ["pastel_lite/data/populations/CartPole-v1.npz", "pastel_lite/data/libraries/CartPole-v1.json",
+              "pastel_lite/data/references/viper.json",
               "pastel_lite/data/results/runs.csv", "pastel_lite/data/sessions/example-PotholeWorld-v0.jsonl",
               "pastel_lite/data/classes/example/manifest.json", "pastel_lite/py.typed"]
 missing = [n for n in need_sdist if n not in sdist] + [n for n in need_wheel if n not in wheel]
