@@ -75,6 +75,9 @@ for env_id in ENV_IDS:
     assert len(result.history) == 3, result
     print(f"  {env_id}: {len(population)} shipped trees; 3 default-config queries in "
           f"{time.perf_counter() - t:.1f} s")
+    library = run_pastel(env_id, user, PastelConfig(n_queries=1, library=True), seed=0)
+    assert library.state.n_initial > len(population), library.state
+    print(f"  {env_id}: a PASTEL-LIB query from the shipped library's {library.state.n_initial} trees")
 log = Path("session.jsonl")
 with LabelingSession(POTHOLE, log, seed=0, config=PastelConfig.quick()) as s:
     s.answer("left"), s.answer("right")
