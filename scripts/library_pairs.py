@@ -1,4 +1,4 @@
-"""What the library does to the questions a run asks: the asked pairs' utility gaps, PASTEL against PASTEL-LIB.
+"""What the library does to the questions a run asks: the asked pairs' utility gaps, PASTEL and PASTEL-LIB.
 
 Reruns one env and regime's runs of both methods (`runs.run_job`, so each run's curve is checked
 against the committed row) and records, for every answered pair, the gap `theta · (f_a - f_b)` on
@@ -60,7 +60,8 @@ def main() -> None:
     args = parser.parse_args()
     keys = [(i, s) for s in range(args.seeds) for i in range(35)]
     calls = (delayed(diagnose)(args.env, m, args.regime, i, s) for i, s in keys for m in METHODS)
-    runs = {(r["row"]["method"], r["row"]["theta_index"], r["row"]["seed"]): r for r in Parallel(args.jobs)(calls)}
+    out = Parallel(args.jobs)(calls)
+    runs = {(r["row"]["method"], r["row"]["theta_index"], r["row"]["seed"]): r for r in out}
     committed = {
         (r["method"], int(r["theta_index"]), int(r["seed"])): r["curve_utility"]
         for r in read_rows(shipped("results") / "runs.csv")
