@@ -151,45 +151,49 @@ def _forgetting(rows: Sequence[dict], stats: dict) -> list[str]:
     ]
 
 
-def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
-    """The lines of the direction table: PASTEL-INFO beside PASTEL at beta = 10 and, on PotholeWorld,
-    at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
+def _beside_pastel_table(
+    rows: Sequence[dict], stats: dict, method: str, title: str, prose: Sequence[str]
+) -> list[str]:
+    """The lines of a table of `method` beside PASTEL with Bradley–Terry users at beta = 10 and, on
+    PotholeWorld, at eps = 0.25, with the queries until each mean curve stays >= 0.95; `prose`
+    are the lines between the `title` and the table (it says who the users are)."""
     regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
-    lines = _beside_pastel(rows, stats, "PASTEL-INFO", regimes, reach=True)
+    lines = _beside_pastel(rows, stats, method, regimes, reach=True)
     if not lines:
         return []
+    short = method.removeprefix("PASTEL-")
     return [
         "",
-        "## Asking about θ or about its direction: PASTEL-INFO",
+        f"## {title}",
         "",
+        *prose,
+        "",
+        f"| env | user | {method} | PASTEL | runs | {method} − PASTEL | queries to 0.95 ({short} / PASTEL) |",
+        "|---|---|---|---|---|---|---|",
+        *lines,
+    ]
+
+
+def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
+    """The direction table: PASTEL-INFO beside PASTEL (`_beside_pastel_table`)."""
+    prose = [
         "PASTEL asks the pair whose answer tells most about θ's direction, the part that ranks trees,",
         'with the person\'s consistency averaged (`selection="direction"`, the default); PASTEL-INFO',
         'the pair whose answer tells most about θ itself (`PastelConfig(selection="information")`).',
         "Bradley–Terry users, paired over the same θ and seed.",
-        "",
-        "| env | user | PASTEL-INFO | PASTEL | runs | PASTEL-INFO − PASTEL "
-        "| queries to 0.95 (INFO / PASTEL) |",
-        "|---|---|---|---|---|---|---|",
-        *lines,
     ]
+    return _beside_pastel_table(
+        rows, stats, "PASTEL-INFO", "Asking about θ or about its direction: PASTEL-INFO", prose
+    )
 
 
 def _library(rows: Sequence[dict], stats: dict) -> list[str]:
-    """The lines of the library table: PASTEL-LIB beside PASTEL at beta = 10 and, on PotholeWorld,
-    at eps = 0.25, with the queries until each mean curve stays >= 0.95."""
-    regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
-    lines = _beside_pastel(rows, stats, "PASTEL-LIB", regimes, reach=True)
-    if not lines:
-        return []
-    return [
-        "",
-        "## Starting from a library of trees: PASTEL-LIB",
-        "",
+    """The library table: PASTEL-LIB beside PASTEL (`_beside_pastel_table`)."""
+    prose = [
         "PASTEL-LIB starts from Π0 and the env's library (`PastelConfig(library=True)`): the best trees",
         "of EAs grown offline for random preference directions, none of them a true preference here",
         "(`pastel_lite.library`). Bradley–Terry users, paired over the same θ and seed.",
-        "",
-        "| env | user | PASTEL-LIB | PASTEL | runs | PASTEL-LIB − PASTEL | queries to 0.95 (LIB / PASTEL) |",
-        "|---|---|---|---|---|---|---|",
-        *lines,
     ]
+    return _beside_pastel_table(
+        rows, stats, "PASTEL-LIB", "Starting from a library of trees: PASTEL-LIB", prose
+    )
