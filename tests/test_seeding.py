@@ -46,6 +46,13 @@ def test_reference_streams_are_the_entropy_list_they_were_made_with():
             assert _draws(seeding.reference_stream(theta, sign, pair)) == _draws(expected)
 
 
+def test_the_library_stream_is_its_entropy_list_and_its_seed_is_apart():
+    expected = np.random.default_rng(np.random.SeedSequence([4_000_000]))
+    assert _draws(seeding.library_stream()) == _draws(expected)
+    seeds = (seeding.SCORE_SEED, seeding.REFERENCE_SEED, seeding.HIDDEN_SEED, seeding.LIBRARY_SEED)
+    assert len(set(seeds)) == len(seeds)
+
+
 def test_purposes_never_share_a_stream():
     keys = [(p, t) for p in (seeding.ESTIMATES, seeding.EVOLVE, seeding.DISPLAY) for t in range(3)]
     draws = {tuple(_draws(seeding.stream(0, p, t))) for p, t in keys}
