@@ -7,7 +7,7 @@ with theta. A noisy person answers a pair of close trees almost at random; this 
 the asked pairs are, and how many answers pointed the wrong way, in the first queries and in all.
 
 Usage: .venv/bin/python scripts/library_pairs.py [--env PotholeWorld-v0] [--regime eps0.25]
-       [--seeds 3] [--jobs 2]        (PotholeWorld at eps = 0.25, 3 seeds: 210 runs, ~5 min with 2 jobs)
+       [--seeds 3] [--jobs 2]   (PotholeWorld at eps = 0.25, 3 seeds: 210 runs; 9 min with --jobs 1)
 """
 
 from __future__ import annotations
