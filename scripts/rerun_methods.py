@@ -4,7 +4,8 @@ A change to a default (the pair rule, say) changes every row of the methods that
 other. This reruns exactly those rows of the shipped `runs.csv`, in three steps:
 
 1. `DIR/runs.csv` is seeded with every committed row the selection leaves out (the rows the change
-   cannot touch), with the committed `config.json` and a copy of the shipped references.
+   cannot touch), with the committed `config.json` and a copy of the shipped references. A method
+   the grid has but `runs.csv` lacks (one just added) keeps every committed row and runs its own.
 2. `python -m pastel_lite.experiments all`, then `people`, run into `DIR` (`--jobs N`): a sweep
    skips the rows it finds, so only the selected rows run. A kill loses nothing; run it again.
 3. `DIR/runs.csv` is rewritten in the committed rows' order (rows the committed file lacks go
@@ -35,7 +36,9 @@ from pathlib import Path
 
 from pastel_lite.data_files import shipped
 from pastel_lite.envs import ENV_IDS
+from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.experiment_grid import METHODS, PEOPLE, REGIMES
+from pastel_lite.runs import jobs_for
 from pastel_lite.runs_file import COLUMNS, KEY_COLUMNS, read_rows, write_rows
 
 RESULTS = shipped("results")
@@ -94,11 +97,21 @@ def changes(committed: Sequence[dict], rows: Sequence[dict]) -> dict[tuple[str, 
     return {g: (changed[g], total[g]) for g in sorted(total)}
 
 
+def grid_runs(methods: Sequence[str], envs: Sequence[str] | None, regimes: Sequence[str] | None) -> int:
+    """How many runs of `experiments all` and `people` the selection holds (committed or not: a new
+    method's rows are run for the first time)."""
+    config = ExperimentConfig()
+    jobs = [j for c in ("all", "people") for j in jobs_for(c, envs or ENV_IDS, config)]
+    return sum(
+        selected(dict(env=j.env_id, method=j.method, regime=j.regime), methods, envs, regimes) for j in jobs
+    )
+
+
 def rerun(methods: list[str], out: Path, envs: list[str] | None, regimes: list[str] | None, jobs: int) -> int:
     """Steps 1-3 of the module docstring; returns the number of rerun rows that changed."""
     committed = read_rows(RESULTS / "runs.csv")
-    if not any(selected(r, methods, envs, regimes) for r in committed):
-        raise SystemExit(f"no committed row matches methods {methods}, envs {envs}, regimes {regimes}")
+    if not grid_runs(methods, envs, regimes):
+        raise SystemExit(f"the grid runs no rows of methods {methods}, envs {envs}, regimes {regimes}")
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "runs.csv").exists():  # a second call resumes the sweep instead of reseeding
         write_rows(out / "runs.csv", kept_rows(committed, methods, envs, regimes))

@@ -75,3 +75,11 @@ def test_adopt_refuses_an_unfinished_rerun(script, tmp_path, monkeypatch):
     write_rows(out / "runs.csv", [COMMITTED[3], COMMITTED[2], COMMITTED[1], dict(COMMITTED[0], seconds="2")])
     script.adopt(out)
     assert read_rows(results / "runs.csv") == [dict(COMMITTED[0], seconds="2"), *COMMITTED[1:]]
+
+
+def test_the_selection_is_checked_against_the_grid_not_the_committed_rows(script):
+    assert script.grid_runs(["PASTEL-LIB"], None, None) == 3 * 35 * 3  # a method new to runs.csv runs too
+    assert script.grid_runs(["PASTEL-LIB"], ["CartPole-v1"], ["beta10"]) == 35 * 3
+    assert script.grid_runs(["PASTEL-INFO"], None, ["drift"]) == 0  # the grid runs it at beta 10 and eps 0.25
+    with pytest.raises(SystemExit, match="the grid runs no rows of methods"):
+        script.rerun(["PASTEL-INFO"], Path("unused"), None, ["drift"], 1)
