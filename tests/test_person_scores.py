@@ -1,6 +1,5 @@
 """Scores of the people the features cannot describe: known trees, the hidden feature, the satisficer."""
 
-import csv
 import json
 import shutil
 
@@ -17,7 +16,7 @@ from pastel_lite.people_table import people_table
 from pastel_lite.population import load_population
 from pastel_lite.rescoring import rescored
 from pastel_lite.rollout import rollout_policy
-from pastel_lite.runs_file import read_rows
+from pastel_lite.runs_file import KEY_COLUMNS, read_rows, write_rows
 from pastel_lite.strongest_bounds import SearchSettings, load_strongest, strongest_path
 from pastel_lite.tree_formats import from_json
 from pastel_lite.trees import Leaf, Split, act
@@ -165,15 +164,8 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
         ps.offer_hidden(POTHOLE, references, results)
     shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
     _without_hidden(references)  # the offer keeps the trees held hidden bounds: start with none
-    committed = read_rows(RESULTS / "runs.csv")
-    key = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")  # its tree beats every known tree for theta 31
-    row = next(
-        r for r in committed if tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) == key
-    )
-    with open(results / "runs.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(row))
-        writer.writeheader()
-        writer.writerow(row)
+    row = _committed_row(THETA_31_RUN)
+    write_rows(results / "runs.csv", [row])
     tree = from_json(row["tree"])
     known = list(ps.known_trees(POTHOLE))
     before = load_strongest(references)[POTHOLE]
@@ -196,6 +188,15 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
     assert entries["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
 
 
+THETA_31_RUN = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")
+"""A committed run whose tree beats every known tree for the hidden taste of theta 31."""
+
+
+def _committed_row(key):
+    """The committed runs.csv row of `key` (its `KEY_COLUMNS`, as strings)."""
+    return next(r for r in read_rows(RESULTS / "runs.csv") if tuple(r[c] for c in KEY_COLUMNS) == key)
+
+
 def _without_hidden(references):
     """Drop every hidden-taste entry from the PotholeWorld strongest-bounds file in `references`."""
     path, key = strongest_path(references, POTHOLE), SearchSettings().settings()
@@ -211,17 +212,9 @@ def test_offer_hidden_keeps_a_bound_whose_tree_no_run_chooses_any_more(tmp_path)
         folder.mkdir()
     shutil.copy(strongest_path(REFERENCES, POTHOLE), references)
     _without_hidden(references)
-    key = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")  # its tree sets theta 31's hidden v_max
-    row = next(
-        r
-        for r in read_rows(RESULTS / "runs.csv")
-        if tuple(r[c] for c in ("env", "method", "regime", "theta_index", "seed")) == key
-    )
-    for folder, rows in ((results, [row]), (empty, [])):
-        with open(folder / "runs.csv", "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(row))
-            writer.writeheader()
-            writer.writerows(rows)
+    row = _committed_row(THETA_31_RUN)  # its tree sets theta 31's hidden v_max
+    write_rows(results / "runs.csv", [row])
+    write_rows(empty / "runs.csv", [])
     with_run, _ = ps.offer_hidden(POTHOLE, references, results)
     saved = strongest_path(references, POTHOLE).read_bytes()
     assert with_run["31"]["hidden"]["found_max"] == "PASTEL-EQ7 run (ties0.05, theta 28, seed 0)"
