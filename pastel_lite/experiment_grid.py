@@ -36,6 +36,7 @@ METHODS: dict[str, dict] = {
     "PASTEL-FORGET": {"forget": 0.9},
     "PASTEL-INFO": {"selection": "information"},
     "PASTEL-LIB": {"library": True},
+    "PASTEL-NOLIB": {"library": False},
     "RDPS": {},
     "VIPER": {},
 }
@@ -46,12 +47,14 @@ own estimates (one unconstrained Eq. 8 step per answer). PASTEL-FORGET discounts
 per later query (`PastelConfig.forget`), for people whose preference drifts; PASTEL-INFO asks the
 pair whose answer tells most about theta itself, scale included (`selection="information"`),
 where PASTEL asks about theta's direction alone. PASTEL-LIB starts from Π0 and the env's library of
-trees grown offline for random preferences (`PastelConfig.library`, `pastel_lite.library`).
-These three are run with the people (`experiments people`), not in Table 3."""
+trees grown offline for random preferences (`PastelConfig.library`, `pastel_lite.library`), and
+PASTEL-NOLIB from Π0 alone; each is run only where it differs from PASTEL, which starts with the
+library on CartPole and without it on PotholeWorld (`pastel_config.LIBRARY`). These four are run
+with the people (`experiments people`), not in Table 3."""
 
 BASELINES = ("RDPS", "VIPER")
 """The methods that are not PASTEL variants (their `METHODS` flags are empty)."""
-EXTENSIONS = ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB")
+EXTENSIONS = ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB")
 """PASTEL variants that are not the paper's ablations: run with the people, not in Table 3."""
 ABLATIONS = tuple(m for m in METHODS if m not in BASELINES + EXTENSIONS)
 """The rows of Table 3, in order: PASTEL and its variants (`METHODS` without the baselines and

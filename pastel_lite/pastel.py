@@ -106,7 +106,7 @@ def init_state(
     population: Population | None = None,
     evaluator: Evaluator | None = None,
 ) -> PastelState:
-    """Return the state before the first query: Xavier estimates, Π0 as candidates, seeded EAs.
+    """Return the state before the first query: Xavier estimates, Π0 (and the library) as candidates, seeded EAs.
 
     `population` defaults to the shipped `load_population(env_id)`; `evaluator` (a cache that
     may be shared by runs with the same `config.adaptive`) defaults to a fresh one.
@@ -122,7 +122,7 @@ def init_state(
     if evaluator.env_id != env_id or evaluator.adaptive != config.adaptive:
         raise ValueError("evaluator must be for the same env and use config.adaptive")
     candidates = tuple(dict.fromkeys(population.trees))
-    if config.library:  # Π0's trees first, then the library's others
+    if config.uses_library(env_id):  # Π0's trees first, then the library's others
         from pastel_lite.library import load_library
 
         candidates = tuple(dict.fromkeys(candidates + load_library(env_id)))

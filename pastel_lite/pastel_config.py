@@ -34,6 +34,11 @@ THETA_LABELS = {POTHOLE: 0.5, CARTPOLE: 0.0}
 instead of the return oracle's (`EvolveConfig.theta_labels`): half on PotholeWorld, whose return and
 slow-lane share are sums over steps that `pothole_solver` solves for; CartPole has no such solver
 (docs/DECISIONS.md, "Rebuilding toward the estimate's lanes")."""
+LIBRARY = {POTHOLE: False, CARTPOLE: True}
+"""Whether a run starts from the env's shipped library of trees beside Π0 when `PastelConfig.library`
+is None: on CartPole, whose first recommendations and EAs gain from it under every person measured;
+not on PotholeWorld, where it costs the noisy ε = 0.25 person (docs/DECISIONS.md, "A library of
+trees for random preferences")."""
 
 
 @dataclass(frozen=True)
@@ -109,11 +114,13 @@ class PastelConfig:
     runs and recommendations of logs written before the field (they replay with 0). The EAs never
     use it; docs/DECISIONS.md, "Weigher or satisficer?"."""
 
-    library: bool = False
+    library: bool | None = None
     """Start from Π0 and the env's shipped library (`pastel_lite.library`: the trees EAs grew offline
     for random preference directions) as the run's candidates; the EAs are seeded from both. False
-    starts from Π0 alone (the paper, and every log written before the field). Run as PASTEL-LIB;
-    docs/DECISIONS.md, "A library of trees for random preferences"."""
+    starts from Π0 alone (the paper, and every log written before the field); None takes the env's
+    default, `LIBRARY[env_id]` (`uses_library`): True on CartPole, False on PotholeWorld. Run as
+    PASTEL-LIB (True) and PASTEL-NOLIB (False); docs/DECISIONS.md, "A library of trees for random
+    preferences"."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forget <= 1.0:
@@ -157,6 +164,11 @@ class PastelConfig:
     def uses_satisficers(self) -> bool:
         """Whether the recommendation weighs the satisficer model (`satisficers` > 0 and "expected")."""
         return self.satisficers > 0.0 and self.recommendation == "expected"
+
+    def uses_library(self, env_id: str) -> bool:
+        """Whether a run on `env_id` starts from the env's library beside Π0: `library`, or `LIBRARY[env_id]`."""
+        env_info(env_id)
+        return LIBRARY[env_id] if self.library is None else self.library
 
     @classmethod
     def quick(cls) -> PastelConfig:

@@ -188,12 +188,39 @@ def _direction(rows: Sequence[dict], stats: dict) -> list[str]:
 
 
 def _library(rows: Sequence[dict], stats: dict) -> list[str]:
-    """The library table: PASTEL-LIB beside PASTEL (`_beside_pastel_table`)."""
-    prose = [
-        "PASTEL-LIB starts from Π0 and the env's library (`PastelConfig(library=True)`): the best trees",
-        "of EAs grown offline for random preference directions, none of them a true preference here",
-        "(`pastel_lite.library`). Bradley–Terry users, paired over the same θ and seed.",
+    """The library table: runs that start with the env's library beside runs that start from Π0 alone.
+
+    PASTEL's own default differs by env (`pastel_config.LIBRARY`), so the pair is PASTEL-LIB and
+    PASTEL where PASTEL starts from Π0 alone, and PASTEL and PASTEL-NOLIB where it starts with the
+    library; Bradley–Terry users at beta = 10 and, on PotholeWorld, at eps = 0.25.
+    """
+    lines = []
+    for env_id in ENV_IDS:
+        for regime in ("beta10", "eps0.25"):
+            for with_, without in (("PASTEL-LIB", "PASTEL"), ("PASTEL", "PASTEL-NOLIB")):
+                cells = [stats.get((env_id, m, regime)) for m in (with_, without)]
+                if not all(cells):
+                    continue
+                gain = _paired(rows, env_id, (with_, regime), (without, regime))
+                reach = " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells)
+                lines.append(
+                    f"| {env_id} | {REGIME_LABELS[regime]} | {with_} / {without} | "
+                    + " | ".join(mean_se(c) for c in cells)
+                    + f" | {cells[0]['n']} | {gain} | {reach} |"
+                )
+    if not lines:
+        return []
+    return [
+        "",
+        "## Starting from a library of trees: PASTEL-LIB and PASTEL-NOLIB",
+        "",
+        "A run with the library starts from Π0 and the env's library (`pastel_lite.library`): the best",
+        "trees of EAs grown offline for random preference directions, none of them a true preference",
+        "here. PASTEL does so on CartPole (PASTEL-NOLIB starts from Π0 alone) and not on PotholeWorld",
+        "(PASTEL-LIB does; `pastel_config.LIBRARY`). Bradley–Terry users, paired over the same θ and seed.",
+        "",
+        "| env | user | with / without | with the library | without | runs | with − without "
+        "| queries to 0.95 (with / without) |",
+        "|---|---|---|---|---|---|---|---|",
+        *lines,
     ]
-    return _beside_pastel_table(
-        rows, stats, "PASTEL-LIB", "Starting from a library of trees: PASTEL-LIB", prose
-    )

@@ -223,7 +223,7 @@ def _people_fact(rows: Sequence[dict]) -> str:
     }
     forget = any(r["method"] == "PASTEL-FORGET" for r in rows)
     direction = any(r["method"] == "PASTEL-INFO" for r in rows)
-    library = any(r["method"] == "PASTEL-LIB" for r in rows)
+    library = any(r["method"] in ("PASTEL-LIB", "PASTEL-NOLIB") for r in rows)
     own = any(own_scored(r["regime"]) for r in rows)
     ordinal = iter(("second", "third", "fourth", "fifth"))
     own_table = next(ordinal) if own else ""
@@ -261,10 +261,12 @@ def _people_fact(rows: Sequence[dict]) -> str:
             else ""
         )
         + (
-            " PASTEL-LIB starts from Π0 and a library of trees that EAs grew offline for random "
-            "preference directions (`PastelConfig(library=True)`, `pastel_lite.library`, `make "
-            "libraries`), beside PASTEL at β = 10 and, on PotholeWorld, at ε = 0.25: the "
-            f'{library_table} table (docs/DECISIONS.md, "A library of trees for random preferences").'
+            " PASTEL starts from Π0 and a library of trees that EAs grew offline for random "
+            "preference directions on CartPole, and from Π0 alone on PotholeWorld (`PastelConfig.library`, "
+            "`pastel_lite.library`, `make libraries`); `make people` runs the other choice on each env, "
+            "PASTEL-NOLIB on CartPole and PASTEL-LIB on PotholeWorld, at β = 10 and, on PotholeWorld, "
+            f'at ε = 0.25: the {library_table} table (docs/DECISIONS.md, "A library of trees for '
+            'random preferences").'
             if library
             else ""
         )

@@ -34,7 +34,7 @@ from pastel_lite.experiment_grid import (
 )
 from pastel_lite.lockstep import Lockstep
 from pastel_lite.metric import normalize, score_features
-from pastel_lite.pastel import User, run_pastel
+from pastel_lite.pastel import PastelConfig, User, run_pastel
 from pastel_lite.person_scores import hidden_feature, own_score, satisficer
 from pastel_lite.tree_formats import from_json, to_json
 from pastel_lite.users import (
@@ -228,6 +228,14 @@ def run_jobs(
     return rows
 
 
+def _as_pastel(method: str, env_id: str, pastel: PastelConfig) -> bool:
+    """Whether `method` is a library variant (PASTEL-LIB, PASTEL-NOLIB) that runs exactly as PASTEL on `env_id`."""
+    flags = METHODS[method]
+    if method == "PASTEL" or set(flags) != {"library"}:
+        return False
+    return dataclasses.replace(pastel, **flags).uses_library(env_id) == pastel.uses_library(env_id)
+
+
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
     """Return the runs `command` needs (table2, table3, figure2, curves or all)."""
     main = ("PASTEL", "RDPS", "VIPER")
@@ -240,7 +248,8 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
     people = [(m, p) for p in PEOPLE for m in ("PASTEL", "PASTEL-EQ7", "RDPS", "VIPER")]
     people += [("PASTEL-FORGET", r) for r in ("beta10", "drift")]  # its gain under drift, its cost without
     people += [("PASTEL-INFO", r) for r in ("beta10", "eps0.25")]  # PotholeWorld only at eps = 0.25
-    people += [("PASTEL-LIB", r) for r in ("beta10", "eps0.25")]
+    people += [("PASTEL-LIB", r) for r in ("beta10", "eps0.25")]  # where PASTEL starts from Π0 alone
+    people += [("PASTEL-NOLIB", "beta10")]  # where PASTEL starts with the library
     if command not in (*wanted, "all", "people"):
         raise ValueError(f"unknown command {command!r}; use one of {', '.join([*wanted, 'all', 'people'])}")
     everything = itertools.chain(*wanted.values())  # `all` is the paper's experiments, without `people`
@@ -252,6 +261,8 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
     for env_id, (method, regime) in itertools.product(envs, pairs):
         if regime in REGIMES and regime != "beta10" and env_id != POTHOLE:
             continue  # the paper's noise regimes (Table 2) are PotholeWorld only
+        if _as_pastel(method, env_id, config.pastel):
+            continue  # PASTEL-LIB or PASTEL-NOLIB where it is PASTEL's own default
         thetas = satisficers if regime == "satisficer" else config.thetas()
         jobs += [Job(env_id, method, regime, i, s) for i in thetas for s in config.seeds]
     return jobs

@@ -40,7 +40,8 @@ DEFAULT_ROWS = [
     "CartPole-v1/PASTEL-FORGET/beta10/12/1",
     "CartPole-v1/PASTEL-INFO/beta10/23/2",
     "PotholeWorld-v0/PASTEL-INFO/eps0.25/6/0",
-    "CartPole-v1/PASTEL-LIB/beta10/30/1",
+    "CartPole-v1/PASTEL/beta10/30/1",
+    "CartPole-v1/PASTEL-NOLIB/beta10/18/0",
     "CartPole-v1/PASTEL/hidden/8/1",
     "PotholeWorld-v0/PASTEL-EQ7/satisficer/14/2",
 ]
