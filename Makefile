@@ -67,11 +67,11 @@ reproduce: setup  ## the paper's Tables 2 and 3 and Figure 2, full mode, into th
 	$(PY) -m pastel_lite.experiments all --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 
-people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-INFO, PASTEL-LIB (resumable)
+people: setup  ## PASTEL, PASTEL-EQ7, RDPS and VIPER under people who are not Bradley-Terry; PASTEL-FORGET, PASTEL-INFO, PASTEL-LIB, PASTEL-NOLIB (resumable)
 	$(PY) -m pastel_lite.experiments people --jobs 2 --out pastel_lite/data/results \
 	  --references pastel_lite/data/references
 
-libraries: setup  ## grow the shipped libraries of trees for random preferences (PASTEL-LIB's; a few minutes)
+libraries: setup  ## grow the shipped libraries of trees for random preferences (where CartPole runs start; a few minutes)
 	$(PY) scripts/make_libraries.py
 
 check-libraries: setup  ## grow the libraries again and check they equal the shipped ones (run by .ci/run)

@@ -10,8 +10,9 @@ that EA's own estimate of their features) join Π0's trees in the library. No pe
 into it, and its directions are random draws, not the experiments' grid of true preferences (the
 shipped file records them).
 
-`PastelConfig(library=True)` (the PASTEL-LIB rows) adds the shipped library of the run's env to Π0
-as the run's candidates; the EAs are seeded from both, by each estimate. docs/DECISIONS.md, "A
+A run that uses it (`PastelConfig.uses_library`: by default on CartPole, not on PotholeWorld;
+`library=True` is the PASTEL-LIB rows, `False` PASTEL-NOLIB) adds the shipped library of the run's
+env to Π0 as its candidates; the EAs are seeded from both, by each estimate. docs/DECISIONS.md, "A
 library of trees for random preferences", has the measurements.
 """
 

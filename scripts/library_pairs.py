@@ -6,6 +6,9 @@ the run's own features (the features the simulated user answers by) and whether 
 with theta. A noisy person answers a pair of close trees almost at random; this measures how close
 the asked pairs are, and how many answers pointed the wrong way, in the first queries and in all.
 
+It compares PASTEL with PASTEL-LIB, so it is for an env where PASTEL starts from Π0 alone
+(PotholeWorld; `pastel_config.LIBRARY`): the grid has no CartPole PASTEL-LIB rows.
+
 Usage: .venv/bin/python scripts/library_pairs.py [--env PotholeWorld-v0] [--regime eps0.25]
        [--seeds 3] [--jobs 2]   (PotholeWorld at eps = 0.25, 3 seeds: 210 runs; 9 min with --jobs 1)
 """
@@ -58,6 +61,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
+    from pastel_lite.pastel_config import PastelConfig
+
+    if PastelConfig().uses_library(args.env):
+        parser.error(f"PASTEL starts with the library on {args.env}, so it has no PASTEL-LIB rows to compare")
     keys = [(i, s) for s in range(args.seeds) for i in range(35)]
     calls = (delayed(diagnose)(args.env, m, args.regime, i, s) for i, s in keys for m in METHODS)
     out = Parallel(args.jobs)(calls)

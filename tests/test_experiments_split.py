@@ -109,7 +109,8 @@ def test_table3_rows_are_the_methods_without_the_baselines_and_extensions():
         "PASTEL-EQ7",
         "PASTEL-EQ8",
     )
-    assert set(METHODS) - set(ABLATIONS) == {"RDPS", "VIPER", "PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB"}
+    extensions = {"PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB"}
+    assert set(METHODS) - set(ABLATIONS) == {"RDPS", "VIPER"} | extensions
 
 
 def test_viper_settings_are_typed_and_key_the_shipped_cache_as_before():

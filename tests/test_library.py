@@ -16,7 +16,7 @@ from pastel_lite.library import (
     save_library,
 )
 from pastel_lite.pastel import init_state
-from pastel_lite.pastel_config import PastelConfig
+from pastel_lite.pastel_config import LIBRARY, PastelConfig
 from pastel_lite.population import load_population
 from pastel_lite.trees import simplify, validate
 
@@ -55,11 +55,25 @@ def test_a_small_library_is_deterministic_and_saved_as_it_was_grown(tmp_path):
 
 def test_a_run_with_the_library_starts_from_pi0_and_the_library():
     config = dataclasses.replace(PastelConfig.quick(), n_queries=1)
-    plain = init_state(CARTPOLE, config, seed=0)
-    with_library = init_state(CARTPOLE, dataclasses.replace(config, library=True), seed=0)
-    assert plain.candidates == load_population(CARTPOLE).trees
-    assert with_library.candidates == load_library(CARTPOLE)
-    assert len(with_library.candidates) > len(plain.candidates)
+    for env_id in (CARTPOLE, POTHOLE):
+        plain = init_state(env_id, dataclasses.replace(config, library=False), seed=0)
+        with_library = init_state(env_id, dataclasses.replace(config, library=True), seed=0)
+        assert plain.candidates == load_population(env_id).trees
+        assert with_library.candidates == load_library(env_id)
+        assert with_library.n_initial == len(with_library.candidates) > len(plain.candidates)
+        default = init_state(env_id, config, seed=0)  # library=None: the env's own default
+        assert default.candidates == (with_library if LIBRARY[env_id] else plain).candidates
+    assert LIBRARY == {CARTPOLE: True, POTHOLE: False}
+
+
+def test_the_library_default_is_the_envs_and_an_explicit_choice_wins():
+    assert PastelConfig().library is None
+    assert PastelConfig().uses_library(CARTPOLE) and not PastelConfig().uses_library(POTHOLE)
+    for flag in (True, False):
+        config = PastelConfig(library=flag)
+        assert config.uses_library(CARTPOLE) is flag and config.uses_library(POTHOLE) is flag
+    with pytest.raises(ValueError, match="unknown env id"):
+        PastelConfig().uses_library("Nope-v0")
 
 
 def test_bad_settings_and_missing_files_give_clear_errors(tmp_path):

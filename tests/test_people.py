@@ -24,7 +24,7 @@ from pastel_lite.users import (
 def test_the_people_grid_is_its_own_command():
     config = ex.ExperimentConfig()
     jobs = ex.jobs_for("people", [POTHOLE, CARTPOLE], config)
-    people = [j for j in jobs if j.method not in ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB")]
+    people = [j for j in jobs if j.method not in ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB")]
     assert {j.regime for j in people} == set(PEOPLE)
     assert {j.method for j in people} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
     assert len(people) == 2 * 4 * (len(PEOPLE) - 1) * 35 * 3 + 2 * 4 * 12 * 3  # 12 distinct satisficers
@@ -34,10 +34,15 @@ def test_the_people_grid_is_its_own_command():
     direction = {(j.env_id, j.regime) for j in jobs if j.method == "PASTEL-INFO"}  # beside PASTEL's own rows
     assert direction == {(CARTPOLE, "beta10"), (POTHOLE, "beta10"), (POTHOLE, "eps0.25")}
     assert sum(j.method == "PASTEL-INFO" for j in jobs) == 3 * 35 * 3
-    library = {
-        (j.env_id, j.regime) for j in jobs if j.method == "PASTEL-LIB"
-    }  # the same three, beside PASTEL
-    assert library == direction and sum(j.method == "PASTEL-LIB" for j in jobs) == 3 * 35 * 3
+    library = {  # each library variant only where it is not PASTEL's own default
+        (j.env_id, j.method, j.regime) for j in jobs if j.method in ("PASTEL-LIB", "PASTEL-NOLIB")
+    }
+    assert library == {
+        (CARTPOLE, "PASTEL-NOLIB", "beta10"),
+        (POTHOLE, "PASTEL-LIB", "beta10"),
+        (POTHOLE, "PASTEL-LIB", "eps0.25"),
+    }
+    assert sum(j.method in ("PASTEL-LIB", "PASTEL-NOLIB") for j in jobs) == 3 * 35 * 3
     assert not {j.regime for j in ex.jobs_for("all", [POTHOLE, CARTPOLE], config)} & set(PEOPLE)
 
 

@@ -78,8 +78,9 @@ def test_adopt_refuses_an_unfinished_rerun(script, tmp_path, monkeypatch):
 
 
 def test_the_selection_is_checked_against_the_grid_not_the_committed_rows(script):
-    assert script.grid_runs(["PASTEL-LIB"], None, None) == 3 * 35 * 3  # a method new to runs.csv runs too
-    assert script.grid_runs(["PASTEL-LIB"], ["CartPole-v1"], ["beta10"]) == 35 * 3
+    assert script.grid_runs(["PASTEL-LIB"], None, None) == 2 * 35 * 3  # a method new to runs.csv runs too
+    assert script.grid_runs(["PASTEL-LIB"], ["PotholeWorld-v0"], ["beta10"]) == 35 * 3
+    assert script.grid_runs(["PASTEL-LIB"], ["CartPole-v1"], None) == 0  # PASTEL's own default there
     assert script.grid_runs(["PASTEL-INFO"], None, ["drift"]) == 0  # the grid runs it at beta 10 and eps 0.25
     with pytest.raises(SystemExit, match="the grid runs no rows of methods"):
         script.rerun(["PASTEL-INFO"], Path("unused"), None, ["drift"], 1)

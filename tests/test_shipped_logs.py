@@ -2,7 +2,9 @@
 
 The logs hold the pairs shown and the answers, not the recommendations; `RECOMMENDED` holds those
 of each query, recorded from the loop at commit e05e50d (before it was split into modules), so a
-refactor that changes a recommendation without changing a pair is caught too.
+refactor that changes a recommendation without changing a pair is caught too. Student 30's, the
+class's CartPole session, were recorded again when CartPole runs began to start with the library
+(candidates 60-87 are the library's, 88 on the EAs' children).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pastel_lite.session_view import left_is_a
 RECOMMENDED = {  # log -> candidate index recommended after each answer
     ("sessions", "example-PotholeWorld-v0.jsonl"): [0, 0, 0, 49, 49],  # the paper's Eq. 7, 8 and vote
     ("classes", "example", "simulated-student-08.jsonl"): [0, 0, 48, 48, 0, 0, 0, 0, 0, 0, 0, 0],
-    ("classes", "example", "simulated-student-30.jsonl"): [18, 66, 68, 66, 66, 68, 68, 80, 80, 88, 88, 88],
+    ("classes", "example", "simulated-student-30.jsonl"): [79, 92, 79, 73, 74, 72, 73, 73, 73, 100, 100, 100],
 }
 
 
