@@ -106,7 +106,7 @@ def init_state(
     population: Population | None = None,
     evaluator: Evaluator | None = None,
 ) -> PastelState:
-    """Return the state before the first query: Xavier estimates, Π0 (and the library) as candidates, seeded EAs.
+    """Return the state before the first query: Xavier estimates, Π0 (and the library) as candidates, EAs.
 
     `population` defaults to the shipped `load_population(env_id)`; `evaluator` (a cache that
     may be shared by runs with the same `config.adaptive`) defaults to a fresh one.

@@ -166,7 +166,7 @@ class PastelConfig:
         return self.satisficers > 0.0 and self.recommendation == "expected"
 
     def uses_library(self, env_id: str) -> bool:
-        """Whether a run on `env_id` starts from the env's library beside Π0: `library`, or `LIBRARY[env_id]`."""
+        """Whether a run on `env_id` starts with the library beside Π0: `library`, or `LIBRARY[env_id]`."""
         env_info(env_id)
         return LIBRARY[env_id] if self.library is None else self.library
 

@@ -98,7 +98,7 @@ class PastelState:
     asked: frozenset[frozenset[int]]
     history: tuple[QueryRecord, ...]
     n_initial: int
-    """Candidates `0..n_initial-1` are the initial ones: Π0, then the library's others where `config.uses_library(env_id)`."""
+    """Candidates `0..n_initial-1` are the initial ones: Π0, then (`uses_library`) the library's others."""
     evaluator: Evaluator = field(repr=False)
     dataset: object = field(repr=False)
     """The oracle data (`viper.Dataset`) the EA's subtree operators fit to."""

@@ -229,7 +229,7 @@ def run_jobs(
 
 
 def _as_pastel(method: str, env_id: str, pastel: PastelConfig) -> bool:
-    """Whether `method` is a library variant (PASTEL-LIB, PASTEL-NOLIB) that runs exactly as PASTEL on `env_id`."""
+    """Whether `method` is a library variant (PASTEL-LIB or PASTEL-NOLIB) that runs as PASTEL on `env_id`."""
     flags = METHODS[method]
     if method == "PASTEL" or set(flags) != {"library"}:
         return False

@@ -24,7 +24,8 @@ from pastel_lite.users import (
 def test_the_people_grid_is_its_own_command():
     config = ex.ExperimentConfig()
     jobs = ex.jobs_for("people", [POTHOLE, CARTPOLE], config)
-    people = [j for j in jobs if j.method not in ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB")]
+    extensions = ("PASTEL-FORGET", "PASTEL-INFO", "PASTEL-LIB", "PASTEL-NOLIB")
+    people = [j for j in jobs if j.method not in extensions]
     assert {j.regime for j in people} == set(PEOPLE)
     assert {j.method for j in people} == {"PASTEL", "PASTEL-EQ7", "RDPS", "VIPER"}
     assert len(people) == 2 * 4 * (len(PEOPLE) - 1) * 35 * 3 + 2 * 4 * 12 * 3  # 12 distinct satisficers
