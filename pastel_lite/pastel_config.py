@@ -36,9 +36,9 @@ slow-lane share are sums over steps that `pothole_solver` solves for; CartPole h
 (docs/DECISIONS.md, "Rebuilding toward the estimate's lanes")."""
 LIBRARY = {POTHOLE: False, CARTPOLE: True}
 """Whether a run starts from the env's shipped library of trees beside Π0 when `PastelConfig.library`
-is None: on CartPole, whose first recommendations and EAs gain from it under every person measured;
-not on PotholeWorld, where it costs the noisy ε = 0.25 person (docs/DECISIONS.md, "A library of
-trees for random preferences")."""
+is None: on CartPole, where every PASTEL variant and every person scored by θ gain from it; not on
+PotholeWorld, where it costs the noisy ε = 0.25 user (docs/DECISIONS.md, "A library of trees for
+random preferences")."""
 
 
 @dataclass(frozen=True)
