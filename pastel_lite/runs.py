@@ -25,6 +25,7 @@ from pastel_lite.evaluate import AdaptiveConfig
 from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.experiment_grid import (
     ABLATIONS,
+    BASELINES,
     METHODS,
     PEOPLE,
     REGIMES,
@@ -229,11 +230,15 @@ def run_jobs(
 
 
 def _as_pastel(method: str, env_id: str, pastel: PastelConfig) -> bool:
-    """Whether `method` is a library variant (PASTEL-LIB or PASTEL-NOLIB) that runs as PASTEL on `env_id`."""
-    flags = METHODS[method]
-    if method == "PASTEL" or set(flags) != {"library"}:
+    """Whether `method`, not PASTEL itself, runs exactly as PASTEL on `env_id` (the library variant
+    whose choice is that env's default): its config equals PASTEL's once each resolves the library."""
+
+    def resolved(config: PastelConfig) -> PastelConfig:
+        return dataclasses.replace(config, library=config.uses_library(env_id))
+
+    if method == "PASTEL" or method in BASELINES:  # the baselines' flags are empty: they are no config
         return False
-    return dataclasses.replace(pastel, **flags).uses_library(env_id) == pastel.uses_library(env_id)
+    return resolved(dataclasses.replace(pastel, **METHODS[method])) == resolved(pastel)
 
 
 def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> list[Job]:
@@ -262,7 +267,7 @@ def jobs_for(command: str, envs: Iterable[str], config: ExperimentConfig) -> lis
         if regime in REGIMES and regime != "beta10" and env_id != POTHOLE:
             continue  # the paper's noise regimes (Table 2) are PotholeWorld only
         if _as_pastel(method, env_id, config.pastel):
-            continue  # PASTEL-LIB or PASTEL-NOLIB where it is PASTEL's own default
+            continue  # e.g. PASTEL-LIB where the library is PASTEL's own default
         thetas = satisficers if regime == "satisficer" else config.thetas()
         jobs += [Job(env_id, method, regime, i, s) for i in thetas for s in config.seeds]
     return jobs
