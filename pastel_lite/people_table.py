@@ -114,21 +114,35 @@ def _own_scored(rows: Sequence[dict], stats: dict, methods: Sequence[str]) -> li
 def _beside_pastel(
     rows: Sequence[dict], stats: dict, method: str, regimes: Sequence[tuple[str, str]], reach: bool = False
 ) -> list[str]:
-    """One line per (env, regime) where both `method` and PASTEL have runs: their means, the run
-    count and `method` − PASTEL paired over theta and seed, labelled by `regimes` (regime, label);
-    with `reach`, also each one's queries until its mean curve stays >= 0.95."""
+    """One line per (env, regime) where both `method` and PASTEL have runs (`_beside`)."""
+    return _beside(rows, stats, [(method, "PASTEL")], regimes, reach)
+
+
+def _beside(
+    rows: Sequence[dict],
+    stats: dict,
+    pairs: Sequence[tuple[str, str]],
+    regimes: Sequence[tuple[str, str]],
+    reach: bool = False,
+    named: bool = False,
+) -> list[str]:
+    """One line per (env, regime, pair (a, b) of `pairs`) where both methods have runs: their means,
+    the run count and a − b paired over theta and seed, labelled by `regimes` (regime, label); with
+    `reach`, also each one's queries until its mean curve stays >= 0.95; with `named`, a column "a / b"."""
     lines = []
     for env_id in ENV_IDS:
         for regime, label in regimes:
-            cells = [stats.get((env_id, m, regime)) for m in (method, "PASTEL")]
-            if not all(cells):
-                continue
-            gain = _paired(rows, env_id, (method, regime), ("PASTEL", regime))
-            means = " | ".join(mean_se(c) for c in cells)
-            line = f"| {env_id} | {label} | {means} | {cells[0]['n']} | {gain} |"
-            if reach:
-                line += " " + " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells) + " |"
-            lines.append(line)
+            for a, b in pairs:
+                cells = [stats.get((env_id, m, regime)) for m in (a, b)]
+                if not all(cells):
+                    continue
+                gain = _paired(rows, env_id, (a, regime), (b, regime))
+                means = " | ".join(mean_se(c) for c in cells)
+                line = f"| {env_id} | {label} | " + (f"{a} / {b} | " if named else "")
+                line += f"{means} | {cells[0]['n']} | {gain} |"
+                if reach:
+                    line += " " + " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells) + " |"
+                lines.append(line)
     return lines
 
 
@@ -194,20 +208,9 @@ def _library(rows: Sequence[dict], stats: dict) -> list[str]:
     PASTEL where PASTEL starts from Π0 alone, and PASTEL and PASTEL-NOLIB where it starts with the
     library; Bradley–Terry users at beta = 10 and, on PotholeWorld, at eps = 0.25.
     """
-    lines = []
-    for env_id in ENV_IDS:
-        for regime in ("beta10", "eps0.25"):
-            for with_, without in (("PASTEL-LIB", "PASTEL"), ("PASTEL", "PASTEL-NOLIB")):
-                cells = [stats.get((env_id, m, regime)) for m in (with_, without)]
-                if not all(cells):
-                    continue
-                gain = _paired(rows, env_id, (with_, regime), (without, regime))
-                reach = " / ".join(str(queries_to_reach(c["curve"]) or "–") for c in cells)
-                lines.append(
-                    f"| {env_id} | {REGIME_LABELS[regime]} | {with_} / {without} | "
-                    + " | ".join(mean_se(c) for c in cells)
-                    + f" | {cells[0]['n']} | {gain} | {reach} |"
-                )
+    pairs = [("PASTEL-LIB", "PASTEL"), ("PASTEL", "PASTEL-NOLIB")]
+    regimes = [(r, REGIME_LABELS[r]) for r in ("beta10", "eps0.25")]
+    lines = _beside(rows, stats, pairs, regimes, reach=True, named=True)
     if not lines:
         return []
     return [
