@@ -21,8 +21,9 @@ from pastel_lite.selection import RULES
 
 PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 """The paper's query budget T per env."""
-GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 2}
-"""EA generations after each query in the default EA: 40 per run at the paper's budget on both envs."""
+GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 1}
+"""EA generations after each query in the default EA: 40 per PotholeWorld run and 20 per CartPole run
+at the paper's budgets (CartPole's library already holds what a second generation found)."""
 MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2, 0.0)}
 """The default EA's mutation weights per env: random split, subtree rebuild, subtree removal,
 rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe splits

@@ -318,8 +318,8 @@ def test_bad_pairs_and_configs_are_refused(pop):
 
 
 def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
-    cartpole = EvolveConfig(generations=2, mutation_weights=(0.4, 0.2, 0.2), group_rebuild=0.2)
-    assert PastelConfig().ea("CartPole-v1") == cartpole  # 40 per run at T = 20; half the rebuilds in a group
+    cartpole = EvolveConfig(generations=1, mutation_weights=(0.4, 0.2, 0.2), group_rebuild=0.2)
+    assert PastelConfig().ea("CartPole-v1") == cartpole  # 20 per run at T = 20; half the rebuilds in a group
     pothole = EvolveConfig(generations=1, theta_labels=0.5)  # 40 per run at T = 40; half rebuilt for theta
     assert PastelConfig().ea(POTHOLE) == pothole
     assert CONFIG.ea("CartPole-v1") is CONFIG.evolve  # an explicit EA is used as given
@@ -336,12 +336,12 @@ def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
     monkeypatch.setattr(pastel, "generation", counting)
     config = PastelConfig(n_estimates=2, n_queries=3, adaptive=AdaptiveConfig(n_min=4, rho=8), particles=256)
     result = run_pastel("CartPole-v1", SimulatedUser(THETA, 10.0, np.random.default_rng(0)), config, seed=0)
-    assert calls == [2] * 6 and len(result.history) == 3
+    assert calls == [2] * 3 and len(result.history) == 3  # the default: one generation per CartPole query
     calls.clear()
     run_pastel(
         "CartPole-v1",
         SimulatedUser(THETA, 10.0, np.random.default_rng(0)),
-        dataclasses.replace(config, evolve=EvolveConfig(generations=1)),
+        dataclasses.replace(config, evolve=EvolveConfig(generations=3)),
         seed=0,
     )
-    assert calls == [2] * 3
+    assert calls == [2] * 9  # an explicit EA's generations, after each of the 3 queries
