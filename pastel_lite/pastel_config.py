@@ -24,6 +24,10 @@ PAPER_QUERIES = {POTHOLE: 40, CARTPOLE: 20}
 GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 1}
 """EA generations after each query in the default EA: 40 per PotholeWorld run and 20 per CartPole run
 at the paper's budgets (CartPole's library already holds what a second generation found)."""
+POPULATION = {POTHOLE: (8, 2), CARTPOLE: (16, 4)}
+"""The default EA's trees per EA (K) and elitism per env: on PotholeWorld 8 and 2 score as 16 and 4
+did at two thirds of the cost; on CartPole they lost 0.003 (docs/DECISIONS.md, "Eight trees per
+PotholeWorld EA")."""
 MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2, 0.0)}
 """The default EA's mutation weights per env: random split, subtree rebuild, subtree removal,
 rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe splits
@@ -56,8 +60,8 @@ class PastelConfig:
     """Step of the hypothetical Eq. 8 updates that score a pair in Eq. 7 (docs/DECISIONS.md, "The
     PASTEL loop")."""
     evolve: EvolveConfig | None = None
-    """EA settings; `evolve.generations` run after each query. None is docs/DESIGN.md's EA
-    (K = 16, elitism 4, ...) with `GENERATIONS_PER_QUERY[env_id]` generations and the env's
+    """EA settings; `evolve.generations` run after each query. None is docs/DESIGN.md's EA with the
+    env's `POPULATION` (K and elitism), `GENERATIONS_PER_QUERY[env_id]` generations and
     `MUTATION_WEIGHTS` (`ea(env_id)`); see docs/DECISIONS.md, "EA generations per query"."""
     adaptive: AdaptiveConfig | None = field(default_factory=AdaptiveConfig)
     """Adaptive evaluation of new trees (paper Eq. 9-10); None rolls out 32 episodes per tree."""
@@ -181,12 +185,15 @@ class PastelConfig:
         )
 
     def ea(self, env_id: str) -> EvolveConfig:
-        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's generations."""
+        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's K, elitism and generations."""
         env_info(env_id)
         if self.evolve is not None:
             return self.evolve
         *weights, group, fringe = MUTATION_WEIGHTS[env_id]
+        population, elitism = POPULATION[env_id]
         return EvolveConfig(
+            population=population,
+            elitism=elitism,
             generations=GENERATIONS_PER_QUERY[env_id],
             mutation_weights=tuple(weights),
             group_rebuild=group,

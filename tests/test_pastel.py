@@ -320,7 +320,7 @@ def test_bad_pairs_and_configs_are_refused(pop):
 def test_default_ea_runs_the_envs_generations_per_query(monkeypatch):
     cartpole = EvolveConfig(generations=1, mutation_weights=(0.4, 0.2, 0.2), group_rebuild=0.2)
     assert PastelConfig().ea("CartPole-v1") == cartpole  # 20 per run at T = 20; half the rebuilds in a group
-    pothole = EvolveConfig(generations=1, theta_labels=0.5)  # 40 per run at T = 40; half rebuilt for theta
+    pothole = EvolveConfig(population=8, elitism=2, generations=1, theta_labels=0.5)  # half rebuilt for theta
     assert PastelConfig().ea(POTHOLE) == pothole
     assert CONFIG.ea("CartPole-v1") is CONFIG.evolve  # an explicit EA is used as given
     with pytest.raises(ValueError, match="MountainCar-v0"):
