@@ -185,7 +185,7 @@ class PastelConfig:
         )
 
     def ea(self, env_id: str) -> EvolveConfig:
-        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's K, elitism and generations."""
+        """Return the EA settings for `env_id`: `evolve`, or the default EA with the env's own settings."""
         env_info(env_id)
         if self.evolve is not None:
             return self.evolve
