@@ -175,9 +175,7 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
         u = ps.hidden_utilities(POTHOLE, np.array(e["theta"]), 0.5, known + [tree])
         h = e["hidden"]
         assert (h["weight"], h["v_min"], h["v_max"]) == (0.5, u.min(), u.max()), k
-        assert h["found_max"] == (
-            "known tree" if u[:-1].max() >= u[-1] else "PASTEL-EQ7 run (ties0.05, theta 28, seed 0)"
-        )
+        assert h["found_max"] == ("known tree" if u[:-1].max() >= u[-1] else THETA_31_LABEL)
         assert (
             ps.hidden_utilities(POTHOLE, np.array(e["theta"]), 0.5, [from_json(h["tree_max"])])[0] == u.max()
         )
@@ -188,8 +186,11 @@ def test_offer_hidden_bounds_the_hidden_taste_by_the_known_trees_and_the_runs_tr
     assert entries["31"]["hidden"]["v_max"] > ps.hidden_utilities(POTHOLE, theta, 0.5, known).max()
 
 
-THETA_31_RUN = (POTHOLE, "PASTEL-EQ7", "ties0.05", "28", "0")
-"""A committed run whose tree beats every known tree for the hidden taste of theta 31."""
+THETA_31_RUN = (POTHOLE, "PASTEL-EQ7", "beta10", "31", "1")
+"""A committed run whose tree beats every known tree for the hidden taste of theta 31 (after a rerun
+changes the committed trees, pick another: the best committed tree for it that beats the known ones)."""
+THETA_31_LABEL = "PASTEL-EQ7 run (beta10, theta 31, seed 1)"
+"""How the strongest-bounds file credits `THETA_31_RUN`'s tree."""
 
 
 def _committed_row(key):
@@ -217,7 +218,7 @@ def test_offer_hidden_keeps_a_bound_whose_tree_no_run_chooses_any_more(tmp_path)
     write_rows(empty / "runs.csv", [])
     with_run, _ = ps.offer_hidden(POTHOLE, references, results)
     saved = strongest_path(references, POTHOLE).read_bytes()
-    assert with_run["31"]["hidden"]["found_max"] == "PASTEL-EQ7 run (ties0.05, theta 28, seed 0)"
+    assert with_run["31"]["hidden"]["found_max"] == THETA_31_LABEL
     without, moved = ps.offer_hidden(POTHOLE, references, empty)  # no run chose anything
     assert without == with_run and strongest_path(references, POTHOLE).read_bytes() == saved
     assert moved >= 1  # the held tree still counts as one beyond the known trees
