@@ -25,9 +25,9 @@ GENERATIONS_PER_QUERY = {POTHOLE: 1, CARTPOLE: 1}
 """EA generations after each query in the default EA: 40 per PotholeWorld run and 20 per CartPole run
 at the paper's budgets (CartPole's library already holds what a second generation found)."""
 POPULATION = {POTHOLE: (8, 2), CARTPOLE: (16, 4)}
-"""The default EA's trees per EA (K) and elitism per env: on PotholeWorld 8 and 2 score as 16 and 4
-did at two thirds of the cost; on CartPole they lost 0.003 (docs/DECISIONS.md, "Eight trees per
-PotholeWorld EA")."""
+"""The default EA's trees per EA (K) and elitism per env: on PotholeWorld 8 and 2 score within noise
+of 16 and 4 in half to two thirds of the time; on CartPole they lost 0.003 (docs/DECISIONS.md,
+"Eight trees per PotholeWorld EA")."""
 MUTATION_WEIGHTS = {POTHOLE: (0.4, 0.4, 0.2, 0.0, 0.0), CARTPOLE: (0.4, 0.2, 0.2, 0.2, 0.0)}
 """The default EA's mutation weights per env: random split, subtree rebuild, subtree removal,
 rebuild within a group of variables (`EvolveConfig.group_rebuild`) and fringe splits
