@@ -8,6 +8,8 @@ wait for the other slots' (`lockstep.Lockstep`): a shared evaluator's lock would
 
 from __future__ import annotations
 
+import gc
+import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -62,3 +64,18 @@ def score_evaluator(env_id: str, episodes: int) -> Evaluator:
     if key not in _CACHE:
         _CACHE[key] = Evaluator(env_id, adaptive=None, seed=seeding.SCORE_SEED, n_episodes=episodes)
     return _CACHE[key]
+
+
+def settle(owner_pid: int) -> None:
+    """In a worker process (any but `owner_pid`), collect the last job's garbage and freeze what survives.
+
+    What survives a job is mostly the evaluators' caches, which grow by thousands of trees per run;
+    a full collection walks every tracked object, so without this a long-lived worker's collections
+    grow with its caches and slow every later run (docs/DECISIONS.md, "Frozen caches in workers").
+    Frozen objects are never collected again, so only what a job leaves behind is frozen, after a
+    collection: the collection walks only what is not frozen yet. In `owner_pid` (a notebook, or a
+    sweep run without workers) it does nothing, so a user's own process is never frozen.
+    """
+    if os.getpid() != owner_pid:
+        gc.collect()
+        gc.freeze()

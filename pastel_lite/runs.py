@@ -229,6 +229,20 @@ def run_jobs(
     return rows
 
 
+def run_group(
+    owner_pid: int,
+    jobs: Sequence[Job],
+    config: ExperimentConfig,
+    bounds: Sequence[dict],
+    vipers: Sequence[str | None],
+) -> list[dict]:
+    """`run_jobs(jobs, ...)` as a sweep's worker runs it, then `_worker_cache.settle(owner_pid)`:
+    the same rows, and the worker's caches frozen out of its later garbage collections."""
+    rows = run_jobs(jobs, config, bounds, vipers)
+    _worker_cache.settle(owner_pid)
+    return rows
+
+
 def _as_pastel(method: str, env_id: str, pastel: PastelConfig) -> bool:
     """Whether `method`, not PASTEL itself, runs exactly as PASTEL on `env_id` (the library variant
     whose choice is that env's default): its config equals PASTEL's once each resolves the library."""

@@ -15,7 +15,7 @@ from typing import Any
 from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.parallel import as_finished, delayed_call
 from pastel_lite.reference_caches import ensure_references, ensure_viper
-from pastel_lite.runs import LOCKSTEP, Job, jobs_for, lockstep_groups, run_jobs
+from pastel_lite.runs import LOCKSTEP, Job, jobs_for, lockstep_groups, run_group
 from pastel_lite.runs_file import KEY_COLUMNS, append_row, read_rows, repair_results, results_lock
 
 
@@ -65,7 +65,7 @@ def run_all(
         def call(group: list[Job]) -> Any:
             given = [bounds[j.env_id][str(j.theta_index)] for j in group]
             vipers = [viper[f"{j.env_id}/{j.seed}"] for j in group]
-            return delayed_call(run_jobs, group, config, given, vipers)
+            return delayed_call(run_group, os.getpid(), group, config, given, vipers)
 
         calls = (call(group) for group in lockstep_groups(todo, lockstep))
         fd = os.open(path, os.O_WRONLY | os.O_APPEND)

@@ -1,5 +1,7 @@
 """Runs in lockstep: merged rollouts give each request its own call's result, and runs their own rows."""
 
+import gc
+import os
 import threading
 
 import numpy as np
@@ -11,7 +13,7 @@ from pastel_lite.experiment_config import ExperimentConfig
 from pastel_lite.lockstep import Lockstep
 from pastel_lite.population import load_population
 from pastel_lite.rollout import RolloutRequest, rollout_many, rollout_trees_watched
-from pastel_lite.runs import Job, lockstep_groups, run_job, run_jobs
+from pastel_lite.runs import Job, lockstep_groups, run_group, run_job, run_jobs
 
 
 def _stop_after_short(limit, width, ahead, seen):
@@ -137,3 +139,23 @@ def test_lockstep_groups_hold_consecutive_cartpole_jobs():
     assert [len(g) for g in lockstep_groups(jobs, 1)] == [1] * len(jobs)
     with pytest.raises(ValueError, match="at least 1 run"):
         lockstep_groups(jobs, 0)
+
+
+def _group_in_worker(owner_pid: int, jobs: list[Job]) -> tuple[list[dict], int, int]:
+    """Run `run_group` where a sweep's worker would; return its rows, this pid and its frozen objects."""
+    config, bounds = ExperimentConfig.quick(), dict(v_min=0.0, v_max=1.0)
+    rows = run_group(owner_pid, jobs, config, [bounds] * len(jobs), [None] * len(jobs))
+    return rows, os.getpid(), gc.get_freeze_count()
+
+
+def test_a_sweeps_worker_freezes_what_its_jobs_leave_and_the_owner_never_does():
+    from joblib import Parallel, delayed
+
+    jobs = [Job(POTHOLE, "PASTEL", "beta10", 3, 0)]
+    frozen = gc.get_freeze_count()
+    here_rows, here_pid, here_frozen = _group_in_worker(os.getpid(), jobs)  # the owner: nothing frozen
+    assert here_pid == os.getpid() and here_frozen == frozen
+    [(rows, pid, worker_frozen)] = Parallel(n_jobs=2)(delayed(_group_in_worker)(os.getpid(), jobs) for _ in [0])
+    assert pid != os.getpid() and worker_frozen > 0  # the worker froze its caches
+    strip = [[{k: v for k, v in row.items() if k != "seconds"} for row in r] for r in (here_rows, rows)]
+    assert strip[0] == strip[1]  # and its rows are the same
