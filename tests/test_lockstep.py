@@ -155,7 +155,7 @@ def test_a_sweeps_worker_freezes_what_its_jobs_leave_and_the_owner_never_does():
     frozen = gc.get_freeze_count()
     here_rows, here_pid, here_frozen = _group_in_worker(os.getpid(), jobs)  # the owner: nothing frozen
     assert here_pid == os.getpid() and here_frozen == frozen
-    [(rows, pid, worker_frozen)] = Parallel(n_jobs=2)(delayed(_group_in_worker)(os.getpid(), jobs) for _ in [0])
+    [(rows, pid, worker_frozen)] = Parallel(n_jobs=2)([delayed(_group_in_worker)(os.getpid(), jobs)])
     assert pid != os.getpid() and worker_frozen > 0  # the worker froze its caches
     strip = [[{k: v for k, v in row.items() if k != "seconds"} for row in r] for r in (here_rows, rows)]
     assert strip[0] == strip[1]  # and its rows are the same
