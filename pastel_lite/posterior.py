@@ -240,7 +240,7 @@ def direction_information(
     directions = thetas / size[:, None]
     bound = max(float(np.abs(D).max()) if D.size else 0.0, 1e-12)
     n = int(np.clip(np.ceil(2.0 * bound * atoms.max() / _TABLE_STEP), 256, _TABLE_MAX))
-    coefficients = _direction_table(atoms, bound, n)  # (n, 8)
+    coefficients = _direction_table(atoms, bound, n)  # (8, n)
     out = np.empty(len(D))
     rows = max(1, _BLOCK // len(w))
     z, i = np.empty((rows, len(w))), np.empty((rows, len(w)), dtype=np.intp)
@@ -255,21 +255,22 @@ def direction_information(
         np.floor(fm, out=fm)
         np.copyto(im, fm, casting="unsafe")  # the piece
         zm -= fm  # how far through it, in [0, 1]
-        c = coefficients[im]  # (m, P', 8): the chance's and the entropy's cubic on that piece
-        for out_, k in ((pm, 0), (hm, 4)):  # Horner: c0 + t (c1 + t (c2 + t c3))
-            np.multiply(zm, c[..., k + 3], out=out_)
-            out_ += c[..., k + 2]
+        c = coefficients.take(im, axis=1)  # (8, m, P'): the chance's and the entropy's cubic on that piece
+        for out_, k in ((pm, 0), (hm, 4)):  # Horner: c0 + t (c1 + t (c2 + t c3)), on contiguous rows
+            np.multiply(zm, c[k + 3], out=out_)
+            out_ += c[k + 2]
             out_ *= zm
-            out_ += c[..., k + 1]
+            out_ += c[k + 1]
             out_ *= zm
-            out_ += c[..., k]
+            out_ += c[k]
         out[lo : lo + m] = answer_entropy(pm @ w) - hm @ w
     return out
 
 
 def _direction_table(atoms: np.ndarray, bound: float, n: int) -> np.ndarray:
-    """The (n, 8) cubic Hermite pieces of the chance `mean_k sigmoid(a_k z)` and of its entropy on
-    `n` equal intervals of `[-bound, bound]`, each in the interval's own `t` in [0, 1]."""
+    """The (8, n) cubic Hermite pieces of the chance `mean_k sigmoid(a_k z)` (rows 0-3) and of its
+    entropy (rows 4-7) on `n` equal intervals of `[-bound, bound]`, each in the interval's own `t` in
+    [0, 1]: one row per coefficient, so a gather of all eight gives contiguous rows to evaluate."""
     grid = np.linspace(-bound, bound, n + 1)
     q = sigmoid(np.multiply.outer(grid, atoms))  # (n + 1, K)
     chance = q.mean(axis=1)
@@ -278,13 +279,13 @@ def _direction_table(atoms: np.ndarray, bound: float, n: int) -> np.ndarray:
     entropy = answer_entropy(chance)
     d_entropy = (np.log1p(-np.minimum(c, 1.0 - 1e-16)) - np.log(c)) * slope  # H'(p) dp/dz
     dz = 2.0 * bound / n
-    out = np.empty((n, 8))
+    out = np.empty((8, n))
     for k, (y, dy) in enumerate(((chance, slope), (entropy, d_entropy))):
         y0, y1, m0, m1 = y[:-1], y[1:], dz * dy[:-1], dz * dy[1:]
-        out[:, 4 * k] = y0
-        out[:, 4 * k + 1] = m0
-        out[:, 4 * k + 2] = 3.0 * (y1 - y0) - 2.0 * m0 - m1
-        out[:, 4 * k + 3] = 2.0 * (y0 - y1) + m0 + m1
+        out[4 * k] = y0
+        out[4 * k + 1] = m0
+        out[4 * k + 2] = 3.0 * (y1 - y0) - 2.0 * m0 - m1
+        out[4 * k + 3] = 2.0 * (y0 - y1) + m0 + m1
     return out
 
 
