@@ -8,7 +8,7 @@ operators" the generations' time outside rollouts, "other" the rest (estimate re
 bookkeeping).
 
 Targets (2-core machine): CartPole-v1 (T = 20) <= 10 s, PotholeWorld-v0 (T = 40) <= 5 s per run;
-`python -m pastel_lite.experiments all --jobs 2` <= 45 min.
+`python -m pastel_lite.experiments all --jobs 2` <= 20 min.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def reproduction_time() -> None:
     if found:
         print(
             f"reproduction (`experiments all --jobs 2`, from {log.name}): {int(found[-1]) / 60:.1f} min "
-            f"(target 45 min)"
+            f"(target 20 min)"
         )
     else:
         print(f"no finished reproduction log at {log}; run `make reproduce 2>&1 | tee {log}`")

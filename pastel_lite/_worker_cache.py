@@ -69,9 +69,10 @@ def score_evaluator(env_id: str, episodes: int) -> Evaluator:
 def settle(owner_pid: int) -> None:
     """In a worker process (any but `owner_pid`), collect the last job's garbage and freeze what survives.
 
-    What survives a job is mostly the evaluators' caches, which grow by thousands of trees per run;
+    What survives a job is mostly the evaluators' caches, which grow by hundreds of trees per run;
     a full collection walks every tracked object, so without this a long-lived worker's collections
-    grow with its caches and slow every later run (docs/DECISIONS.md, "Frozen caches in workers").
+    grow with its caches and slow every later run (docs/DECISIONS.md, "Twelve runs in lockstep,
+    frozen worker caches, a contiguous gather").
     Frozen objects are never collected again, so only what a job leaves behind is frozen, after a
     collection: the collection walks only what is not frozen yet. In `owner_pid` (a notebook, or a
     sweep run without workers) it does nothing, so a user's own process is never frozen.

@@ -167,7 +167,8 @@ LOCKSTEP = 12
 """CartPole runs per lockstep group in a sweep (`run_jobs`). With one EA generation per query a
 run's rollouts are small batches, so merging more runs pays: 70 CartPole PASTEL runs in two fresh
 sweep workers took 0.86x the worker time in groups of 12 as in groups of 4, and groups of 16 about
-the same as 12 (docs/DECISIONS.md, "Runs in lockstep" and "Twelve CartPole runs in lockstep").
+the same as 12 (docs/DECISIONS.md, "Runs in lockstep" and "Twelve runs in lockstep, frozen worker
+caches, a contiguous gather").
 PotholeWorld's runs go alone: its rollouts are a sixth of a run, and a lockstep of 4 did not pay."""
 
 
