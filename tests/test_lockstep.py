@@ -98,6 +98,11 @@ def test_a_lockstep_plays_once_every_running_slot_waits():
         Lockstep(0)
 
 
+def _but_seconds(rows: list[dict]) -> list[dict]:
+    """The rows without their `seconds` (the one column a lockstep or a worker may change)."""
+    return [{k: v for k, v in row.items() if k != "seconds"} for row in rows]
+
+
 def test_runs_in_lockstep_give_the_rows_they_give_alone_and_split_the_wall_time():
     config, bounds = ExperimentConfig.quick(), dict(v_min=0.0, v_max=1.0)
     jobs = [Job(CARTPOLE, "PASTEL", "beta10", 0, 0), Job(CARTPOLE, "RDPS", "beta10", 17, 0)]
@@ -106,8 +111,7 @@ def test_runs_in_lockstep_give_the_rows_they_give_alone_and_split_the_wall_time(
     alone = [run_job(job, config, bounds) for job in jobs]
     _worker_cache._CACHE.clear()
     together = run_jobs(jobs, config, [bounds] * 3, [None] * 3)
-    strip = [[{k: v for k, v in row.items() if k != "seconds"} for row in rows] for rows in (alone, together)]
-    assert strip[0] == strip[1]
+    assert _but_seconds(alone) == _but_seconds(together)
     assert all(row["seconds"] >= 0 for row in together) and sum(r["seconds"] for r in together) > 0
     assert any(key[-1] == 2 for key in _worker_cache._CACHE if key[0] == "run")  # slot 2's own evaluator
 
@@ -157,5 +161,4 @@ def test_a_sweeps_worker_freezes_what_its_jobs_leave_and_the_owner_never_does():
     assert here_pid == os.getpid() and here_frozen == frozen
     [(rows, pid, worker_frozen)] = Parallel(n_jobs=2)([delayed(_group_in_worker)(os.getpid(), jobs)])
     assert pid != os.getpid() and worker_frozen > 0  # the worker froze its caches
-    strip = [[{k: v for k, v in row.items() if k != "seconds"} for row in r] for r in (here_rows, rows)]
-    assert strip[0] == strip[1]  # and its rows are the same
+    assert _but_seconds(here_rows) == _but_seconds(rows)  # and its rows are the same
