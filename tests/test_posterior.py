@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from pastel_lite.posterior import (
     Particles,
@@ -98,6 +98,13 @@ def test_answer_information_matches_its_definition(seed):
     assert np.allclose(answer_information(p, w, np.zeros((2, 3)), top=40), 0.0)  # a tie tells nothing
 
 
+ATOL_NEAR_CERTAIN = 5e-14
+"""Nats. Where the answer is nearly certain, `H(E[p])` is the entropy of a mean within 1e-10 of 0 or 1,
+so its rounding is about `|log(1 - p)|` ulps of 1 and no longer relative to the tiny information:
+seed 3503's pair with information 2.4295e-10 (a long-double sum gives 2.42946e-10) is off by
+9.6e-15 in `answer_information` and 8.7e-16 in the formula here (the bound was 1e-14 before)."""
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     st.integers(0, 10_000),
@@ -106,6 +113,7 @@ def test_answer_information_matches_its_definition(seed):
     st.sampled_from([1, 7, 64, 1 << 22]),
     st.sampled_from([1, 5, 256, 1 << 14]),
 )
+@example(3503, 134, 44, 1, 1)  # a nearly certain answer: see ATOL_NEAR_CERTAIN
 def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, n_pairs, top, chunk, block):
     """The two-transcendental, in-place computation gives every pair the plain formula's value
     (`sigmoid`, then the entropy of the unclipped probabilities) to rounding, and the same bits
@@ -129,7 +137,7 @@ def test_answer_information_matches_the_plain_formula_whatever_the_blocks(seed, 
             patch.setattr(posterior, "_BLOCK", size)
             got[size] = answer_information(p, w, diffs, top=top)
     assert got[block].tobytes() == got[1 << 14].tobytes()
-    assert np.allclose(got[block], expected, rtol=1e-12, atol=1e-14)
+    assert np.allclose(got[block], expected, rtol=1e-12, atol=ATOL_NEAR_CERTAIN)
     h = np.empty(z.size)
     s = z.copy().reshape(-1)
     posterior._sigmoid_and_entropy(s, h)
